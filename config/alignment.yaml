@@ -1,0 +1,37 @@
+# alignment_node parameters (ros2 run dov_align_ros alignment_node --ros-args --params-file config/alignment.yaml)
+# and the same file for `dov-align replay --params-file`. Defaults: paper Table 1 sensors, Section 6.1 timeline.
+/**:
+  ros__parameters:
+    # --- site (NaN: taken from the `fix` topic / the bag's fix message)
+    latitude_deg: .nan
+    longitude_deg: .nan
+    height_m: 0.0
+    gravity_model: paper_eq2          # paper_eq2 | somigliana
+    # --- timeline, s
+    wait_s: 0.0
+    coarse_s: 180.0
+    fine_s: 300.0                     # includes the reused tail of the coarse data
+    reuse_s: 120.0
+    kf_interval_s: 0.1
+    # --- Kalman filter sensor model (paper Table 1)
+    gyro_drift_sigma_dph: 0.01
+    gyro_arw_dpsh: 0.001
+    accel_bias_sigma_ug: 100.0
+    accel_bias_z_sigma_ug: 0.0        # z bias is not modulated: inseparable from the DOV
+    accel_vrw_ug_rthz: 10.0
+    phi_level_sigma_arcsec: 60.0
+    phi_heading_sigma_arcsec: 1800.0
+    velocity_sigma_mps: 0.01
+    gravity_disturbance_sigma_ugal: 0.0
+    zero_velocity_sigma_mps: 0.0001
+    # --- DOV compensation (known DOV and gravity anomaly)
+    compensate_dov: false
+    eta_arcsec: 0.0
+    xi_arcsec: 0.0
+    dg_mgal: 0.0
+    dov_estimator: best               # best | kalman | revolution
+    # --- input checks
+    gyro_saturation_rps: 20.0
+    accel_saturation_mps2: 160.0
+    gap_factor: 1.5
+    max_gap_s: 5.0

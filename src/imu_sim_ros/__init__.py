@@ -1,0 +1,1 @@
+"""IMU + turntable simulator: exact truth and sensor error models (no ROS imports)."""

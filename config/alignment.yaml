@@ -29,7 +29,7 @@
     eta_arcsec: 0.0
     xi_arcsec: 0.0
     dg_mgal: 0.0
-    dov_estimator: best               # best | kalman | revolution
+    dov_estimator: best               # best | kalman | lsq (best: lsq when available)
     # --- input checks
     gyro_saturation_rps: 20.0
     accel_saturation_mps2: 160.0

@@ -1,0 +1,104 @@
+"""Rotation matrices, Euler angles and quaternions of the base attitude.
+
+Conventions (paper Sec. 2 and shared/spec/interfaces.md):
+- n = East-North-Up, b = base right-front-up; `C_b^n` maps b-vectors into n (`v_n = C_b^n v_b`).
+- Active elementary rotations: `Rx(a) = [[1,0,0],[0,c,-s],[0,s,c]]`,
+  `Ry(a) = [[c,0,s],[0,1,0],[-s,0,c]]`, `Rz(a) = [[c,-s,0],[s,c,0],[0,0,1]]`.
+- `C_b^n = Rz(-heading) @ Rx(pitch) @ Ry(roll)`: heading clockwise from north (the b y-axis, "front",
+  points to azimuth `heading`), pitch positive nose up, roll positive right wing down.
+- Quaternions are ROS order `(x, y, z, w)`, rotate child vectors into the parent
+  (`v_n = q v_b q^-1`), and are returned with `w >= 0`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from .units import DEG
+
+
+def rot_x(a_rad: float) -> np.ndarray:
+    """Active rotation about x by a (rad)."""
+    c, s = math.cos(a_rad), math.sin(a_rad)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_y(a_rad: float) -> np.ndarray:
+    """Active rotation about y by a (rad)."""
+    c, s = math.cos(a_rad), math.sin(a_rad)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_z(a_rad: float) -> np.ndarray:
+    """Active rotation about z by a (rad)."""
+    c, s = math.cos(a_rad), math.sin(a_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rot_z_batch(a_rad: np.ndarray) -> np.ndarray:
+    """Active rotations about z, (N,) angles -> (N,3,3); C_p^b = Rz(theta) for the turntable."""
+    a = np.asarray(a_rad, dtype=float)
+    c, s = np.cos(a), np.sin(a)
+    out = np.zeros(a.shape + (3, 3))
+    out[..., 0, 0] = c
+    out[..., 0, 1] = -s
+    out[..., 1, 0] = s
+    out[..., 1, 1] = c
+    out[..., 2, 2] = 1.0
+    return out
+
+
+def dcm_from_euler_deg(pitch_deg: float, roll_deg: float, heading_deg: float) -> np.ndarray:
+    """C_b^n = Rz(-heading) Rx(pitch) Ry(roll) (angles in degrees)."""
+    return rot_z(-heading_deg * DEG) @ rot_x(pitch_deg * DEG) @ rot_y(roll_deg * DEG)
+
+
+def euler_deg_from_dcm(C_b_n: np.ndarray) -> tuple[float, float, float]:
+    """(pitch_deg, roll_deg, heading_deg) of C_b^n = Rz(-heading) Rx(pitch) Ry(roll).
+
+    Row 3 of C is [-cos(p) sin(r), sin(p), cos(p) cos(r)]; column 2 (front axis) is
+    [sin(h) cos(p), cos(h) cos(p), sin(p)]. Heading is returned in [0, 360).
+    """
+    C = np.asarray(C_b_n, dtype=float)
+    pitch = math.asin(max(-1.0, min(1.0, C[2, 1])))
+    roll = math.atan2(-C[2, 0], C[2, 2])
+    heading = math.atan2(C[0, 1], C[1, 1]) / DEG % 360.0
+    return pitch / DEG, roll / DEG, heading
+
+
+def quat_from_dcm(C: np.ndarray) -> np.ndarray:
+    """Unit quaternion (x, y, z, w), w >= 0, of a rotation matrix (Shepperd's method)."""
+    C = np.asarray(C, dtype=float)
+    tr = C[0, 0] + C[1, 1] + C[2, 2]
+    cands = (tr, C[0, 0], C[1, 1], C[2, 2])
+    i = int(np.argmax(cands))
+    if i == 0:
+        w = 0.5 * math.sqrt(1.0 + tr)
+        x, y, z = (C[2, 1] - C[1, 2]) / (4 * w), (C[0, 2] - C[2, 0]) / (4 * w), (C[1, 0] - C[0, 1]) / (4 * w)
+    elif i == 1:
+        x = 0.5 * math.sqrt(1.0 + 2 * C[0, 0] - tr)
+        w, y, z = (C[2, 1] - C[1, 2]) / (4 * x), (C[0, 1] + C[1, 0]) / (4 * x), (C[0, 2] + C[2, 0]) / (4 * x)
+    elif i == 2:
+        y = 0.5 * math.sqrt(1.0 + 2 * C[1, 1] - tr)
+        w, x, z = (C[0, 2] - C[2, 0]) / (4 * y), (C[0, 1] + C[1, 0]) / (4 * y), (C[1, 2] + C[2, 1]) / (4 * y)
+    else:
+        z = 0.5 * math.sqrt(1.0 + 2 * C[2, 2] - tr)
+        w, x, y = (C[1, 0] - C[0, 1]) / (4 * z), (C[0, 2] + C[2, 0]) / (4 * z), (C[1, 2] + C[2, 1]) / (4 * z)
+    q = np.array([x, y, z, w])
+    q /= np.linalg.norm(q)
+    return -q if q[3] < 0 else q
+
+
+def dcm_from_quat(q_xyzw: Sequence[float]) -> np.ndarray:
+    """Rotation matrix of a quaternion (x, y, z, w) (normalised first): v_parent = C v_child."""
+    x, y, z, w = np.asarray(q_xyzw, dtype=float) / np.linalg.norm(q_xyzw)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )

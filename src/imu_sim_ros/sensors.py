@@ -1,0 +1,151 @@
+"""IMU sensor error models and reproducible white noise (all SI inside).
+
+Per axis (config units in brackets):
+- gyro: constant drift [deg/h], angle random walk ARW [deg/sqrt(h)];
+- accelerometer: constant bias [ug, 1 ug = 9.80665e-6 m/s^2], velocity random walk VRW [ug/sqrt(Hz)];
+- scale factor S = diag(ppm * 1e-6) and small-angle axis misalignment M [arcsec], given in the order
+  [xy, xz, yx, yz, zx, zy] with M[i, j] = "ij": `measured = (I + S + M) true + bias + noise`;
+- encoder: white noise [arcsec, per-sample sigma] on the reported theta only.
+
+White noise of density `D` (SI per sqrt(Hz)) at sample rate `fs` has per-sample sigma `D sqrt(fs)`,
+so its Allan deviation at tau is `D / sqrt(tau)`.
+
+Lever arm ("size effect"): accelerometer axis i sits at r_i (m, in p, from the turntable axis
+point whose specific force is f^p) and reads `u_i . (f^p + w x (w x r_i) + alpha x r_i)` with
+`w = theta_dot e_z`, `alpha = theta_ddot e_z` and `u_i` row i of (I + S + M). The Earth-rate part of
+the centripetal term (w_ip = w_ie + theta_dot e_z) is neglected: it is at most
+|w_ie| (|w_ie| + 2 |theta_dot|) |r| (about 0.3 ug for r = 0.1 m at 12 deg/s).
+
+Noise is drawn in fixed chunks of `NOISE_CHUNK` samples; chunk j of stream s comes from its own
+PCG64 Generator seeded with `SeedSequence(seed, spawn_key=(s, j))`. Sample k's noise therefore
+depends only on (seed, k), never on how the caller splits the samples into blocks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import ImuConfig
+from .units import ARCSEC, DPH, DPSH, PPM, UG
+
+NOISE_CHUNK: int = 4096
+"""Samples per internal noise chunk (part of the reproducibility contract: changing it changes output)."""
+
+STREAM_GYRO, STREAM_ACCEL, STREAM_ENCODER = 0, 1, 2
+
+
+def misalignment_matrix(six_rad: np.ndarray) -> np.ndarray:
+    """Small-angle misalignment M (3x3, zero diagonal) from [xy, xz, yx, yz, zx, zy] (rad)."""
+    xy, xz, yx, yz, zx, zy = np.asarray(six_rad, dtype=float)
+    return np.array([[0.0, xy, xz], [yx, 0.0, yz], [zx, zy, 0.0]])
+
+
+@dataclass(frozen=True)
+class SensorErrors:
+    """Sensor errors in SI, built from an `ImuConfig` with `from_config`."""
+
+    gyro_bias_rps: np.ndarray  # (3,)
+    gyro_arw_rad_rts: np.ndarray  # (3,) rad/s/sqrt(Hz)
+    accel_bias_mps2: np.ndarray  # (3,)
+    accel_vrw_mps2_rthz: np.ndarray  # (3,)
+    gyro_matrix: np.ndarray  # (3,3) I + S + M
+    accel_matrix: np.ndarray  # (3,3) I + S + M
+    lever_arm_m: np.ndarray  # (3,3), row i = position of accel axis i in p
+    encoder_sigma_rad: float
+    noise: bool
+
+    @classmethod
+    def from_config(cls, imu: ImuConfig) -> SensorErrors:
+        """Convert the config units (_dph, _dpsh, _ug, _ppm, _arcsec) to SI."""
+        eye = np.eye(3)
+        g_mat = eye + np.diag(np.asarray(imu.gyro_scale_ppm) * PPM)
+        g_mat += misalignment_matrix(np.asarray(imu.gyro_misalignment_arcsec) * ARCSEC)
+        a_mat = eye + np.diag(np.asarray(imu.accel_scale_ppm) * PPM)
+        a_mat += misalignment_matrix(np.asarray(imu.accel_misalignment_arcsec) * ARCSEC)
+        return cls(
+            gyro_bias_rps=np.asarray(imu.gyro_drift_dph, dtype=float) * DPH,
+            gyro_arw_rad_rts=np.asarray(imu.gyro_arw_dpsh, dtype=float) * DPSH,
+            accel_bias_mps2=np.asarray(imu.accel_bias_ug, dtype=float) * UG,
+            accel_vrw_mps2_rthz=np.asarray(imu.accel_vrw_ug_rthz, dtype=float) * UG,
+            gyro_matrix=g_mat,
+            accel_matrix=a_mat,
+            lever_arm_m=np.asarray(imu.accel_lever_arm_m, dtype=float).reshape(3, 3),
+            encoder_sigma_rad=float(imu.encoder_noise_arcsec) * ARCSEC,
+            noise=bool(imu.noise),
+        )
+
+
+def lever_arm_specific_force(
+    f_p: np.ndarray, theta_dot: np.ndarray, theta_ddot: np.ndarray, lever_arm_m: np.ndarray
+) -> np.ndarray:
+    """Per-axis true specific force vectors (N,3,3): [:, i, :] = f^p + w x (w x r_i) + alpha x r_i.
+
+    With w = theta_dot e_z: w x (w x r) = -theta_dot^2 [r_x, r_y, 0]; alpha x r = theta_ddot [-r_y, r_x, 0].
+    """
+    r = np.asarray(lever_arm_m, dtype=float)
+    wd2 = (np.asarray(theta_dot, dtype=float) ** 2)[:, None]
+    wdd = np.asarray(theta_ddot, dtype=float)[:, None]
+    out = np.repeat(np.asarray(f_p, dtype=float)[:, None, :], 3, axis=1)
+    out[:, :, 0] += -wd2 * r[None, :, 0] - wdd * r[None, :, 1]
+    out[:, :, 1] += -wd2 * r[None, :, 1] + wdd * r[None, :, 0]
+    return out
+
+
+def measure_gyro(
+    omega_p: np.ndarray, errors: SensorErrors, unit_noise: np.ndarray | None, rate_hz: float
+) -> np.ndarray:
+    """Gyro reading (N,3): (I + S + M) omega + drift + ARW sqrt(fs) * unit_noise."""
+    out = omega_p @ errors.gyro_matrix.T + errors.gyro_bias_rps
+    if unit_noise is not None:
+        out = out + unit_noise * (errors.gyro_arw_rad_rts * np.sqrt(rate_hz))
+    return out
+
+
+def measure_accel(
+    f_p: np.ndarray,
+    theta_dot: np.ndarray,
+    theta_ddot: np.ndarray,
+    errors: SensorErrors,
+    unit_noise: np.ndarray | None,
+    rate_hz: float,
+) -> np.ndarray:
+    """Accelerometer reading (N,3): u_i . (f^p + lever-arm terms at r_i) + bias + VRW sqrt(fs) * noise."""
+    if np.any(errors.lever_arm_m):
+        per_axis = lever_arm_specific_force(f_p, theta_dot, theta_ddot, errors.lever_arm_m)
+        out = np.einsum("nij,ij->ni", per_axis, errors.accel_matrix)
+    else:
+        out = f_p @ errors.accel_matrix.T
+    out = out + errors.accel_bias_mps2
+    if unit_noise is not None:
+        out = out + unit_noise * (errors.accel_vrw_mps2_rthz * np.sqrt(rate_hz))
+    return out
+
+
+class ChunkedNormal:
+    """Standard-normal samples of a given width, a pure function of (seed, stream, sample index)."""
+
+    def __init__(self, seed: int, stream: int, width: int, chunk: int = NOISE_CHUNK) -> None:
+        self.seed, self.stream, self.width, self.chunk = int(seed), int(stream), int(width), int(chunk)
+        self._cache: dict[int, np.ndarray] = {}
+
+    def _chunk(self, j: int) -> np.ndarray:
+        got = self._cache.get(j)
+        if got is None:
+            ss = np.random.SeedSequence(self.seed, spawn_key=(self.stream, j))
+            got = np.random.Generator(np.random.PCG64(ss)).standard_normal((self.chunk, self.width))
+            if len(self._cache) >= 2:
+                self._cache.pop(next(iter(self._cache)))
+            self._cache[j] = got
+        return got
+
+    def draw(self, start: int, stop: int) -> np.ndarray:
+        """Samples [start, stop) as an array (stop - start, width)."""
+        if stop <= start:
+            return np.zeros((0, self.width))
+        parts = []
+        for j in range(start // self.chunk, (stop - 1) // self.chunk + 1):
+            lo, hi = max(start, j * self.chunk), min(stop, (j + 1) * self.chunk)
+            parts.append(self._chunk(j)[lo - j * self.chunk : hi - j * self.chunk])
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)

@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
 GRAVITY_MODELS = ("paper_eq2", "somigliana")
-DOV_ESTIMATORS = ("best", "kalman", "revolution")
+DOV_ESTIMATORS = ("best", "kalman", "lsq")
 
 
 @dataclass(frozen=True)
@@ -171,7 +171,8 @@ PARAM_SPECS: dict[str, ParamSpec] = {
     "eta_arcsec": ParamSpec("known east-west DOV for compensation, arcsec", -300.0, 300.0),
     "xi_arcsec": ParamSpec("known north-south DOV for compensation, arcsec", -300.0, 300.0),
     "dg_mgal": ParamSpec("known gravity anomaly for compensation, mGal", -1000.0, 1000.0),
-    "dov_estimator": ParamSpec("estimator behind the published DOV: best, kalman or revolution",
+    "dov_estimator": ParamSpec("estimator behind the published DOV: best (lsq when the turntable "
+                               "separates the biases, else kalman), kalman or lsq",
                                choices=DOV_ESTIMATORS),
     "gyro_saturation_rps": ParamSpec("|omega| above this rejects the sample, rad/s", 0.01, 1000.0),
     "accel_saturation_mps2": ParamSpec("|f| above this rejects the sample, m/s^2", 1.0, 10000.0),

@@ -1,0 +1,87 @@
+"""Near-limit DOV estimator: the base-frame specific force by least squares over the encoder angle.
+
+Beyond the paper. On a static base the accelerometers read, in the IMU frame p,
+``f^p_k = C_b^p(theta_k) f^b + nabla^p + noise`` with ``C_p^b = Rz(theta)`` from the encoder. The
+horizontal part has four constant unknowns, ``[f^b_x, f^b_y, nabla_x, nabla_y]``, which a turntable
+that covers the circle (continuous rotation, or the two opposite positions of a dual-position run)
+separates; a static run cannot (the normal matrix is singular and the estimator says so).
+``f^b_z`` and ``nabla_z`` are inseparable (rotation about z does not modulate them); their sum is used,
+which is the ``nabla_z sin(tilt) / g`` leak of pitfall 3 that no estimator here removes.
+
+With the reference attitude, ``f^n = C_b^n f^b`` and, per the spec's sign convention
+``f^n = g [eta, xi, 1] / |.|``: ``eta = f^n_E / f^n_U``, ``xi = f^n_N / f^n_U``.
+The samples are equally weighted (white VRW noise, per-sample variance ``VRW^2 / dt_nominal``), so
+this is the minimum-variance unbiased estimate from the accelerometers: about
+``VRW / (g sqrt(T))`` per component (0.12" for Table 1 over 300 s, pitfall 6), below the Kalman
+filter's tilt floor ``sqrt(ARW VRW / g)`` because gyro noise never enters.
+Normal equations are accumulated per block, so memory is constant and the node can stream.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+MIN_CONDITION = 1e-3
+
+
+@dataclass
+class LsqSolution:
+    f_b: np.ndarray  # (3,) m/s^2, base frame
+    cov_xy: np.ndarray  # (2, 2) covariance of f^b_x, f^b_y, (m/s^2)^2
+    nabla_xy: np.ndarray  # (2,) horizontal accelerometer bias, p frame, m/s^2
+    n_samples: int
+
+
+class EncoderLsq:
+    def __init__(self) -> None:
+        self.N = np.zeros((4, 4))
+        self.b = np.zeros(4)
+        self.sum_fz = 0.0
+        self.n = 0
+
+    def add(self, theta: np.ndarray, f_p: np.ndarray) -> None:
+        """Accumulate samples: encoder angles (N,) rad and specific force (N, 3) in p."""
+        c, s = np.cos(theta), np.sin(theta)
+        fx, fy = f_p[:, 0], f_p[:, 1]
+        n = float(len(theta))
+        sc, ss = float(c.sum()), float(s.sum())
+        self.N += np.array([
+            [n, 0.0, sc, -ss],
+            [0.0, n, ss, sc],
+            [sc, ss, n, 0.0],
+            [-ss, sc, 0.0, n],
+        ])
+        self.b += np.array([
+            float(c @ fx - s @ fy), float(s @ fx + c @ fy), float(fx.sum()), float(fy.sum()),
+        ])
+        self.sum_fz += float(f_p[:, 2].sum())
+        self.n += len(theta)
+
+    def solve(self, sample_sigma_mps2: float) -> LsqSolution | None:
+        """The estimate, or None while the angles do not separate bias from force."""
+        if self.n < 10:
+            return None
+        eig = np.linalg.eigvalsh(self.N)
+        if eig[0] < MIN_CONDITION * self.n:
+            return None
+        Ninv = np.linalg.inv(self.N)
+        u = Ninv @ self.b
+        f_b = np.array([u[0], u[1], self.sum_fz / self.n])
+        return LsqSolution(f_b, sample_sigma_mps2**2 * Ninv[:2, :2], u[2:4].copy(), self.n)
+
+
+def dov_from_base_force(f_b: np.ndarray, cov_xy: np.ndarray, C_b_n: np.ndarray
+                        ) -> tuple[float, float, float, float]:
+    """(eta, xi, sigma_eta, sigma_xi) in rad from the base-frame specific force and ``C_b^n``."""
+    f_n = C_b_n @ f_b
+    eta = f_n[0] / f_n[2]
+    xi = f_n[1] / f_n[2]
+    # d(eta, xi)/d(f^b_x, f^b_y)
+    J = np.vstack([
+        (C_b_n[0, :2] - eta * C_b_n[2, :2]) / f_n[2],
+        (C_b_n[1, :2] - xi * C_b_n[2, :2]) / f_n[2],
+    ])
+    cov = J @ cov_xy @ J.T
+    return float(eta), float(xi), float(np.sqrt(cov[0, 0])), float(np.sqrt(cov[1, 1]))

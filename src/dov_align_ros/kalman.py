@@ -1,0 +1,116 @@
+"""Fine-alignment Kalman filter of the rotating SINS on a static base (paper eqs. 70-75).
+
+State ``X = [phi^n, dV^n, eps^p, nabla^p, dg^n]`` (15):
+- ``phi`` misalignment of the computed frame n' (``C_p^n' = (I - [phi x]) C_p^n``), rad;
+- ``dV`` velocity error in n, m/s; ``eps^p`` gyro constant drift, rad/s; ``nabla^p`` accelerometer
+  constant bias, m/s^2 (both in the IMU frame p, modulated through ``C_p^n = C_b^n C_p^b``);
+- ``dg`` horizontal/vertical gravity-disturbance states (first-order Markov, eqs. 72-74); on a static
+  base they are inseparable from ``phi`` and are switched off by default (zero variance), so the
+  DOV stays in ``phi`` as eq. 60 says.
+
+Dynamics (eqs. 70, 71): ``phi' = -omega_ie^n x phi - C_p^n eps``,
+``dV' = f^n x phi + C_p^n nabla + dg``. Observation (eq. 75): ``Z = [V_E, V_N]`` (zero velocity),
+``H = [0 I_2 0]``.
+Feedback: after each update the attitude and velocity corrections are handed back to the strapdown
+(``C <- (I + [phi x]) C``, ``V <- V - dV``) and those states reset to zero; the sensor errors stay in
+the state (open loop), so the strapdown never applies a bias estimate twice.
+The covariance update is the Joseph form, symmetrised, so P stays symmetric positive-definite.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .rotations import skew
+
+N_STATES = 15
+PHI, DV, EPS, NABLA, DG = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
+H_ZUPT = np.zeros((2, N_STATES))
+H_ZUPT[0, 3] = 1.0
+H_ZUPT[1, 4] = 1.0
+_I15 = np.eye(N_STATES)
+
+
+@dataclass(frozen=True)
+class FilterNoise:
+    """Noise model in SI units: white-noise densities and initial 1-sigmas."""
+
+    arw_rad_rts: float  # gyro angle random walk, rad/sqrt(s)
+    vrw_mps_rts: float  # accelerometer velocity random walk, (m/s)/sqrt(s)
+    phi0_rad: tuple[float, float, float]
+    dv0_mps: float
+    eps0_rps: tuple[float, float, float]
+    nabla0_mps2: tuple[float, float, float]
+    dg0_mps2: float
+    dg_corr_time_s: float
+    zupt_sigma_mps: float
+
+
+class FineAlignmentFilter:
+    """Discrete filter: propagate over one step with :meth:`predict`, then :meth:`update`."""
+
+    def __init__(self, noise: FilterNoise, omega_ie_n: np.ndarray):
+        self.noise = noise
+        self.x = np.zeros(N_STATES)
+        sig = np.concatenate([
+            noise.phi0_rad, [noise.dv0_mps] * 3, noise.eps0_rps, noise.nabla0_mps2, [noise.dg0_mps2] * 3,
+        ])
+        self.P = np.diag(sig**2)
+        self._W_ie = -skew(omega_ie_n)
+        self._R = np.eye(2) * noise.zupt_sigma_mps**2
+        self._dg_on = noise.dg0_mps2 > 0.0
+        self._F = np.zeros((N_STATES, N_STATES))
+        q = np.zeros(N_STATES)
+        q[PHI] = noise.arw_rad_rts**2
+        q[DV] = noise.vrw_mps_rts**2
+        if self._dg_on:
+            q[DG] = 2.0 * noise.dg0_mps2**2 / noise.dg_corr_time_s  # eq. 73: sqrt(2 zeta sigma^2) w
+        self._Qc = np.diag(q)
+
+    def transition(self, C_p_n_mean: np.ndarray, f_n: np.ndarray, T: float) -> np.ndarray:
+        """``Phi = I + F T + (F T)^2 / 2`` with F of eq. 75 at the step's mean ``C_p^n``."""
+        F = self._F
+        F[PHI, PHI] = self._W_ie
+        F[PHI, EPS] = -C_p_n_mean
+        F[DV, PHI] = skew(f_n)
+        F[DV, NABLA] = C_p_n_mean
+        if self._dg_on:
+            F[DV, DG] = np.eye(3)
+            F[DG, DG] = -np.eye(3) / self.noise.dg_corr_time_s
+        FT = F * T
+        return _I15 + FT + 0.5 * FT @ FT
+
+    def process_noise(self, Phi: np.ndarray, T: float) -> np.ndarray:
+        """Discrete Q (trapezoid of ``Phi G Q G^T Phi^T``); ARW/VRW are isotropic, so
+        ``C Q C^T = Q`` whatever the turntable angle."""
+        Qc = self._Qc
+        return 0.5 * (Phi @ Qc @ Phi.T + Qc) * T
+
+    def predict(self, C_p_n_mean: np.ndarray, f_n: np.ndarray, T: float) -> None:
+        Phi = self.transition(C_p_n_mean, f_n, T)
+        self.x = Phi @ self.x
+        self.P = Phi @ self.P @ Phi.T + self.process_noise(Phi, T)
+
+    def update(self, v_en: np.ndarray) -> None:
+        """Zero-velocity update with the computed horizontal velocity ``Z = [V_E, V_N]``."""
+        H = H_ZUPT
+        PHt = self.P[:, 3:5]
+        S = self.P[3:5, 3:5] + self._R
+        K = np.linalg.solve(S, PHt.T).T
+        self.x = self.x + K @ (v_en - self.x[3:5])
+        IKH = _I15 - K @ H
+        P = IKH @ self.P @ IKH.T + K @ self._R @ K.T
+        self.P = 0.5 * (P + P.T)
+
+    def take_feedback(self) -> tuple[np.ndarray, np.ndarray]:
+        """Return ``(phi, dV)`` for the strapdown and reset them in the state (closed loop)."""
+        phi = self.x[PHI].copy()
+        dv = self.x[DV].copy()
+        self.x[PHI] = 0.0
+        self.x[DV] = 0.0
+        return phi, dv
+
+    def sigma(self, part: slice) -> np.ndarray:
+        return np.sqrt(np.diag(self.P)[part])

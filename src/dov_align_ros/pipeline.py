@@ -1,0 +1,386 @@
+"""The one streaming alignment pipeline: samples in, attitude / misalignment / DOV out.
+
+Phases: ``waiting`` (no site yet, or ``wait_s`` not elapsed) -> ``coarse`` (inertial-frame
+alignment, eqs. 4-7, for ``coarse_s``) -> ``fine`` (Kalman filter, eqs. 70-75, for ``fine_s``,
+starting ``reuse_s`` before the end of the coarse data, which is replayed into it as in paper 6.1)
+-> ``done``. Alongside, :class:`~dov_align_ros.dov_lsq.EncoderLsq` accumulates every sample of the
+alignment for the near-limit DOV estimator.
+
+Samples are processed in chunks cut on a grid of stamps (``kf_interval_s`` from the first sample of
+the coarse alignment), never on how they were pushed: the node pushing one sample at a time and
+``dov-align replay`` pushing blocks give the same numbers.
+
+Attitude model (static base): ``C_p^n(t) = C_{i_n0}^n(t) A C_p^{i_p0}(t)`` with ``A = C_{i_p0}^{i_n0}``
+from the coarse alignment, corrected by every Kalman feedback; ``C_b^n = C_p^n C_b^p(theta)``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from .coarse import CoarseAligner
+from .config import AlignmentConfig
+from .dov_lsq import EncoderLsq, dov_from_base_force
+from .earth import DPH, DPSH, MGAL, UG, EarthFrameRotation, normal_gravity, omega_ie_n, specific_force_n
+from .input_guard import InputGuard, InputStats
+from .kalman import EPS, NABLA, PHI, FilterNoise, FineAlignmentFilter
+from .result import AlignmentResult, DovEstimate
+from .revolution import RevolutionAverage
+from .rotations import (
+    ARCSEC,
+    dcm_to_euler,
+    dcm_to_quat,
+    misalignment,
+    quat_to_dcm,
+    rot_z,
+    rotvec_to_dcm,
+    skew,
+)
+from .strapdown import InertialAttitude
+
+MIN_COARSE_S = 10.0
+"""At end of data, a coarse alignment shorter than this gives no attitude."""
+DG_CORRELATION_TIME_S = 3600.0
+
+
+@dataclass
+class _Chunk:
+    """One filter step, pre-integrated: everything the coarse and fine stages need from its samples.
+
+    Times are seconds since the coarse start; ``S = int C_p^{i_p0} f^p dt`` over ``[t_prev, t_end]``
+    (trapezoid, the interval from the previous step's last sample included), ``C_mean`` the mean
+    ``C_p^{i_p0}`` of its samples, ``C_last`` that of its last sample.
+    """
+
+    t_prev: float
+    t_end: float
+    S: np.ndarray
+    C_mean: np.ndarray
+    C_last: np.ndarray
+    theta_end: float
+
+
+class AlignmentPipeline:
+    """Feed with :meth:`push`; read with :meth:`result`; close with :meth:`finish`."""
+
+    def __init__(self, cfg: AlignmentConfig | None = None):
+        self.cfg = cfg or AlignmentConfig()
+        self.cfg.validate()
+        self._site = (self.cfg.latitude_deg, self.cfg.longitude_deg, self.cfg.height_m) \
+            if self.cfg.has_site else None
+        self._C_b_n_ref: np.ndarray | None = None
+        self.stats = InputStats()
+        self._guard = InputGuard(self.cfg.gyro_saturation_rps, self.cfg.accel_saturation_mps2,
+                                 self.cfg.gap_factor, self.cfg.max_gap_s)
+        self._interval_ns = int(round(self.cfg.kf_interval_s * 1e9))
+        self._reset()
+
+    # ------------------------------------------------------------------ configuration and control
+    def set_site(self, latitude_deg: float, longitude_deg: float, height_m: float) -> None:
+        """Site of the alignment; takes effect at the next coarse start (ignored once started)."""
+        self._site = (float(latitude_deg), float(longitude_deg), float(height_m))
+
+    @property
+    def site(self) -> tuple[float, float, float] | None:
+        return self._site
+
+    def set_reference(self, q_bn_xyzw) -> None:
+        """True base attitude b -> n, for misalignment and DOV."""
+        self._C_b_n_ref = quat_to_dcm(np.asarray(q_bn_xyzw, dtype=float))
+
+    @property
+    def has_reference(self) -> bool:
+        return self._C_b_n_ref is not None
+
+    def restart(self) -> None:
+        """Start a new alignment: state and counters reset (``restarts`` keeps counting)."""
+        restarts = self.stats.restarts + 1
+        self.stats = InputStats(restarts=restarts)
+        self._guard.reset()
+        self._reset()
+
+    def _reset(self) -> None:
+        self.phase = "waiting"
+        self._start_ns: int | None = None  # first stamp accepted; waiting ends wait_s after it
+        self._t0_ns: int | None = None  # coarse start: i_p0 / i_n0 epoch and chunk grid origin
+        self._pending: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+        self._att: InertialAttitude | None = None
+        self._coarse: CoarseAligner | None = None
+        self._lsq = EncoderLsq()
+        self._A: np.ndarray | None = None
+        self._kf: FineAlignmentFilter | None = None
+        self._v = np.zeros(3)
+        self._reuse: deque[_Chunk] = deque()
+        self._last: tuple[float, np.ndarray, np.ndarray, float] | None = None  # t, C_ip0, f_ip0, theta
+        self._fine_t0 = 0.0
+        self._revolution = RevolutionAverage()
+        self._final: AlignmentResult | None = None
+
+    # ------------------------------------------------------------------ input
+    def push(self, stamp_ns, omega_p, f_p, theta=None) -> None:
+        """One sample (int stamp, 3-vectors, float angle) or a block (arrays); ``theta`` None: static."""
+        stamps = np.atleast_1d(np.asarray(stamp_ns, dtype=np.int64))
+        n = len(stamps)
+        w = np.asarray(omega_p, dtype=float).reshape(n, 3)
+        f = np.asarray(f_p, dtype=float).reshape(n, 3)
+        th = None if theta is None else np.atleast_1d(np.asarray(theta, dtype=float))
+        self._push_checked(stamps, w, f, th)
+
+    def _push_checked(self, stamps, w, f, th) -> None:
+        verdict = self._guard.check(stamps, w, f, th, self.stats)
+        end = len(stamps) if verdict.restart_at is None else verdict.restart_at
+        keep = np.flatnonzero(verdict.accept[:end])
+        if len(keep) == len(stamps):
+            self._accept(stamps, w, f, th)
+        elif len(keep):
+            self._accept(stamps[keep], w[keep], f[keep], None if th is None else th[keep])
+        if verdict.restart_at is not None:
+            k = verdict.restart_at
+            self.restart_reason = verdict.restart_reason
+            self.restart()
+            self._push_checked(stamps[k:], w[k:], f[k:], None if th is None else th[k:])
+
+    def _accept(self, stamps, w, f, th) -> None:
+        n = len(stamps)
+        if self.phase == "done" or self._site is None:
+            self.stats.skipped += n
+            return
+        if th is None:
+            th = np.zeros(n)
+        if self._start_ns is None:
+            self._start_ns = int(stamps[0])
+        if self._t0_ns is None:
+            begin = int(np.searchsorted(stamps, self._start_ns + int(self.cfg.wait_s * 1e9)))
+            self.stats.skipped += begin
+            if begin == n:
+                return
+            stamps, w, f, th = stamps[begin:], w[begin:], f[begin:], th[begin:]
+            self._start_coarse(int(stamps[0]), w[0], f[0], float(th[0]))
+            self.stats.used += 1
+            stamps, w, f, th = stamps[1:], w[1:], f[1:], th[1:]
+            if not len(stamps):
+                return
+        self.stats.used += len(stamps)
+        self._pending.append((stamps, w, f, th))
+        self._cut_chunks(final=False)
+
+    def _cut_chunks(self, final: bool) -> None:
+        """Process every complete grid step in the buffer (all at once: the per-sample work is
+        vectorised over the whole block, only the filter steps loop)."""
+        if not self._pending or self.phase == "done":
+            return
+        if len(self._pending) > 1:
+            stamps, w, f, th = (np.concatenate(a) for a in zip(*self._pending))
+        else:
+            stamps, w, f, th = self._pending[0]
+        # Step m holds the samples with t0 + (m-1) I < stamp <= t0 + m I; it is complete once a
+        # sample at or after its end exists.
+        step = -((self._t0_ns - stamps) // self._interval_ns)
+        last_end = self._t0_ns + int(step[-1]) * self._interval_ns
+        complete = step < step[-1] if stamps[-1] < last_end else np.ones(len(step), dtype=bool)
+        if final:
+            complete[:] = True
+        n = int(np.count_nonzero(complete))
+        self._pending = [(stamps[n:], w[n:], f[n:], th[n:])] if n < len(stamps) else []
+        if n:
+            self._process(stamps[:n], w[:n], f[:n], th[:n], step[:n])
+        if self.phase == "done" and self._pending:
+            left = len(self._pending[0][0])
+            self.stats.skipped += left
+            self.stats.used -= left
+            self._pending = []
+
+    # ------------------------------------------------------------------ processing
+    def _start_coarse(self, stamp_ns: int, w0, f0, theta0: float) -> None:
+        lat, _, h = self._site
+        self._lat = math.radians(lat)
+        self._earth = EarthFrameRotation(self._lat)
+        self._omega_ie_n = omega_ie_n(self._lat)
+        self._W_ie = skew(self._omega_ie_n)
+        cfg = self.cfg
+        g0 = normal_gravity(cfg.gravity_model, self._lat, h)
+        if cfg.compensate_dov:
+            self._f_n_model = specific_force_n(g0 + cfg.dg_mgal * MGAL, cfg.eta_arcsec * ARCSEC,
+                                               cfg.xi_arcsec * ARCSEC)
+        else:
+            self._f_n_model = specific_force_n(g0)
+        self._t0_ns = stamp_ns
+        self._att = InertialAttitude(w0)
+        self._coarse = CoarseAligner(self._earth, self._f_n_model)
+        self._lsq.add(np.array([theta0]), np.asarray(f0, dtype=float)[None])
+        self._last = (0.0, np.eye(3), np.asarray(f0, dtype=float).copy(), theta0)
+        self.phase = "coarse"
+
+    def _process(self, stamps, w, f, th, step) -> None:
+        """Strapdown, specific force in i_p0 and the estimator sums for complete steps, then the
+        per-step stages in order."""
+        t = (stamps - self._t0_ns) * 1e-9
+        t_prev, _, f_prev_ip0, _ = self._last
+        tt = np.concatenate([[t_prev], t])
+        dt = np.diff(tt)
+        C = self._att.propagate(w, dt)
+        f_ip0 = np.einsum("kij,kj->ki", C, f)
+        self._lsq.add(th, f)
+        ff = np.vstack([f_prev_ip0[None], f_ip0])
+        incr = 0.5 * (ff[:-1] + ff[1:]) * dt[:, None]
+        starts = np.flatnonzero(np.concatenate([[True], step[1:] != step[:-1]]))
+        ends = np.concatenate([starts[1:], [len(t)]]) - 1
+        S = np.add.reduceat(incr, starts, axis=0)
+        C_sum = np.add.reduceat(C, starts, axis=0)
+        counts = (ends - starts + 1).astype(float)
+        self._last = (float(t[-1]), C[-1], f_ip0[-1], float(th[-1]))
+        prev = t_prev
+        for j, k1 in enumerate(ends.tolist()):
+            chunk = _Chunk(prev, float(t[k1]), S[j], C_sum[j] / counts[j], C[k1], float(th[k1]))
+            prev = chunk.t_end
+            self._stage(chunk)
+            if self.phase == "done":
+                self._last = (chunk.t_end, chunk.C_last, f_ip0[k1], chunk.theta_end)
+                dropped = len(t) - 1 - k1
+                self.stats.skipped += dropped
+                self.stats.used -= dropped
+                return
+
+    def _stage(self, chunk: _Chunk) -> None:
+        if self.phase == "coarse":
+            self._coarse.add(chunk.t_end, chunk.S)
+            self._reuse.append(chunk)
+            while self._reuse and self._reuse[0].t_prev < chunk.t_end - self.cfg.reuse_s - 1e-9:
+                self._reuse.popleft()
+            if chunk.t_end >= self.cfg.coarse_s - 1e-9:
+                self._end_coarse()
+        elif self.phase == "fine":
+            self._fine_step(chunk)
+
+    def _end_coarse(self) -> None:
+        self._A = self._coarse.solve()
+        self._kf = FineAlignmentFilter(self._filter_noise(), self._omega_ie_n)
+        self._v = np.zeros(3)
+        self.phase = "fine"
+        t_end = self._coarse.duration
+        replay = [c for c in self._reuse if c.t_prev >= t_end - self.cfg.reuse_s - 1e-9]
+        self._reuse.clear()
+        self._fine_t0 = replay[0].t_prev if replay else t_end
+        if self.cfg.fine_s <= 0.0:
+            self._freeze()
+            return
+        for chunk in replay:
+            self._fine_step(chunk)
+            if self.phase == "done":
+                break
+
+    def _fine_step(self, ch: _Chunk) -> None:
+        """One Kalman step (eqs. 70-75) over a pre-integrated chunk, then feedback.
+
+        Over one step (0.1 s) ``C_{i_n0}^n`` turns by ``w_ie T`` (7e-6 rad); it is taken at mid-step,
+        which is exact to first order since the step's specific force is symmetric about it.
+        """
+        T = ch.t_end - ch.t_prev
+        C_ip0_n = self._earth.C_in0_n(0.5 * (ch.t_prev + ch.t_end)) @ self._A
+        self._v = self._v + C_ip0_n @ ch.S - self._f_n_model * T - 2.0 * (self._W_ie @ self._v) * T
+        kf = self._kf
+        kf.predict(C_ip0_n @ ch.C_mean, self._f_n_model, T)
+        kf.update(self._v[:2])
+        phi, dv = kf.take_feedback()
+        self._v = self._v - dv
+        C_n_in0 = self._earth.C_n_in0(ch.t_end)
+        self._A = C_n_in0 @ rotvec_to_dcm(phi) @ C_n_in0.T @ self._A
+        C_b_n = C_n_in0.T @ self._A @ ch.C_last @ rot_z(ch.theta_end).T
+        self._revolution.add(ch.theta_end, C_b_n)
+        if ch.t_end >= self._fine_t0 + self.cfg.fine_s - 1e-9:
+            self._freeze()
+
+    def _freeze(self) -> None:
+        self.phase = "done"
+        self._final = self._compute_result()
+
+    def _filter_noise(self) -> FilterNoise:
+        c = self.cfg
+        lvl, hdg = c.phi_level_sigma_arcsec * ARCSEC, c.phi_heading_sigma_arcsec * ARCSEC
+        eps = c.gyro_drift_sigma_dph * DPH
+        nab, nab_z = c.accel_bias_sigma_ug * UG, c.accel_bias_z_sigma_ug * UG
+        return FilterNoise(
+            arw_rad_rts=c.gyro_arw_dpsh * DPSH,
+            vrw_mps_rts=c.accel_vrw_ug_rthz * UG,
+            phi0_rad=(lvl, lvl, hdg),
+            dv0_mps=c.velocity_sigma_mps,
+            eps0_rps=(eps, eps, eps),
+            nabla0_mps2=(nab, nab, nab_z),
+            dg0_mps2=c.gravity_disturbance_sigma_ugal * 1e-8,
+            dg_corr_time_s=DG_CORRELATION_TIME_S,
+            zupt_sigma_mps=c.zero_velocity_sigma_mps,
+        )
+
+    # ------------------------------------------------------------------ output
+    def finish(self) -> AlignmentResult:
+        """End of data: process what is buffered, close the current phase and return the result."""
+        if self.phase in ("coarse", "fine"):
+            self._cut_chunks(final=True)
+        if self.phase == "coarse" and self._coarse is not None and self._coarse.duration >= MIN_COARSE_S:
+            self._end_coarse()
+        if self.phase != "done":
+            self._freeze()
+        return self._final
+
+    def result(self) -> AlignmentResult:
+        """The estimates now (the frozen final values once ``done``)."""
+        if self.phase == "done" and self._final is not None:
+            self._final.stats = self.stats
+            return self._final
+        return self._compute_result()
+
+    def _compute_result(self) -> AlignmentResult:
+        res = AlignmentResult(phase=self.phase, stats=self.stats)
+        if self._last is None:
+            return res
+        t_last, C_ip0, _, theta = self._last
+        res.stamp_ns = self._t0_ns + int(round(t_last * 1e9))
+        res.theta_rad = theta
+        res.coarse_time_s = min(t_last, self.cfg.coarse_s) if self._A is None else self._coarse.duration
+        if self._A is None:
+            return res
+        C_b_n = self._earth.C_in0_n_many(np.array([t_last]))[0] @ self._A @ C_ip0 @ rot_z(theta).T
+        # Under rotation the computed frame wobbles at the table period (modulated gyro drift and
+        # bias-estimate errors, eqs. 67-69); over one whole revolution these average out.
+        C_b_n = self._revolution.mean(C_b_n)
+        C_p_n = C_b_n @ rot_z(theta)
+        res.q_pn_xyzw = dcm_to_quat(C_p_n)
+        res.q_bn_xyzw = dcm_to_quat(C_b_n)
+        pitch, roll, heading = dcm_to_euler(C_b_n)
+        res.pitch_deg, res.roll_deg, res.heading_deg = map(math.degrees, (pitch, roll, heading))
+        kf = self._kf
+        res.fine_time_s = max(0.0, t_last - self._fine_t0)
+        res.attitude_sigma_rad = kf.sigma(PHI)
+        res.gyro_bias_rps = kf.x[EPS].copy()
+        res.gyro_bias_sigma_rps = kf.sigma(EPS)
+        res.accel_bias_mps2 = kf.x[NABLA].copy()
+        res.accel_bias_sigma_mps2 = kf.sigma(NABLA)
+        res.covariance = kf.P.copy()
+        if self._C_b_n_ref is not None:
+            phi = misalignment(C_b_n, self._C_b_n_ref)
+            res.misalignment_rad = phi
+            self._add_dov_estimates(res, phi)
+        return res
+
+    def _add_dov_estimates(self, res: AlignmentResult, phi: np.ndarray) -> None:
+        cfg = self.cfg
+        eta_c = cfg.eta_arcsec * ARCSEC if cfg.compensate_dov else 0.0
+        xi_c = cfg.xi_arcsec * ARCSEC if cfg.compensate_dov else 0.0
+        sig = res.attitude_sigma_rad
+        # Eq. 60 with the horizontal biases modulated out: eta = phi_N, xi = -phi_E.
+        res.dov["kalman"] = DovEstimate(float(phi[1]) + eta_c, float(-phi[0]) + xi_c,
+                                        float(sig[1]), float(sig[0]))
+        dt_nom = self._guard.nominal_dt or 0.01
+        sol = self._lsq.solve(cfg.accel_vrw_ug_rthz * UG / math.sqrt(dt_nom))
+        if sol is not None:
+            eta, xi, s_eta, s_xi = dov_from_base_force(sol.f_b, sol.cov_xy, self._C_b_n_ref)
+            res.dov["lsq"] = DovEstimate(eta, xi, s_eta, s_xi)
+        want = cfg.dov_estimator
+        if want == "best":
+            res.dov_primary = "lsq" if "lsq" in res.dov else "kalman"
+        else:
+            res.dov_primary = want if want in res.dov else "kalman"

@@ -1,0 +1,109 @@
+"""What the pipeline reports at any moment, and its JSON form (keys fixed by the interface spec)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .earth import DPH, UG
+from .input_guard import InputStats
+from .rotations import ARCSEC
+
+ESTIMATOR_NAMES = ("kalman", "lsq")
+
+
+@dataclass(frozen=True)
+class DovEstimate:
+    """Deflection of the vertical (geodetic sign), rad, with 1-sigma."""
+
+    eta_rad: float
+    xi_rad: float
+    eta_sigma_rad: float
+    xi_sigma_rad: float
+
+    def arcsec_dict(self) -> dict[str, float]:
+        return {
+            "eta_arcsec": self.eta_rad / ARCSEC,
+            "xi_arcsec": self.xi_rad / ARCSEC,
+            "eta_sigma_arcsec": self.eta_sigma_rad / ARCSEC,
+            "xi_sigma_arcsec": self.xi_sigma_rad / ARCSEC,
+        }
+
+
+@dataclass
+class AlignmentResult:
+    phase: str
+    stamp_ns: int | None = None
+    q_bn_xyzw: np.ndarray | None = None
+    q_pn_xyzw: np.ndarray | None = None
+    pitch_deg: float = math.nan
+    roll_deg: float = math.nan
+    heading_deg: float = math.nan
+    attitude_sigma_rad: np.ndarray = field(default_factory=lambda: np.full(3, math.nan))
+    misalignment_rad: np.ndarray | None = None
+    dov: dict[str, DovEstimate] = field(default_factory=dict)
+    dov_primary: str | None = None
+    gyro_bias_rps: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    gyro_bias_sigma_rps: np.ndarray = field(default_factory=lambda: np.full(3, math.nan))
+    accel_bias_mps2: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    accel_bias_sigma_mps2: np.ndarray = field(default_factory=lambda: np.full(3, math.nan))
+    covariance: np.ndarray | None = None
+    stats: InputStats = field(default_factory=InputStats)
+    theta_rad: float = 0.0
+    fine_time_s: float = 0.0
+    coarse_time_s: float = 0.0
+
+    @property
+    def attitude_known(self) -> bool:
+        return self.q_bn_xyzw is not None
+
+    @property
+    def primary_dov(self) -> DovEstimate | None:
+        return self.dov.get(self.dov_primary) if self.dov_primary else None
+
+    def to_json_dict(self) -> dict:
+        """The replay JSON: the spec's keys (``dov``, ``misalignment_arcsec``, ``attitude``, ``samples``)
+        plus ``estimators`` (every DOV estimator side by side), biases, phase and 1-sigmas."""
+        prim = self.primary_dov
+        nan4 = {"eta_arcsec": None, "xi_arcsec": None, "eta_sigma_arcsec": None, "xi_sigma_arcsec": None}
+        dov = _clean(prim.arcsec_dict()) if prim else dict(nan4)
+        dov["estimator"] = self.dov_primary
+        mis = None
+        if self.misalignment_rad is not None:
+            m = self.misalignment_rad / ARCSEC
+            mis = {"east": float(m[0]), "north": float(m[1]), "up": float(m[2])}
+        att = {
+            "quaternion_xyzw": None if self.q_bn_xyzw is None else [float(v) for v in self.q_bn_xyzw],
+            "pitch_deg": _num(self.pitch_deg), "roll_deg": _num(self.roll_deg),
+            "heading_deg": _num(self.heading_deg),
+            "sigma_arcsec": {k: _num(v / ARCSEC) for k, v in zip(("east", "north", "up"),
+                                                                 self.attitude_sigma_rad)},
+            "imu_quaternion_xyzw": None if self.q_pn_xyzw is None else [float(v) for v in self.q_pn_xyzw],
+        }
+        s = self.stats
+        return {
+            "dov": dov,
+            "misalignment_arcsec": mis,
+            "attitude": att,
+            "samples": {"used": s.used, "rejected": s.rejected, "gaps": s.gaps, "restarts": s.restarts,
+                        "skipped": s.skipped, "rejected_by_reason": dict(s.rejected_by_reason)},
+            "estimators": {name: _clean(est.arcsec_dict()) for name, est in self.dov.items()},
+            "gyro_bias_dph": [float(v / DPH) for v in self.gyro_bias_rps],
+            "gyro_bias_sigma_dph": [_num(v / DPH) for v in self.gyro_bias_sigma_rps],
+            "accel_bias_ug": [float(v / UG) for v in self.accel_bias_mps2],
+            "accel_bias_sigma_ug": [_num(v / UG) for v in self.accel_bias_sigma_mps2],
+            "phase": self.phase,
+            "coarse_time_s": self.coarse_time_s,
+            "fine_time_s": self.fine_time_s,
+        }
+
+
+def _num(v: float) -> float | None:
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def _clean(d: dict[str, float]) -> dict[str, float | None]:
+    return {k: _num(v) for k, v in d.items()}

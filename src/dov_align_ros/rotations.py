@@ -1,0 +1,151 @@
+"""Rotation algebra as plain functions (numpy), frames documented per function.
+
+Conventions (``../shared/spec/interfaces.md``):
+- ``C_a^b`` (named ``C_a_b``) rotates vectors from frame a into frame b: ``v_b = C_a_b @ v_a``.
+- Quaternions are ROS order ``(x, y, z, w)`` and rotate child-frame vectors into the parent frame,
+  like ``C_child^parent``; returned with ``w >= 0``.
+- Misalignment ``phi`` of a computed frame n' against the reference n: ``C_b^n' = (I - [phi x]) C_b^n``.
+- Euler angles of the base b (right-front-up, paper Sec. 2) in ENU:
+  ``C_b^n = Rz(-heading) Rx(pitch) Ry(roll)``; heading clockwise from north (the b y axis, "front",
+  points to azimuth ``heading``), pitch positive nose up, roll positive right wing down.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+ARCSEC = math.pi / 180.0 / 3600.0
+"""One arcsecond in radians."""
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """``[v x]``: the matrix with ``skew(v) @ u == cross(v, u)``."""
+    x, y, z = v
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def rot_x(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_y(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_z(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rot_z_many(theta: np.ndarray) -> np.ndarray:
+    """``Rz(theta_k)`` for an array of angles, shape (N, 3, 3) (``C_p^b`` of the turntable)."""
+    c, s = np.cos(theta), np.sin(theta)
+    out = np.zeros((len(theta), 3, 3))
+    out[:, 0, 0] = c
+    out[:, 0, 1] = -s
+    out[:, 1, 0] = s
+    out[:, 1, 1] = c
+    out[:, 2, 2] = 1.0
+    return out
+
+
+def euler_to_dcm(pitch: float, roll: float, heading: float) -> np.ndarray:
+    """``C_b^n`` from pitch, roll, heading (rad) in the convention of this module."""
+    return rot_z(-heading) @ rot_x(pitch) @ rot_y(roll)
+
+
+def dcm_to_euler(C_b_n: np.ndarray) -> tuple[float, float, float]:
+    """(pitch, roll, heading) in rad from ``C_b^n``; heading in [0, 2 pi)."""
+    pitch = math.asin(max(-1.0, min(1.0, C_b_n[2, 1])))
+    roll = math.atan2(-C_b_n[2, 0], C_b_n[2, 2])
+    heading = math.atan2(C_b_n[0, 1], C_b_n[1, 1]) % (2.0 * math.pi)
+    return pitch, roll, heading
+
+
+def quat_to_dcm(q_xyzw: np.ndarray) -> np.ndarray:
+    """DCM of a unit quaternion (x, y, z, w): the rotation child -> parent."""
+    x, y, z, w = np.asarray(q_xyzw, dtype=float) / np.linalg.norm(q_xyzw)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def dcm_to_quat(C: np.ndarray) -> np.ndarray:
+    """Unit quaternion (x, y, z, w), w >= 0, of a rotation matrix (Shepperd's method)."""
+    tr = C[0, 0] + C[1, 1] + C[2, 2]
+    if tr > 0:
+        s = 2.0 * math.sqrt(1.0 + tr)
+        q = [(C[2, 1] - C[1, 2]) / s, (C[0, 2] - C[2, 0]) / s, (C[1, 0] - C[0, 1]) / s, 0.25 * s]
+    elif C[0, 0] > C[1, 1] and C[0, 0] > C[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + C[0, 0] - C[1, 1] - C[2, 2])
+        q = [0.25 * s, (C[0, 1] + C[1, 0]) / s, (C[0, 2] + C[2, 0]) / s, (C[2, 1] - C[1, 2]) / s]
+    elif C[1, 1] > C[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + C[1, 1] - C[0, 0] - C[2, 2])
+        q = [(C[0, 1] + C[1, 0]) / s, 0.25 * s, (C[1, 2] + C[2, 1]) / s, (C[0, 2] - C[2, 0]) / s]
+    else:
+        s = 2.0 * math.sqrt(1.0 + C[2, 2] - C[0, 0] - C[1, 1])
+        q = [(C[0, 2] + C[2, 0]) / s, (C[1, 2] + C[2, 1]) / s, 0.25 * s, (C[1, 0] - C[0, 1]) / s]
+    q = np.array(q)
+    q /= np.linalg.norm(q)
+    return -q if q[3] < 0 else q
+
+
+def rotvec_to_dcm(phi: np.ndarray) -> np.ndarray:
+    """Rodrigues: ``exp([phi x])``."""
+    a = float(np.linalg.norm(phi))
+    K = skew(phi)
+    if a < 1e-8:
+        return np.eye(3) + K + 0.5 * K @ K
+    return np.eye(3) + math.sin(a) / a * K + (1.0 - math.cos(a)) / (a * a) * K @ K
+
+
+def orthonormalize(C: np.ndarray) -> np.ndarray:
+    """Nearest rotation matrix (polar decomposition by SVD)."""
+    u, _, vt = np.linalg.svd(C)
+    R = u @ vt
+    if np.linalg.det(R) < 0:
+        u[:, -1] *= -1
+        R = u @ vt
+    return R
+
+
+def misalignment(C_b_n_computed: np.ndarray, C_b_n_reference: np.ndarray) -> np.ndarray:
+    """``phi`` with ``C_b^n' = (I - [phi x]) C_b^n`` (exact rotation vector of ``C_n^n'``, sign flipped).
+
+    ``C_n^n' = C_b^n' C_n^b = exp(-[phi x])``; for small angles the two definitions agree.
+    """
+    E = C_b_n_computed @ C_b_n_reference.T
+    return -dcm_to_rotvec(E)
+
+
+def dcm_to_rotvec(C: np.ndarray) -> np.ndarray:
+    """Rotation vector of a rotation matrix (inverse of :func:`rotvec_to_dcm`)."""
+    q = dcm_to_quat(C)
+    v = q[:3]
+    s = float(np.linalg.norm(v))
+    if s < 1e-12:
+        return 2.0 * v
+    angle = 2.0 * math.atan2(s, q[3])
+    return v / s * angle
+
+
+def triad(v1_a: np.ndarray, v2_a: np.ndarray, v1_b: np.ndarray, v2_b: np.ndarray) -> np.ndarray:
+    """``C_b^a`` from two vector pairs observed in frames a and b (paper eq. 7, orthonormalised).
+
+    Rows of each triad are ``v1``, ``v1 x v2`` and ``(v1 x v2) x v1``, each normalised, so
+    ``C_b^a = M_a^T M_b`` (for orthonormal ``M_a``, ``M_a^-1 = M_a^T``).
+    """
+    def frame(v1: np.ndarray, v2: np.ndarray) -> np.ndarray:
+        r1 = v1 / np.linalg.norm(v1)
+        r2 = np.cross(v1, v2)
+        r2 /= np.linalg.norm(r2)
+        r3 = np.cross(r2, r1)
+        return np.vstack([r1, r2, r3])
+
+    return frame(v1_a, v2_a).T @ frame(v1_b, v2_b)

@@ -1,0 +1,85 @@
+"""Theoretical alignment errors: paper eq. 60 (static), eqs. 64-69 (rotation), and noise floors.
+
+All inputs SI (rad, rad/s, m/s^2, s); the experiments print these beside the measured values.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .earth import OMEGA_IE
+
+
+def misalignment_eq60(nabla_n: np.ndarray, eps_n: np.ndarray, eta: float, xi: float, lat_rad: float,
+                      g: float) -> np.ndarray:
+    """Eq. 60: ``phi = [-nabla_N/g - xi, nabla_E/g + eta, (nabla_E/g + eta) tan L - eps_E/(w_ie cos L)]``.
+
+    ``nabla_n`` and ``eps_n`` are the accelerometer bias and gyro drift as seen in n (averaged over
+    the alignment when the IMU turns: see :func:`rotation_averaged_p_to_b`).
+    """
+    nE, nN = float(nabla_n[0]), float(nabla_n[1])
+    eE = float(eps_n[0])
+    return np.array([
+        -nN / g - xi,
+        nE / g + eta,
+        (nE / g + eta) * math.tan(lat_rad) - eE / (OMEGA_IE * math.cos(lat_rad)),
+    ])
+
+
+def rotation_averaged_p_to_b(omega_rps: float, t_s: float) -> np.ndarray:
+    """Time average of ``C_p^b = Rz(omega tau)`` over ``[0, t]`` (eqs. 62-66).
+
+    The x/y block is ``1/(omega t) [[sin wt, cos wt - 1], [1 - cos wt, sin wt]]``; it vanishes over
+    whole revolutions. z is not modulated.
+    """
+    wt = omega_rps * t_s
+    if abs(wt) < 1e-12:
+        return np.eye(3)
+    s, c = math.sin(wt), math.cos(wt)
+    M = np.eye(3)
+    M[:2, :2] = np.array([[s, c - 1.0], [1.0 - c, s]]) / wt
+    return M
+
+
+def misalignment_rotating(C_b_n: np.ndarray, nabla_p: np.ndarray, eps_p: np.ndarray, eta: float,
+                          xi: float, lat_rad: float, g: float, omega_rps: float, t_s: float) -> np.ndarray:
+    """Eqs. 67-69 generalised to any base attitude: eq. 60 with the rotation-averaged sensor errors."""
+    M = rotation_averaged_p_to_b(omega_rps, t_s)
+    return misalignment_eq60(C_b_n @ M @ nabla_p, C_b_n @ M @ eps_p, eta, xi, lat_rad, g)
+
+
+def dov_from_misalignment(phi: np.ndarray) -> tuple[float, float]:
+    """Eq. 60 inverted once the horizontal biases are modulated out: ``eta = phi_N``, ``xi = -phi_E``."""
+    return float(phi[1]), float(-phi[0])
+
+
+def heading_change_from_dov(eta: float, lat_rad: float) -> float:
+    """Heading (phi_U) change that compensating a DOV removes: the DOV term of eq. 60, ``eta tan L``."""
+    return eta * math.tan(lat_rad)
+
+
+def z_bias_leak(nabla_z: float, tilt_rad: float, g: float) -> float:
+    """Horizontal leak of the unmodulated z accelerometer bias into the DOV: ``nabla_z sin(tilt)/g``."""
+    return nabla_z * math.sin(tilt_rad) / g
+
+
+def kalman_tilt_floor(arw_rad_rts: float, vrw_mps_rts: float, g: float) -> float:
+    """Final-tilt floor of a filter that tracks a tilt the gyro noise keeps moving: ``sqrt(ARW VRW/g)``."""
+    return math.sqrt(arw_rad_rts * vrw_mps_rts / g)
+
+
+def accel_average_floor(vrw_mps_rts: float, g: float, t_s: float) -> float:
+    """DOV floor of averaging the accelerometers for ``t`` seconds: ``VRW / (g sqrt(T))``."""
+    return vrw_mps_rts / (g * math.sqrt(t_s))
+
+
+def heading_floor(arw_rad_rts: float, lat_rad: float, t_s: float) -> float:
+    """Gyrocompass heading floor: ``ARW / (w_ie cos L sqrt(T))``."""
+    return arw_rad_rts / (OMEGA_IE * math.cos(lat_rad) * math.sqrt(t_s))
+
+
+def tilt_of(C_b_n: np.ndarray) -> float:
+    """Angle between the base z axis and the local vertical, rad."""
+    return math.acos(max(-1.0, min(1.0, float(C_b_n[2, 2]))))

@@ -38,7 +38,6 @@ from .rotations import (
     quat_to_dcm,
     rot_z,
     rotvec_to_dcm,
-    skew,
 )
 from .strapdown import InertialAttitude
 
@@ -200,7 +199,6 @@ class AlignmentPipeline:
         self._lat = math.radians(lat)
         self._earth = EarthFrameRotation(self._lat)
         self._omega_ie_n = omega_ie_n(self._lat)
-        self._W_ie = skew(self._omega_ie_n)
         cfg = self.cfg
         g0 = normal_gravity(cfg.gravity_model, self._lat, h)
         if cfg.compensate_dov:
@@ -281,7 +279,12 @@ class AlignmentPipeline:
         """
         T = ch.t_end - ch.t_prev
         C_ip0_n = self._earth.C_in0_n(0.5 * (ch.t_prev + ch.t_end)) @ self._A
-        self._v = self._v + C_ip0_n @ ch.S - self._f_n_model * T - 2.0 * (self._W_ie @ self._v) * T
+        # Velocity error in n (eq. 71). The vertical channel is not observed (Z = [V_E, V_N]) and only
+        # integrates the gravity-model error (a gravity anomaly): it is held at zero so that it cannot
+        # leak into the horizontal through Coriolis terms; with ~mm/s horizontal errors the Coriolis
+        # terms are below 1e-7 m/s^2 and, as in eq. 71, left out.
+        self._v = self._v + C_ip0_n @ ch.S - self._f_n_model * T
+        self._v[2] = 0.0
         kf = self._kf
         kf.predict(C_ip0_n @ ch.C_mean, self._f_n_model, T)
         kf.update(self._v[:2])

@@ -1,0 +1,47 @@
+"""``dov-align experiment NAME``: the paper's experiments, printed beside the paper's own numbers."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from importlib import import_module
+
+HELP = "run a paper experiment (table2, table3, compensation) on the simulator"
+EXPERIMENTS = {
+    "table2": "dov_align_ros.experiments.table2",
+    "table3": "dov_align_ros.experiments.table3",
+    "compensation": "dov_align_ros.experiments.compensation",
+}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("name", choices=sorted(EXPERIMENTS),
+                   help="table2: Monte Carlo DOV (Table 2); table3: dual-position DOV and gravity-anomaly "
+                        "cases (Table 3); compensation: Table 5 DOV compensation")
+    p.add_argument("--runs", type=int, default=10, metavar="N", help="Monte Carlo runs (table2; default 10)")
+    p.add_argument("--seed", type=int, default=1, metavar="S", help="first noise seed (default 1)")
+    p.add_argument("--json", metavar="FILE", help="also write the results as JSON (atomically)")
+
+
+def run_experiment(name: str, runs: int = 10, seed: int = 1, show_progress: bool = False) -> dict:
+    mod = import_module(EXPERIMENTS[name])
+    from tqdm import tqdm
+    bar = tqdm(total=mod.steps(runs), desc=name, unit="run", disable=not show_progress, file=sys.stderr)
+    try:
+        res = mod.run(runs, seed, bar.update)
+    finally:
+        bar.close()
+    res["experiment"] = name
+    return res
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.runs < 1:
+        print("dov-align: error: --runs must be at least 1", file=sys.stderr)
+        return 2
+    res = run_experiment(args.name, args.runs, args.seed, show_progress=sys.stderr.isatty())
+    print(import_module(EXPERIMENTS[args.name]).report(res))
+    if args.json:
+        from ..jsonio import write_json_atomic
+        write_json_atomic(args.json, res)
+    return 0

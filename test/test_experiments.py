@@ -1,0 +1,89 @@
+"""The paper's experiments reproduce (and, with the encoder least squares, beat) the paper's figures."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from dov_align_ros.cli import main
+from dov_align_ros.experiments.cli import run_experiment
+
+
+@pytest.fixture(scope="module")
+def table2():
+    return run_experiment("table2", runs=10, seed=1)
+
+
+def test_table2_kalman_matches_paper_accuracy(table2):
+    k = table2["estimators"]["kalman"]
+    assert len(k["runs"]) == 10
+    assert k["rmse_eta_arcsec"] <= 0.5 and k["rmse_xi_arcsec"] <= 0.5  # paper: 0.349", 0.479"
+
+
+def test_table2_best_estimator_near_the_accelerometer_limit(table2):
+    best = table2["estimators"]["lsq"]
+    assert best["rmse_eta_arcsec"] <= 0.2 and best["rmse_xi_arcsec"] <= 0.2
+    # and it does beat the Kalman filter, as the noise floors say it should
+    k = table2["estimators"]["kalman"]
+    assert best["rmse_eta_arcsec"] ** 2 + best["rmse_xi_arcsec"] ** 2 < \
+        k["rmse_eta_arcsec"] ** 2 + k["rmse_xi_arcsec"] ** 2
+
+
+def test_table2_z_bias_leaks_as_predicted(table2):
+    """A 100 ug z bias moves every estimator by nabla_z sin(tilt)/g (3.6"), which nothing separates."""
+    z = table2["with_z_bias"]
+    assert z["z_bias_leak_arcsec"] == pytest.approx(3.59, abs=0.02)
+    for name in ("kalman", "lsq"):
+        base, moved = table2["estimators"][name], z["estimators"][name]
+        shift = ((moved["mean_eta_arcsec"] - base["mean_eta_arcsec"]) ** 2
+                 + (moved["mean_xi_arcsec"] - base["mean_xi_arcsec"]) ** 2) ** 0.5
+        assert shift == pytest.approx(z["z_bias_leak_arcsec"], abs=0.25)
+
+
+@pytest.fixture(scope="module")
+def table3():
+    return run_experiment("table3", seed=1)
+
+
+def test_table3_tilt_errors_follow_the_dov_term_of_eq60(table3):
+    for name, c in table3["cases"].items():
+        for axis in ("pitch", "roll"):
+            assert c["measured_arcsec"][axis] == pytest.approx(c["predicted_dov_term_arcsec"][axis], abs=1.0), \
+                (name, axis)
+            # with the same noise draw, the DOV's own effect matches eq. 60 much closer
+            assert c["change_from_case5_arcsec"][axis] == pytest.approx(
+                c["predicted_dov_term_arcsec"][axis], abs=0.1), (name, axis)
+
+
+def test_table3_gravity_anomaly_has_no_effect(table3):
+    c1, c4 = table3["cases"]["case1"], table3["cases"]["case4"]
+    for axis in ("pitch", "roll", "heading"):
+        assert c4["measured_arcsec"][axis] == pytest.approx(c1["measured_arcsec"][axis], abs=0.2), axis
+
+
+def test_compensation_heading_change_is_eta_tan_l(tmp_path):
+    out = tmp_path / "comp.json"
+    assert main(["experiment", "compensation", "--json", str(out)]) == 0
+    res = json.loads(out.read_text())
+    for name, p in res["profiles"].items():
+        coarse = p["coarse"]
+        # eq. 60 is the inertial-frame (coarse) alignment's error equation
+        assert coarse["heading_change_arcsec"] == pytest.approx(p["predicted_heading_change_arcsec"], abs=1.0), name
+        # the Kalman stage: within 2" (its drift states react to the DOV tilt, see the report)
+        assert p["fine"]["heading_change_arcsec"] == pytest.approx(p["predicted_heading_change_arcsec"], abs=2.0)
+    for name in ("dual_position", "continuous_rotation"):
+        w = res["profiles"][name]["fine"]["with"]["attitude_errors_arcsec"]
+        assert abs(w["pitch"]) < 1.0 and abs(w["roll"]) < 1.0, name  # Figs. 16-17: "about zero"
+
+
+def test_experiment_cli_rejects_bad_runs(capsys):
+    assert main(["experiment", "table2", "--runs", "0"]) == 2
+    assert "--runs" in capsys.readouterr().err
+
+
+def test_bench_writes_samples_per_second(tmp_path):
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--repeat", "1", "--json", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert res["samples"] == 36000 and res["phase"] == "done" and res["samples_per_s"] > 0

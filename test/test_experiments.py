@@ -49,11 +49,10 @@ def table3():
 def test_table3_tilt_errors_follow_the_dov_term_of_eq60(table3):
     for name, c in table3["cases"].items():
         for axis in ("pitch", "roll"):
-            assert c["measured_arcsec"][axis] == pytest.approx(c["predicted_dov_term_arcsec"][axis], abs=1.0), \
-                (name, axis)
+            predicted = c["predicted_dov_term_arcsec"][axis]
+            assert c["measured_arcsec"][axis] == pytest.approx(predicted, abs=1.0), (name, axis)
             # with the same noise draw, the DOV's own effect matches eq. 60 much closer
-            assert c["change_from_case5_arcsec"][axis] == pytest.approx(
-                c["predicted_dov_term_arcsec"][axis], abs=0.1), (name, axis)
+            assert c["change_from_case5_arcsec"][axis] == pytest.approx(predicted, abs=0.1), (name, axis)
 
 
 def test_table3_gravity_anomaly_has_no_effect(table3):
@@ -67,11 +66,11 @@ def test_compensation_heading_change_is_eta_tan_l(tmp_path):
     assert main(["experiment", "compensation", "--json", str(out)]) == 0
     res = json.loads(out.read_text())
     for name, p in res["profiles"].items():
-        coarse = p["coarse"]
+        predicted = p["predicted_heading_change_arcsec"]
         # eq. 60 is the inertial-frame (coarse) alignment's error equation
-        assert coarse["heading_change_arcsec"] == pytest.approx(p["predicted_heading_change_arcsec"], abs=1.0), name
+        assert p["coarse"]["heading_change_arcsec"] == pytest.approx(predicted, abs=1.0), name
         # the Kalman stage: within 2" (its drift states react to the DOV tilt, see the report)
-        assert p["fine"]["heading_change_arcsec"] == pytest.approx(p["predicted_heading_change_arcsec"], abs=2.0)
+        assert p["fine"]["heading_change_arcsec"] == pytest.approx(predicted, abs=2.0), name
     for name in ("dual_position", "continuous_rotation"):
         w = res["profiles"][name]["fine"]["with"]["attitude_errors_arcsec"]
         assert abs(w["pitch"]) < 1.0 and abs(w["roll"]) < 1.0, name  # Figs. 16-17: "about zero"

@@ -1,0 +1,209 @@
+"""Construction and reading of the few ROS messages the bag tools handle, with rosbags' typestore.
+
+The typestore is ROS 2 Jazzy's; the four message types used here (``sensor_msgs/msg/Imu``,
+``sensor_msgs/msg/JointState``, ``geometry_msgs/msg/QuaternionStamped``, ``sensor_msgs/msg/NavSatFix``)
+have had the same definition in every ROS 2 distribution, so bags of older distributions decode too.
+Stamps are int64 nanoseconds (``sec * 1e9 + nanosec``) everywhere outside the messages.
+"""
+
+from __future__ import annotations
+
+import struct
+from typing import Any
+
+import numpy as np
+from rosbags.typesys import Stores, get_typestore
+
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+IMU = "sensor_msgs/msg/Imu"
+JOINT_STATE = "sensor_msgs/msg/JointState"
+QUATERNION_STAMPED = "geometry_msgs/msg/QuaternionStamped"
+NAVSATFIX = "sensor_msgs/msg/NavSatFix"
+
+_T = TYPESTORE.types
+_Time = _T["builtin_interfaces/msg/Time"]
+_Header = _T["std_msgs/msg/Header"]
+_Vector3 = _T["geometry_msgs/msg/Vector3"]
+_Quaternion = _T["geometry_msgs/msg/Quaternion"]
+_Imu = _T[IMU]
+_JointState = _T[JOINT_STATE]
+_QuaternionStamped = _T[QUATERNION_STAMPED]
+_NavSatFix = _T[NAVSATFIX]
+_NavSatStatus = _T["sensor_msgs/msg/NavSatStatus"]
+
+_ZERO9 = np.zeros(9, dtype=np.float64)
+_ORIENTATION_UNKNOWN = np.array([-1.0, 0, 0, 0, 0, 0, 0, 0, 0], dtype=np.float64)
+
+
+# ------------------------------------------------------------------------------------------------
+# stamps
+def time_msg(stamp_ns: int) -> Any:
+    """``builtin_interfaces/msg/Time`` of an int64 nanosecond stamp (floor division for negatives)."""
+    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    return _Time(sec=sec, nanosec=nanosec)
+
+
+def stamp_ns(header: Any) -> int:
+    """int64 nanoseconds of a ``std_msgs/msg/Header``."""
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+def header(stamp: int, frame_id: str) -> Any:
+    return _Header(stamp=time_msg(stamp), frame_id=frame_id)
+
+
+# ------------------------------------------------------------------------------------------------
+# construction
+def imu_msg(stamp: int, omega: Any, f: Any, frame_id: str = "imu_link") -> Any:
+    """``sensor_msgs/msg/Imu`` with rates and specific force; orientation marked unknown (cov[0] = -1)."""
+    return _Imu(
+        header=header(stamp, frame_id),
+        orientation=_Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
+        orientation_covariance=_ORIENTATION_UNKNOWN.copy(),
+        angular_velocity=_Vector3(x=float(omega[0]), y=float(omega[1]), z=float(omega[2])),
+        angular_velocity_covariance=_ZERO9.copy(),
+        linear_acceleration=_Vector3(x=float(f[0]), y=float(f[1]), z=float(f[2])),
+        linear_acceleration_covariance=_ZERO9.copy(),
+    )
+
+
+def joint_state_msg(stamp: int, names: list[str], position: Any, velocity: Any = (),
+                    frame_id: str = "") -> Any:
+    """``sensor_msgs/msg/JointState`` (effort left empty)."""
+    return _JointState(
+        header=header(stamp, frame_id),
+        name=list(names),
+        position=np.asarray(position, dtype=np.float64).reshape(-1),
+        velocity=np.asarray(velocity, dtype=np.float64).reshape(-1),
+        effort=np.zeros(0, dtype=np.float64),
+    )
+
+
+def quaternion_stamped_msg(stamp: int, q_xyzw: Any, frame_id: str = "enu") -> Any:
+    """``geometry_msgs/msg/QuaternionStamped`` of a quaternion in ROS order (x, y, z, w)."""
+    q = [float(v) for v in q_xyzw]
+    return _QuaternionStamped(header=header(stamp, frame_id),
+                              quaternion=_Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]))
+
+
+def navsatfix_msg(stamp: int, lat_deg: float, lon_deg: float, h_m: float,
+                  frame_id: str = "gnss_link") -> Any:
+    """``sensor_msgs/msg/NavSatFix`` of a surveyed site (status FIX, GPS service, covariance unknown)."""
+    return _NavSatFix(
+        header=header(stamp, frame_id),
+        status=_NavSatStatus(status=0, service=1),
+        latitude=float(lat_deg),
+        longitude=float(lon_deg),
+        altitude=float(h_m),
+        position_covariance=_ZERO9.copy(),
+        position_covariance_type=0,
+    )
+
+
+def serialize(msg: Any) -> bytes:
+    """CDR bytes of a rosbags message object."""
+    return bytes(TYPESTORE.serialize_cdr(msg, msg.__msgtype__))
+
+
+def deserialize(data: bytes | memoryview, msgtype: str) -> Any:
+    """A rosbags message object from CDR bytes."""
+    return TYPESTORE.deserialize_cdr(data, msgtype)
+
+
+# ------------------------------------------------------------------------------------------------
+# reading
+def imu_sample(msg: Any) -> tuple[int, np.ndarray, np.ndarray]:
+    """(stamp_ns, omega (3,), f (3,)) of an Imu message."""
+    w = msg.angular_velocity
+    a = msg.linear_acceleration
+    return (stamp_ns(msg.header), np.array([w.x, w.y, w.z], dtype=np.float64),
+            np.array([a.x, a.y, a.z], dtype=np.float64))
+
+
+def quaternion_xyzw(msg: Any) -> np.ndarray:
+    """(x, y, z, w) of a QuaternionStamped message."""
+    q = msg.quaternion
+    return np.array([q.x, q.y, q.z, q.w], dtype=np.float64)
+
+
+def joint_position(msg: Any, joint: str) -> float | None:
+    """Position of ``joint`` in a JointState; the only joint when there is one; None when absent."""
+    return pick_joint(list(msg.name), msg.position, joint)
+
+
+def pick_joint(names: list[str], position: Any, joint: str) -> float | None:
+    """``position[names.index(joint)]``, or the only position when there is one joint; else None."""
+    if joint in names:
+        idx = names.index(joint)
+    elif len(names) <= 1 and len(position) == 1:
+        idx = 0
+    else:
+        return None
+    if idx >= len(position):
+        return None
+    return float(position[idx])
+
+
+# ------------------------------------------------------------------------------------------------
+# fast paths: the two high-rate messages decoded straight from little-endian CDR
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
+_VEC3 = struct.Struct("<3d")
+
+
+def _header_end(data: bytes | memoryview) -> tuple[int, int]:
+    """(stamp_ns, offset after frame_id) of a CDR header; offsets count from the encapsulation end."""
+    sec, nanosec = _STAMP.unpack_from(data, 4)
+    (n,) = _U32.unpack_from(data, 12)
+    return sec * 1_000_000_000 + nanosec, 12 + n  # relative to byte 4: 8 (stamp) + 4 (len) + n
+
+
+Vec3 = tuple[float, float, float]
+
+
+def fast_imu(data: bytes | memoryview) -> tuple[int, Vec3, Vec3] | None:
+    """(stamp_ns, omega, f) of a CDR ``sensor_msgs/msg/Imu``; None when not little-endian CDR or short."""
+    if len(data) < 16 or data[1] != 1:
+        return None
+    try:
+        stamp, rel = _header_end(data)
+        rel = (rel + 7) & ~7  # Quaternion (float64) alignment
+        base = 4 + rel
+        # orientation 32, orientation_covariance 72, angular_velocity 24, its covariance 72
+        if len(data) < base + 296:  # ... linear_acceleration 24, its covariance 72
+            return None
+        w = _VEC3.unpack_from(data, base + 104)
+        f = _VEC3.unpack_from(data, base + 200)
+    except struct.error:
+        return None
+    return stamp, w, f
+
+
+def fast_joint_state(data: bytes | memoryview) -> tuple[int, list[str], tuple[float, ...]] | None:
+    """(stamp_ns, names, positions) of a CDR ``sensor_msgs/msg/JointState``; None when not handled."""
+    if len(data) < 16 or data[1] != 1:
+        return None
+    try:
+        stamp, rel = _header_end(data)
+        rel = (rel + 3) & ~3
+        (count,) = _U32.unpack_from(data, 4 + rel)
+        rel += 4
+        names = []
+        for _ in range(count):
+            rel = (rel + 3) & ~3
+            (n,) = _U32.unpack_from(data, 4 + rel)
+            raw = bytes(data[4 + rel + 4: 4 + rel + 4 + n])
+            if len(raw) != n or n == 0:
+                return None
+            names.append(raw[:-1].decode("utf-8"))
+            rel += 4 + n
+        rel = (rel + 3) & ~3
+        (npos,) = _U32.unpack_from(data, 4 + rel)
+        rel += 4
+        if npos:
+            rel = (rel + 7) & ~7
+        pos = struct.unpack_from(f"<{npos}d", data, 4 + rel)
+    except (struct.error, UnicodeDecodeError):
+        return None
+    return stamp, names, pos

@@ -1,0 +1,293 @@
+"""Open any rosbag2 (sqlite3 or mcap storage, metadata versions 4 to 9) and find its topics.
+
+A thin layer over :class:`rosbags.rosbag2.Reader` that turns every failure (missing path, missing or
+broken metadata, truncated or garbled storage files, messages that do not decode) into one
+:class:`~dov_align_ros.bag.errors.BagError` with a one-line message, and checks that the number of
+messages read agrees with the metadata (a truncated database otherwise just ends early).
+
+Topic discovery (:func:`find_topic`) follows how recorders name topics: absolute names
+(``/imu/data_raw``), the same under a namespace (``/robot1/imu/data_raw``), or any name of the right
+type when none matches.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+from rosbags.interfaces import Connection, ConnectionExtRosbag2, Qos
+from rosbags.rosbag2 import Reader
+
+from .errors import BagError
+
+NS_PER_S = 1_000_000_000
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    """A topic of a bag: name, type, message count and the QoS profiles it was recorded with."""
+
+    name: str
+    msgtype: str
+    count: int
+    qos: tuple[Qos, ...] = ()
+    connections: tuple[Connection, ...] = field(default=(), repr=False, compare=False)
+
+
+def _describe(exc: BaseException) -> str:
+    text = str(exc).strip().rstrip(".") or type(exc).__name__
+    return " ".join(text.split())
+
+
+class BagReader:
+    """A rosbag2 opened for reading; use as a context manager.
+
+    ``path`` is the bag folder (with ``metadata.yaml``), or a single ``.db3``/``.mcap`` file (also a
+    folder holding one storage file but no ``metadata.yaml``, as a recorder killed hard leaves it).
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.version: int | None = None
+        self.storage_id: str = ""
+        self.warnings: list[str] = []
+        self._reader: Reader | None = None
+        self._expected: dict[str, int] = {}
+        target = self._target()
+        self._check_storage_files(target)
+        try:
+            self._reader = Reader(target)
+            self._reader.open()
+        except BagError:
+            raise
+        except Exception as exc:  # rosbags, apsw, struct, zstd, yaml: all mean "cannot read"
+            self._reader = None
+            raise BagError(f"cannot read bag {self.path}: {_describe(exc)}") from None
+        try:
+            for conn in self._reader.connections:
+                self._expected[conn.topic] = self._expected.get(conn.topic, 0) + conn.msgcount
+        except Exception as exc:
+            self.close()
+            raise BagError(f"cannot read bag {self.path}: {_describe(exc)}") from None
+
+    # --------------------------------------------------------------------------------------------
+    def _target(self) -> Path:
+        path = self.path
+        if not path.exists():
+            raise BagError(f"bag {path} does not exist")
+        if path.is_file():
+            if path.suffix not in (".db3", ".mcap"):
+                if path.name == "metadata.yaml":
+                    self.path = path = path.parent
+                else:
+                    raise BagError(f"{path} is not a rosbag2 (expected a folder, a .db3 or an .mcap file)")
+            else:
+                self.storage_id = "sqlite3" if path.suffix == ".db3" else "mcap"
+                return path
+        meta = path / "metadata.yaml"
+        if not meta.exists():
+            files = sorted(p for p in path.iterdir() if p.suffix in (".db3", ".mcap"))
+            if len(files) == 1:
+                self.warnings.append(f"{path} has no metadata.yaml; reading {files[0].name} alone")
+                self.storage_id = "sqlite3" if files[0].suffix == ".db3" else "mcap"
+                return files[0]
+            raise BagError(f"{path} is not a rosbag2: no metadata.yaml")
+        try:
+            info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
+            self.version = int(info["version"])
+            self.storage_id = str(info.get("storage_identifier", ""))
+        except Exception as exc:
+            raise BagError(f"cannot read bag {path}: broken metadata.yaml ({_describe(exc)})") from None
+        if self.version < 4:
+            raise BagError(f"bag {path} has metadata version {self.version}; versions 4 to 9 are supported")
+        return path
+
+    def _check_storage_files(self, target: Path) -> None:
+        """Cheap checks rosbags does not make: a sqlite3 file shorter than its header says."""
+        files = [target] if target.is_file() else sorted(target.glob("*.db3"))
+        for path in files:
+            if path.suffix != ".db3" or not path.is_file():
+                continue
+            problem = sqlite_truncation(path)
+            if problem:
+                raise BagError(f"cannot read bag {self.path}: {path.name} is truncated ({problem})")
+            wal = path.with_name(path.name + "-wal")
+            if wal.exists() and wal.stat().st_size > 0:
+                self.warnings.append(f"{wal.name} beside the bag holds unmerged data that is not read "
+                                     "(open the .db3 once with sqlite3 to merge it)")
+
+    def __enter__(self) -> BagReader:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        reader, self._reader = self._reader, None
+        if reader is not None:
+            try:
+                reader.close()
+            except Exception:
+                pass
+
+    # --------------------------------------------------------------------------------------------
+    @property
+    def reader(self) -> Reader:
+        if self._reader is None:
+            raise BagError(f"bag {self.path} is closed")
+        return self._reader
+
+    @property
+    def message_count(self) -> int:
+        return int(self.reader.message_count)
+
+    @property
+    def start_ns(self) -> int:
+        return int(self.reader.start_time) if self.message_count else 0
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.reader.duration) / NS_PER_S if self.message_count else 0.0
+
+    def topics(self) -> list[TopicInfo]:
+        """Every topic, in the order of the metadata."""
+        by_name: dict[tuple[str, str], list[Connection]] = {}
+        for conn in self.reader.connections:
+            by_name.setdefault((conn.topic, conn.msgtype), []).append(conn)
+        out = []
+        for (name, msgtype), conns in by_name.items():
+            qos: list[Qos] = []
+            for conn in conns:
+                if isinstance(conn.ext, ConnectionExtRosbag2):
+                    qos.extend(conn.ext.offered_qos_profiles)
+            out.append(TopicInfo(name, msgtype, sum(c.msgcount for c in conns), tuple(qos), tuple(conns)))
+        return out
+
+    def messages(self, topics: Iterable[TopicInfo]) -> Iterator[tuple[TopicInfo, int, bytes]]:
+        """(topic, bag timestamp ns, CDR bytes) in timestamp order; errors become :class:`BagError`.
+
+        At the end the count of each topic is checked against the metadata.
+        """
+        topics = list(topics)
+        by_key: dict[tuple[str, str], TopicInfo] = {}
+        conns: list[Connection] = []
+        for topic in topics:
+            for conn in topic.connections:
+                by_key[(conn.topic, conn.msgtype)] = topic
+                conns.append(conn)
+        if not conns:
+            return
+        seen: dict[str, int] = {t.name: 0 for t in topics}
+        try:
+            for conn, timestamp, data in self.reader.messages(connections=conns):
+                topic = by_key[(conn.topic, conn.msgtype)]
+                seen[topic.name] += 1
+                yield topic, int(timestamp), data
+        except BagError:
+            raise
+        except GeneratorExit:
+            raise
+        except Exception as exc:
+            raise BagError(f"cannot read bag {self.path} (corrupt or truncated?): {_describe(exc)}") from None
+        for topic in topics:
+            expected = self._expected.get(topic.name)
+            if self.version is not None and expected is not None and seen[topic.name] != expected:
+                raise BagError(
+                    f"bag {self.path} is truncated or inconsistent: read {seen[topic.name]} of "
+                    f"{expected} messages on {topic.name}")
+
+
+def sqlite_truncation(path: Path) -> str:
+    """Why a sqlite3 file is shorter than its header's page count says ("" when it is not)."""
+    size = path.stat().st_size
+    with path.open("rb") as fh:
+        head = fh.read(100)
+    if len(head) < 100 or not head.startswith(b"SQLite format 3\x00"):
+        return ""  # not a database at all: left to the reader's message
+    page_size = int.from_bytes(head[16:18], "big")
+    page_size = 65536 if page_size == 1 else page_size
+    change_counter = int.from_bytes(head[24:28], "big")
+    pages = int.from_bytes(head[28:32], "big")
+    valid_for = int.from_bytes(head[92:96], "big")
+    if pages and valid_for == change_counter and size < pages * page_size:
+        return f"{size} bytes, its header says {pages * page_size}"
+    return ""
+
+
+# ------------------------------------------------------------------------------------------------
+# topic discovery
+def _strip(name: str) -> str:
+    return name.strip().strip("/")
+
+
+def name_matches(topic: str, wanted: str) -> bool:
+    """``topic`` is ``wanted`` with or without a leading slash, or ``wanted`` under a namespace."""
+    t, w = _strip(topic), _strip(wanted)
+    if not w:
+        return False
+    if wanted.strip().startswith("/"):
+        return t == w  # an absolute name asks for exactly that topic
+    return t == w or t.endswith("/" + w)
+
+
+def find_topic(topics: list[TopicInfo], role: str, default_name: str, msgtype: str,
+               explicit: str | None = None, required: bool = True, option: str = "",
+               exclude: tuple[str, ...] = ()) -> TopicInfo | None:
+    """Choose the topic playing ``role`` (e.g. "IMU").
+
+    With ``explicit`` (a command-line name): that topic, with or without the leading slash or under a
+    namespace, and it must have ``msgtype``. Else the topic named ``default_name`` the same way, else the
+    only topic of type ``msgtype`` (names ending in one of ``exclude`` are never taken by type).
+    Raises :class:`BagError` when a named topic is missing or of the wrong type, or when the choice is
+    ambiguous; returns None when nothing fits and ``required`` is false.
+    """
+    hint = f" (choose one with {option})" if option else ""
+    if explicit:
+        hits = [t for t in topics if name_matches(t.name, explicit)]
+        if not hits:
+            raise BagError(f"{role} topic {explicit} is not in the bag (topics: "
+                           f"{', '.join(t.name for t in topics) or 'none'})")
+        typed = [t for t in hits if t.msgtype == msgtype]
+        if not typed:
+            t = hits[0]
+            raise BagError(f"{role} topic {t.name} has type {t.msgtype}, expected {msgtype}")
+        exact = [t for t in typed if _strip(t.name) == _strip(explicit)]
+        if len(exact) == 1:
+            return exact[0]
+        if len(typed) > 1:
+            raise BagError(f"{role} topic {explicit} is ambiguous: {', '.join(t.name for t in typed)}{hint}")
+        return typed[0]
+    named = [t for t in topics if name_matches(t.name, default_name) and t.msgtype == msgtype]
+    exact = [t for t in named if _strip(t.name) == _strip(default_name)]
+    if len(exact) == 1:
+        return exact[0]
+    if len(named) == 1:
+        return named[0]
+    if len(named) > 1:
+        raise BagError(f"several {role} topics: {', '.join(t.name for t in named)}{hint}")
+    typed = [t for t in topics if t.msgtype == msgtype
+             and not any(name_matches(t.name, e) for e in exclude)]
+    if len(typed) == 1:
+        return typed[0]
+    if len(typed) > 1:
+        raise BagError(f"no topic named {default_name} and several {msgtype} topics: "
+                       f"{', '.join(t.name for t in typed)}{hint}")
+    if required:
+        raise BagError(f"no {role} topic in the bag: no {default_name} and no {msgtype} topic "
+                       f"(topics: {', '.join(f'{t.name} [{t.msgtype}]' for t in topics) or 'none'})")
+    return None
+
+
+def qos_summary(qos: tuple[Qos, ...]) -> str:
+    """'reliable/transient_local' style summary of recorded QoS profiles."""
+    if not qos:
+        return "unknown"
+    q = qos[0]
+    return f"{q.reliability.name.lower()}/{q.durability.name.lower()}"
+
+
+def finite(*values: float) -> bool:
+    return all(isinstance(v, (int, float)) and math.isfinite(v) for v in values)

@@ -1,0 +1,422 @@
+"""Run the alignment pipeline over a recorded bag, the same way the node runs it live.
+
+:func:`replay_bag` opens the bag, picks the topics (:func:`~dov_align_ros.bag.reader.find_topic`),
+decides the site (options, else the parameters file, else the bag's ``fix``), takes the reference
+attitude from the bag, then feeds IMU and joint-state messages in bag order through
+:class:`~dov_align_ros.turntable_sync.TurntableSync` into
+:class:`~dov_align_ros.pipeline.AlignmentPipeline`, and returns the final result with a coarse time
+history (one ``result()`` per second of data) for the plots.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from ..config import AlignmentConfig
+from . import messages as m
+from .errors import BagError, UsageError
+from .reader import BagReader, TopicInfo, find_topic
+
+NS_PER_S = 1_000_000_000
+HISTORY_PERIOD_NS = NS_PER_S
+
+DEFAULT_TOPICS = {
+    "imu": "imu/data_raw",
+    "turntable": "turntable/joint_states",
+    "reference": "reference/attitude",
+    "fix": "fix",
+}
+# Parameters the node declares beside the AlignmentConfig fields that replay uses itself.
+REPLAY_NODE_PARAMS = {"turntable_joint": "turntable"}
+# Parameters that mean nothing offline and are dropped without a warning.
+SILENT_NODE_PARAMS = {"use_sim_time"}
+
+
+# ------------------------------------------------------------------------------------------------
+# parameters file
+@dataclass
+class ParamsFile:
+    """A ROS 2 parameters file split into AlignmentConfig values and the node's other parameters."""
+
+    path: Path
+    alignment: dict[str, Any]
+    node: dict[str, Any]
+    ignored: list[str]
+
+
+def _flatten(params: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in params.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(_flatten(value, name + "."))
+        else:
+            out[name] = value
+    return out
+
+
+def _param_sections(tree: Any, path: tuple[str, ...] = ()) -> list[tuple[str, dict[str, Any]]]:
+    sections: list[tuple[str, dict[str, Any]]] = []
+    if not isinstance(tree, dict):
+        return sections
+    for key, value in tree.items():
+        if key == "ros__parameters":
+            if not isinstance(value, dict):
+                raise ValueError(f"{'/'.join(path) or 'top level'}: ros__parameters is not a mapping")
+            sections.append(("/".join(path), value))
+        elif isinstance(value, dict):
+            sections.extend(_param_sections(value, path + (str(key),)))
+    return sections
+
+
+def load_params_file(path: str | Path) -> ParamsFile:
+    """Read ``/**: ros__parameters:`` or ``<node>: ros__parameters:`` (namespaces allowed).
+
+    Sections for ``/**`` and for a node named ``alignment_node`` are used when there are any (merged in
+    file order), else every section. Unreadable files and bad values raise :class:`UsageError`.
+    """
+    path = Path(path)
+    try:
+        tree = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise UsageError(f"cannot read parameters file {path}: {exc.strerror or exc}") from None
+    except yaml.YAMLError as exc:
+        where = getattr(exc, "problem_mark", None)
+        at = f" (line {where.line + 1})" if where is not None else ""
+        raise UsageError(f"parameters file {path} is not valid YAML{at}") from None
+    try:
+        sections = _param_sections(tree)
+    except ValueError as exc:
+        raise UsageError(f"parameters file {path}: {exc}") from None
+    if not sections:
+        raise UsageError(f"parameters file {path} has no 'ros__parameters' section "
+                         "(expected '/**: ros__parameters:' or '<node_name>: ros__parameters:')")
+    chosen = [(n, p) for n, p in sections
+              if n.strip("/") in ("**", "") or n.strip("/").split("/")[-1] == "alignment_node"]
+    merged: dict[str, Any] = {}
+    for _, params in chosen or sections:
+        merged.update(_flatten(params))
+    names = {f.name for f in fields(AlignmentConfig)}
+    alignment = {k: v for k, v in merged.items() if k in names}
+    node = {k: v for k, v in merged.items() if k in REPLAY_NODE_PARAMS}
+    ignored = sorted(k for k in merged if k not in names and k not in REPLAY_NODE_PARAMS
+                     and k not in SILENT_NODE_PARAMS)
+    try:
+        AlignmentConfig.from_params(alignment)
+    except ValueError as exc:
+        raise UsageError(f"parameters file {path}: {exc}") from None
+    return ParamsFile(path, alignment, node, ignored)
+
+
+# ------------------------------------------------------------------------------------------------
+# options and outcome
+@dataclass
+class ReplayOptions:
+    """What ``dov-align replay`` was asked for (None: not given)."""
+
+    params_file: str | Path | None = None
+    latitude: float | None = None
+    longitude: float | None = None
+    height: float | None = None
+    imu_topic: str | None = None
+    turntable_topic: str | None = None
+    reference_topic: str | None = None
+    fix_topic: str | None = None
+    turntable_joint: str | None = None
+    config: AlignmentConfig | None = None  # instead of a parameters file (tests, experiments)
+    history: bool = False
+    progress: bool | None = None  # None: a tqdm bar when stderr is a terminal
+
+
+@dataclass
+class HistoryPoint:
+    """One snapshot of the running alignment: seconds of data since the first IMU sample, result."""
+
+    t_s: float
+    result: Any
+
+
+@dataclass
+class ReplayOutcome:
+    """Everything :func:`replay_bag` found and computed."""
+
+    bag: Path
+    storage: str
+    version: int | None
+    duration_s: float
+    message_count: int
+    topics: dict[str, str | None]
+    turntable_joint: str | None
+    site: tuple[float, float, float]
+    site_source: str
+    reference_q_xyzw: np.ndarray | None
+    config: AlignmentConfig
+    result: Any
+    imu_messages: int = 0
+    joint_messages: int = 0
+    nan_samples: int = 0
+    zero_stamps: int = 0
+    held: int = 0
+    first_stamp_ns: int | None = None
+    history: list[HistoryPoint] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+
+# ------------------------------------------------------------------------------------------------
+def _resolve_config(opts: ReplayOptions, warn: Callable[[str], None]) -> tuple[AlignmentConfig, str]:
+    joint = opts.turntable_joint
+    if opts.config is not None:
+        cfg = opts.config
+    elif opts.params_file is not None:
+        pf = load_params_file(opts.params_file)
+        if pf.ignored:
+            warn(f"ignoring node parameter(s) of {pf.path.name} that replay does not use: "
+                 f"{', '.join(pf.ignored)}")
+        cfg = AlignmentConfig.from_params(pf.alignment)
+        if joint is None and "turntable_joint" in pf.node:
+            joint = str(pf.node["turntable_joint"])
+    else:
+        cfg = AlignmentConfig()
+    return cfg, joint or REPLAY_NODE_PARAMS["turntable_joint"]
+
+
+def _site_from_options(opts: ReplayOptions, cfg: AlignmentConfig) -> tuple[float, float, float] | None:
+    if (opts.latitude is None) != (opts.longitude is None):
+        raise UsageError("--latitude and --longitude go together")
+    if opts.latitude is None:
+        return None  # a height alone overrides the height of the site found elsewhere
+    height = opts.height if opts.height is not None else cfg.height_m
+    for name, value in (("--latitude", opts.latitude), ("--longitude", opts.longitude), ("--height", height)):
+        if not math.isfinite(value):
+            raise UsageError(f"{name} must be a finite number, got {value}")
+    return float(opts.latitude), float(opts.longitude), float(height)
+
+
+def _first_messages(bag: BagReader, topics: list[TopicInfo]) -> dict[str, Any]:
+    """The first decodable message of each topic (a short read: these topics hold a few messages)."""
+    first: dict[str, Any] = {}
+    if not topics:
+        return first
+    for topic, _, data in bag.messages(topics):
+        if topic.name in first:
+            continue
+        try:
+            msg = m.deserialize(data, topic.msgtype)
+        except Exception as exc:
+            raise BagError(f"cannot decode a {topic.msgtype} message on {topic.name}: {exc}") from None
+        if topic.msgtype == m.NAVSATFIX and not (
+                math.isfinite(msg.latitude) and math.isfinite(msg.longitude)
+                and int(msg.status.status) >= 0):
+            continue
+        first[topic.name] = msg
+    return first
+
+
+def replay_bag(path: str | Path, opts: ReplayOptions | None = None,
+               warn: Callable[[str], None] | None = None) -> ReplayOutcome:
+    """Replay ``path`` through the alignment pipeline; raises :class:`BagError` on any bag problem."""
+    from tqdm import tqdm
+
+    from ..pipeline import AlignmentPipeline
+    from ..turntable_sync import TurntableSync
+
+    opts = opts or ReplayOptions()
+    warnings: list[str] = []
+
+    def _warn(text: str) -> None:
+        warnings.append(text)
+        if warn is not None:
+            warn(text)
+
+    cfg, joint = _resolve_config(opts, _warn)
+    site = _site_from_options(opts, cfg)
+    site_source = "command line" if site else ""
+    if site is None and cfg.has_site:
+        h = opts.height if opts.height is not None else cfg.height_m
+        site, site_source = (cfg.latitude_deg, cfg.longitude_deg, float(h)), "parameters"
+
+    with BagReader(path) as bag:
+        for text in bag.warnings:
+            _warn(text)
+        topics = bag.topics()
+        imu = find_topic(topics, "IMU", DEFAULT_TOPICS["imu"], m.IMU, opts.imu_topic,
+                         option="--imu-topic", exclude=("imu/data",))
+        assert imu is not None
+        if imu.count == 0 and bag.version is not None:
+            raise BagError(f"IMU topic {imu.name} has no messages")
+        table = find_topic(topics, "turntable", DEFAULT_TOPICS["turntable"], m.JOINT_STATE,
+                           opts.turntable_topic, required=False, option="--turntable-topic")
+        ref = find_topic(topics, "reference attitude", DEFAULT_TOPICS["reference"], m.QUATERNION_STAMPED,
+                         opts.reference_topic, required=False, option="--reference-topic",
+                         exclude=("alignment/attitude",))
+        fix = find_topic(topics, "fix", DEFAULT_TOPICS["fix"], m.NAVSATFIX, opts.fix_topic,
+                         required=False, option="--fix-topic")
+        if table is None:
+            _warn("no turntable topic: static alignment (theta = 0)")
+
+        first = _first_messages(bag, [t for t in (ref, fix) if t is not None
+                                      and (t is not fix or site is None)])
+        q_ref = None
+        if ref is not None and ref.name in first:
+            q_ref = m.quaternion_xyzw(first[ref.name])
+            norm = float(np.linalg.norm(q_ref))
+            if not math.isfinite(norm) or abs(norm - 1.0) > 1e-3:
+                raise BagError(f"reference attitude on {ref.name} is not a unit quaternion: {q_ref.tolist()}")
+        else:
+            _warn("no reference attitude in the bag: misalignment and DOV are not computed")
+        if site is None:
+            if fix is not None and fix.name in first:
+                msg = first[fix.name]
+                site = (float(msg.latitude), float(msg.longitude), float(msg.altitude))
+                site_source = f"fix ({fix.name})"
+            else:
+                raise UsageError("no site: give --latitude/--longitude, latitude_deg/longitude_deg in "
+                                 "--params-file, or record a NavSatFix fix topic")
+        if opts.height is not None and site_source != "command line":
+            site = (site[0], site[1], float(opts.height))
+            site_source += ", height from command line"
+        try:
+            cfg = cfg.replace(latitude_deg=site[0], longitude_deg=site[1], height_m=site[2])
+        except ValueError as exc:
+            raise UsageError(f"site from {site_source}: {exc}") from None
+
+        pipeline = AlignmentPipeline(cfg)
+        pipeline.set_site(*site)
+        if q_ref is not None:
+            pipeline.set_reference(q_ref)
+        sync = TurntableSync(expect_turntable=table is not None)
+
+        out = ReplayOutcome(
+            bag=Path(path), storage=bag.storage_id, version=bag.version, duration_s=bag.duration_s,
+            message_count=bag.message_count,
+            topics={"imu": imu.name, "turntable": table.name if table else None,
+                    "reference": ref.name if ref else None, "fix": fix.name if fix else None},
+            turntable_joint=joint if table else None, site=site, site_source=site_source,
+            reference_q_xyzw=q_ref, config=cfg, result=None, warnings=warnings)
+
+        show = sys.stderr.isatty() if opts.progress is None else opts.progress
+        feeder = _Feeder(pipeline, opts.history, out)
+        bar = tqdm(total=imu.count or None, unit="msg", desc="replay", file=sys.stderr,
+                   disable=not show, dynamic_ncols=True, mininterval=0.5)
+        pending_bar = 0
+        try:
+            streams = [imu] + ([table] if table is not None else [])
+            for topic, t_bag, data in bag.messages(streams):
+                is_imu = topic is imu
+                fast = m.fast_imu(data) if is_imu else m.fast_joint_state(data)
+                if fast is None:  # big-endian or unusual: the general decoder
+                    msg = _decode(topic, t_bag, data)
+                    if is_imu:
+                        _, w_arr, f_arr = m.imu_sample(msg)
+                        fast = m.stamp_ns(msg.header), tuple(w_arr.tolist()), tuple(f_arr.tolist())
+                    else:
+                        fast = m.stamp_ns(msg.header), list(msg.name), msg.position
+                stamp = fast[0]
+                if stamp == 0:
+                    out.zero_stamps += 1
+                    stamp = t_bag
+                if is_imu:
+                    wv, fv = fast[1], fast[2]
+                    if not all(map(math.isfinite, wv + fv)):
+                        out.nan_samples += 1
+                    sync.add_imu(stamp, wv, fv)
+                    out.imu_messages += 1
+                    pending_bar += 1
+                    if pending_bar >= 2000:
+                        bar.update(pending_bar)
+                        pending_bar = 0
+                else:
+                    theta = m.pick_joint(fast[1], fast[2], joint)
+                    if theta is None:
+                        raise BagError(
+                            f"joint {joint!r} is not in the JointState names {fast[1]} on "
+                            f"{topic.name} (set turntable_joint in --params-file or --turntable-joint)")
+                    sync.add_joint(stamp, theta)
+                    out.joint_messages += 1
+                batch = sync.ready()
+                if batch is not None and len(batch):
+                    feeder.add(batch)
+            batch = sync.flush()
+            if batch is not None and len(batch):
+                feeder.add(batch)
+            feeder.drain()
+            bar.update(pending_bar)
+        finally:
+            bar.close()
+        out.held = int(getattr(sync, "held", 0))
+        out.result = pipeline.finish()
+        feeder.snapshot(out.result, final=True)
+
+    if out.zero_stamps:
+        _warn(f"{out.zero_stamps} message(s) with a zero header stamp: used the bag time instead")
+    if out.nan_samples:
+        _warn(f"{out.nan_samples} IMU sample(s) with NaN/Inf values (rejected by the pipeline)")
+    if out.held:
+        _warn(f"{out.held} IMU sample(s) past the last turntable sample: the last angle was held")
+    return out
+
+
+def _decode(topic: TopicInfo, t_bag: int, data: bytes) -> Any:
+    try:
+        return m.deserialize(data, topic.msgtype)
+    except Exception as exc:
+        raise BagError(f"cannot decode a {topic.msgtype} message on {topic.name} "
+                       f"at bag time {t_bag} ns: {exc}") from None
+
+
+class _Feeder:
+    """Pushes released samples to the pipeline in blocks of about one second of data.
+
+    The pipeline gives the same numbers for any split, so block size is only a matter of speed; at
+    each block boundary a snapshot for the time history is taken when asked for.
+    """
+
+    def __init__(self, pipeline: Any, history: bool, out: ReplayOutcome) -> None:
+        self.pipeline = pipeline
+        self.history = history
+        self.out = out
+        self.parts: list[Any] = []
+        self.span_start: int | None = None
+        self.last_snapshot: int | None = None
+
+    def add(self, batch: Any) -> None:
+        if self.out.first_stamp_ns is None:
+            self.out.first_stamp_ns = int(batch.stamp_ns[0])
+        if self.span_start is None:
+            self.span_start = int(batch.stamp_ns[0])
+        self.parts.append(batch)
+        if int(batch.stamp_ns[-1]) - self.span_start >= HISTORY_PERIOD_NS:
+            self.drain()
+
+    def drain(self) -> None:
+        if not self.parts:
+            return
+        parts, self.parts, self.span_start = self.parts, [], None
+        stamps = np.concatenate([p.stamp_ns for p in parts])
+        w = np.concatenate([p.omega_p for p in parts])
+        f = np.concatenate([p.f_p for p in parts])
+        thetas = [p.theta for p in parts]
+        theta = None if all(t is None for t in thetas) else np.concatenate(
+            [t if t is not None else np.zeros(len(p)) for p, t in zip(parts, thetas)])
+        self.pipeline.push(stamps, w, f, theta)
+        if self.history:
+            last = int(stamps[-1])
+            if self.last_snapshot is None or last - self.last_snapshot >= HISTORY_PERIOD_NS:
+                self.last_snapshot = last
+                self.snapshot(self.pipeline.result())
+
+    def snapshot(self, result: Any, final: bool = False) -> None:
+        if not self.history or self.out.first_stamp_ns is None:
+            return
+        stamp = getattr(result, "stamp_ns", None)
+        if stamp is None:
+            return
+        self.out.history.append(HistoryPoint((int(stamp) - self.out.first_stamp_ns) / NS_PER_S, result))

@@ -1,0 +1,311 @@
+"""``dov-align``: the offline command-line tool (simulate, replay, play, and the lead's extensions).
+
+Every failure the user can cause (missing or corrupt bag, wrong topic, bad parameters file, existing
+output) ends with one line ``dov-align: error: ...`` on stderr and exit status 2, and leaves no
+partial output file. Warnings go to stderr as ``dov-align: warning: ...`` once the command succeeded.
+
+More subcommands plug in through :data:`EXTENSIONS`: a module offering ``add_arguments(parser)`` and
+``run(args) -> int`` (and optionally ``HELP``, a one-line description).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import math
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+PROG = "dov-align"
+
+# (subcommand, module): each module offers add_arguments(parser) and run(args) -> int.
+EXTENSIONS: tuple[tuple[str, str], ...] = (
+    ("experiment", "dov_align_ros.experiments.cli"),
+    ("bench", "dov_align_ros.bench"),
+)
+
+
+class CliError(Exception):
+    """A user error: printed as one line, exit status 2."""
+
+
+def _error(text: str) -> int:
+    print(f"{PROG}: error: {' '.join(str(text).split())}", file=sys.stderr)
+    return 2
+
+
+def _warn(text: str) -> None:
+    print(f"{PROG}: warning: {text}", file=sys.stderr)
+
+
+def _finite(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
+    return value
+
+
+def _positive(text: str) -> float:
+    value = _finite(text)
+    if value <= 0.0:
+        raise argparse.ArgumentTypeError(f"must be > 0: {text!r}")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0: {text!r}")
+    return value
+
+
+# ------------------------------------------------------------------------------------------------
+# simulate
+def _add_simulate(sub: Any) -> None:
+    p = sub.add_parser(
+        "simulate", help="write a bag of the simulator's topics (faster than real time)",
+        description="Run the IMU/turntable simulator and write /imu/data_raw (sensor_msgs/Imu), "
+                    "/turntable/joint_states (sensor_msgs/JointState), /reference/attitude "
+                    "(geometry_msgs/QuaternionStamped, true base attitude, transient-local) and /fix "
+                    "(sensor_msgs/NavSatFix, transient-local) into a new rosbag2 (metadata version 9), "
+                    "plus the truth sidecar BAG.truth.json beside it.")
+    p.add_argument("--config", required=True, metavar="FILE",
+                   help="simulator YAML (e.g. config/sim_table1.yaml)")
+    p.add_argument("--out", required=True, metavar="BAG", help="bag folder to create (must not exist)")
+    p.add_argument("--storage", choices=("sqlite3", "mcap"), default="sqlite3",
+                   help="storage plugin (default: %(default)s)")
+    p.add_argument("--seed", type=_seed, default=None, metavar="N",
+                   help="noise seed (default: the config's seed)")
+    p.set_defaults(func=_run_simulate)
+
+
+def _run_simulate(args: argparse.Namespace) -> int:
+    from imu_sim_ros.config import ConfigError, load_sim_config
+    from imu_sim_ros.simulator import Simulator
+
+    from .bag.errors import BagError
+    from .bag.writer import truth_path_of, write_simulation
+
+    out = Path(args.out)
+    if out.exists() or out.is_symlink():
+        raise CliError(f"output {out} exists already; not overwriting")
+    if truth_path_of(out).exists():
+        raise CliError(f"output {truth_path_of(out)} exists already; not overwriting")
+    if not out.parent.is_dir():
+        raise CliError(f"output folder {out.parent} does not exist")
+    try:
+        cfg = load_sim_config(args.config)
+        sim = Simulator(cfg, seed=args.seed)
+    except (ConfigError, ValueError) as exc:
+        raise CliError(f"config {args.config}: {exc}") from None
+    except OSError as exc:
+        raise CliError(f"cannot read config {args.config}: {exc.strerror or exc}") from None
+    try:
+        info = write_simulation(sim, out, storage=args.storage)
+    except BagError as exc:
+        raise CliError(str(exc)) from None
+    t = info.truth
+    print(f"wrote {info.path} ({args.storage}, {info.n_samples} IMU samples, {info.duration_s:.1f} s) "
+          f"and {info.truth_path.name}")
+    print(f"truth: eta {t['eta_arcsec']:.3f}\", xi {t['xi_arcsec']:.3f}\", site {t['lat_deg']:.6f} N "
+          f"{t['lon_deg']:.6f} E {t['h_m']:.1f} m")
+    return 0
+
+
+# ------------------------------------------------------------------------------------------------
+# replay
+def _add_replay(sub: Any) -> None:
+    p = sub.add_parser(
+        "replay", help="run the alignment over a recorded bag and print/write the result",
+        description="Run the same alignment as alignment_node over a rosbag2 (sqlite3 or mcap, metadata "
+                    "v4-v9, from ros2 bag record, rosbags or dov-align simulate). Topics are matched "
+                    "with or without the leading slash and under a namespace (/robot1/imu/data_raw), "
+                    "else by type. The site comes from --latitude/--longitude/--height, else the "
+                    "parameters file, else the bag's fix (sensor_msgs/NavSatFix). Without a turntable "
+                    "topic the alignment is static; without a reference attitude there is no "
+                    "misalignment and no DOV.")
+    p.add_argument("bag", metavar="BAG", help="bag folder (or a single .db3/.mcap file)")
+    p.add_argument("--params-file", metavar="FILE",
+                   help="ROS 2 parameters YAML of alignment_node (/**: ros__parameters: ..., e.g. "
+                        "config/alignment.yaml); node-only parameters are ignored with a warning")
+    p.add_argument("--latitude", type=_finite, metavar="DEG", help="geodetic latitude of the site, deg")
+    p.add_argument("--longitude", type=_finite, metavar="DEG", help="longitude of the site, deg")
+    p.add_argument("--height", type=_finite, metavar="M", help="ellipsoidal height of the site, m")
+    p.add_argument("--imu-topic", metavar="T", help="sensor_msgs/Imu topic (default: imu/data_raw)")
+    p.add_argument("--turntable-topic", metavar="T",
+                   help="sensor_msgs/JointState topic of the turntable (default: turntable/joint_states)")
+    p.add_argument("--reference-topic", metavar="T",
+                   help="geometry_msgs/QuaternionStamped true base attitude (default: reference/attitude)")
+    p.add_argument("--fix-topic", metavar="T", help="sensor_msgs/NavSatFix site topic (default: fix)")
+    p.add_argument("--turntable-joint", metavar="NAME",
+                   help="joint name in JointState.name (default: parameter turntable_joint, else "
+                        "'turntable'; a message with one joint uses it)")
+    p.add_argument("--json", metavar="FILE", help="write the result as JSON (atomically)")
+    p.add_argument("--plot", metavar="DIR",
+                   help="write PNG figures into DIR: attitude, misalignment, DOV, gyro and "
+                        "accelerometer bias vs time")
+    p.add_argument("--truth", metavar="FILE",
+                   help="truth json (eta_arcsec, xi_arcsec) to compare with (default: BAG.truth.json "
+                        "if present)")
+    p.add_argument("--eta", type=_finite, metavar="ARCSEC", help="true eta (east-west DOV), arcsec")
+    p.add_argument("--xi", type=_finite, metavar="ARCSEC", help="true xi (north-south DOV), arcsec")
+    p.add_argument("--quiet", action="store_true", help="no summary on stdout")
+    p.set_defaults(func=_run_replay)
+
+
+def _check_output_file(path: str, what: str) -> None:
+    p = Path(path)
+    if p.is_dir():
+        raise CliError(f"{what} {p} is a folder")
+    if not p.parent.is_dir():
+        raise CliError(f"folder of {what} {p} does not exist")
+    if not os.access(p.parent, os.W_OK):
+        raise CliError(f"folder of {what} {p} is not writable")
+
+
+def _run_replay(args: argparse.Namespace) -> int:
+    from .bag.replay import ReplayOptions, replay_bag
+    from .bag.report import json_document, resolve_truth, summary_text
+
+    if args.json:
+        _check_output_file(args.json, "--json file")
+    if args.plot and Path(args.plot).exists() and not Path(args.plot).is_dir():
+        raise CliError(f"--plot {args.plot} exists and is not a folder")
+    if (args.latitude is None) != (args.longitude is None):
+        raise CliError("--latitude and --longitude go together")
+    if args.params_file and not Path(args.params_file).is_file():
+        raise CliError(f"parameters file {args.params_file} does not exist")
+    truth = resolve_truth(args.bag, args.truth, args.eta, args.xi)
+    opts = ReplayOptions(
+        params_file=args.params_file, latitude=args.latitude, longitude=args.longitude,
+        height=args.height, imu_topic=args.imu_topic, turntable_topic=args.turntable_topic,
+        reference_topic=args.reference_topic, fix_topic=args.fix_topic,
+        turntable_joint=args.turntable_joint, history=bool(args.plot))
+    outcome = replay_bag(args.bag, opts)
+    if args.plot:
+        from .bag.plots import write_plots
+        write_plots(outcome.history, args.plot, truth=truth, reference_q_xyzw=outcome.reference_q_xyzw,
+                    title=Path(args.bag).name)
+    if args.json:
+        from .jsonio import write_json_atomic
+        write_json_atomic(args.json, json_document(outcome, truth))
+    for text in outcome.warnings:
+        _warn(text)
+    if not args.quiet:
+        print(summary_text(outcome, truth))
+        if args.plot:
+            print(f"plots     {args.plot}")
+        if args.json:
+            print(f"json      {args.json}")
+    return 0
+
+
+# ------------------------------------------------------------------------------------------------
+# play
+def _add_play(sub: Any) -> None:
+    p = sub.add_parser(
+        "play", help="publish a bag's messages on live ROS 2 topics with their timing",
+        description="Publish every message of a bag (serialized, as recorded) on its topic with rclpy, "
+                    "with the recorded timing scaled by 1/RATE and each topic's recorded reliability and "
+                    "durability. Ctrl-C stops cleanly (exit 0).")
+    p.add_argument("bag", metavar="BAG", help="bag folder (or a single .db3/.mcap file)")
+    p.add_argument("--rate", type=_positive, default=1.0, metavar="R",
+                   help="playback speed factor (default: %(default)s)")
+    p.add_argument("--loop", action="store_true", help="start again at the end, until Ctrl-C")
+    p.add_argument("--clock", action="store_true", help="publish the bag time on /clock")
+    p.add_argument("--topics", nargs="+", metavar="T", help="play only these topics")
+    p.add_argument("--delay", type=_finite, default=0.0, metavar="S",
+                   help="seconds to wait after creating the publishers (default: %(default)s)")
+    p.add_argument("--wait-for-subscribers", type=_finite, default=0.0, metavar="S",
+                   help="wait up to S seconds until every topic has a subscriber (default: no wait)")
+    p.set_defaults(func=_run_play)
+
+
+def _run_play(args: argparse.Namespace) -> int:
+    from .bag.play import play_bag
+
+    stats = play_bag(args.bag, rate=args.rate, loop=args.loop, clock=args.clock, topics=args.topics,
+                     delay_s=max(0.0, args.delay), wait_for_subscribers_s=max(0.0, args.wait_for_subscribers),
+                     log=lambda text: print(text, file=sys.stderr))
+    state = "interrupted" if stats.interrupted else "done"
+    print(f"played {stats.messages} messages on {stats.topics} topics in {stats.wall_s:.2f} s "
+          f"({stats.loops} full pass(es), {state})")
+    return 0
+
+
+# ------------------------------------------------------------------------------------------------
+# extensions
+def _load_extension(module: str) -> tuple[ModuleType | None, str]:
+    try:
+        mod = importlib.import_module(module)
+    except Exception as exc:  # an extension that fails to import must not break the tool
+        return None, f"{type(exc).__name__}: {exc}"
+    if not (hasattr(mod, "add_arguments") and hasattr(mod, "run")):
+        return None, f"{module} has no add_arguments/run"
+    return mod, ""
+
+
+def _add_extension(sub: Any, name: str, module: str) -> None:
+    mod, why = _load_extension(module)
+    if mod is None:
+        p = sub.add_parser(name, help=f"(not available: {why})", add_help=False,
+                           description=f"not available: {why}")
+        p.add_argument("rest", nargs=argparse.REMAINDER)
+        p.set_defaults(func=lambda args, n=name, w=why: (_ for _ in ()).throw(
+            CliError(f"the {n} subcommand is not available ({w})")))
+        return
+    doc = (getattr(mod, "HELP", None) or (mod.__doc__ or "").strip().splitlines() or [""])
+    text = doc if isinstance(doc, str) else doc[0]
+    p = sub.add_parser(name, help=text, description=getattr(mod, "DESCRIPTION", None) or text)
+    mod.add_arguments(p)
+    p.set_defaults(func=mod.run)
+
+
+# ------------------------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description="Offline tool of dov_align_ros: simulate a rotating-IMU bag, replay a bag through "
+                    "the alignment (attitude, misalignment, deflection of the vertical), play a bag live.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    _add_simulate(sub)
+    _add_replay(sub)
+    _add_play(sub)
+    for name, module in EXTENSIONS:
+        _add_extension(sub, name, module)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``dov-align``; returns the exit status."""
+    from .bag.errors import BagError
+
+    parser = build_parser()
+    args = parser.parse_args(list(argv) if argv is not None else None)
+    try:
+        return int(args.func(args) or 0)
+    except (CliError, BagError) as exc:
+        return _error(str(exc))
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+    except Exception as exc:
+        if os.environ.get("DOV_ALIGN_DEBUG"):
+            raise
+        return _error(f"{type(exc).__name__}: {exc} (set DOV_ALIGN_DEBUG=1 for a traceback)")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

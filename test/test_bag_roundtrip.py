@@ -1,0 +1,224 @@
+"""simulate -> replay round trip: the bag carries the simulator's samples bit for bit, and replaying it
+gives exactly the pipeline's answer for the same samples fed directly; a full Table 1 run lands on the
+truth. Every CLI call runs in a subprocess (LOCALHOST discovery, private ROS domain)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+SRC = ROOT / "src"
+sys.path.insert(0, str(SRC))
+
+from dov_align_ros.bag import messages as m  # noqa: E402
+from dov_align_ros.bag.reader import BagReader  # noqa: E402
+from dov_align_ros.bag.replay import ReplayOptions, replay_bag  # noqa: E402
+from dov_align_ros.config import AlignmentConfig  # noqa: E402
+from dov_align_ros.jsonio import to_jsonable  # noqa: E402
+from dov_align_ros.pipeline import AlignmentPipeline  # noqa: E402
+from imu_sim_ros.config import load_sim_config  # noqa: E402
+from imu_sim_ros.simulator import Simulator  # noqa: E402
+
+ARCSEC = math.pi / 180.0 / 3600.0
+SHORT_ALIGN = {"coarse_s": 20.0, "fine_s": 20.0, "reuse_s": 10.0}
+TRUTH_KEYS = {"eta_arcsec", "xi_arcsec", "q_bn_xyzw", "lat_deg", "lon_deg", "h_m", "dg_mgal"}
+
+
+def cli_env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(SRC) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["ROS_DOMAIN_ID"] = env.get("DOV_TEST_ROS_DOMAIN_ID", "57")
+    return env
+
+
+def run_cli(*args: str, timeout: float = 900) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "dov_align_ros.cli", *map(str, args)],
+                          capture_output=True, text=True, env=cli_env(), timeout=timeout)
+
+
+def short_sim_dict() -> dict:
+    """config/sim_table1.yaml with 40 s instead of 6 min: 10 s still, then 300 deg in 30 s."""
+    data = yaml.safe_load((ROOT / "config" / "sim_table1.yaml").read_text())
+    data["time"]["duration_s"] = 40.0
+    data["turntable"]["sequence"] = [{"rest_s": 10.0}, {"move_deg": 300.0, "duration_s": 30.0}]
+    return data
+
+
+def write_params(path: Path, **params: float) -> Path:
+    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}))
+    return path
+
+
+def direct_result(sim_source, cfg: AlignmentConfig):
+    """The pipeline fed the simulator's blocks directly, site and reference from the truth."""
+    sim = Simulator(load_sim_config(sim_source))
+    truth = sim.truth
+    pipe = AlignmentPipeline(cfg)
+    pipe.set_site(truth.lat_deg, truth.lon_deg, truth.h_m)
+    pipe.set_reference(truth.q_bn_xyzw)
+    for block in sim.blocks(3000):
+        pipe.push(block.stamp_ns, block.omega_p, block.f_p, block.theta)
+    return pipe.finish(), sim
+
+
+def test_pipeline_answer_does_not_depend_on_the_push_split():
+    """The contract replay relies on (docs/internal-api.md): any split of the same samples gives the
+    same numbers. Replay pushes about one second at a time, the node one sample at a time."""
+    cfg = AlignmentConfig().replace(**SHORT_ALIGN)
+    answers = []
+    for size in (4000, 1000, 100, 7):
+        sim = Simulator(load_sim_config(short_sim_dict()))
+        pipe = AlignmentPipeline(cfg)
+        pipe.set_site(sim.truth.lat_deg, sim.truth.lon_deg, sim.truth.h_m)
+        pipe.set_reference(sim.truth.q_bn_xyzw)
+        for block in sim.blocks(size):
+            pipe.push(block.stamp_ns, block.omega_p, block.f_p, block.theta)
+        res = pipe.finish()
+        answers.append((size, res.q_bn_xyzw.tolist(), {k: v for k, v in res.dov.items()}))
+    for size, q, dov in answers[1:]:
+        assert dov == answers[0][2], f"DOV with pushes of {size} differs from one push of 4000"
+        assert q == answers[0][1], f"attitude with pushes of {size} differs from one push of 4000"
+
+
+@pytest.fixture(scope="module")
+def short_bags(tmp_path_factory):
+    """One short simulated bag per storage, made by the CLI."""
+    tmp = tmp_path_factory.mktemp("roundtrip")
+    cfg_path = tmp / "short.yaml"
+    cfg_path.write_text(yaml.safe_dump(short_sim_dict()))
+    params = write_params(tmp / "params.yaml", **SHORT_ALIGN)
+    bags = {}
+    for storage in ("sqlite3", "mcap"):
+        out = tmp / f"short_{storage}"
+        proc = run_cli("simulate", "--config", cfg_path, "--out", out, "--storage", storage)
+        assert proc.returncode == 0, proc.stderr
+        bags[storage] = out
+    return {"bags": bags, "config": cfg_path, "params": params, "tmp": tmp}
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_simulate_writes_the_spec_topics(short_bags, storage):
+    bag_path = short_bags["bags"][storage]
+    sim = Simulator(load_sim_config(short_sim_dict()))
+    first = next(sim.blocks(10))
+    with BagReader(bag_path) as bag:
+        assert bag.version == 9 and bag.storage_id == storage
+        topics = {t.name: t for t in bag.topics()}
+        assert {n: t.msgtype for n, t in topics.items()} == {
+            "/imu/data_raw": m.IMU, "/turntable/joint_states": m.JOINT_STATE,
+            "/reference/attitude": m.QUATERNION_STAMPED, "/fix": m.NAVSATFIX}
+        assert topics["/imu/data_raw"].count == sim.n_samples == topics["/turntable/joint_states"].count
+        assert topics["/reference/attitude"].count == topics["/fix"].count == 1
+        for name in topics:
+            qos = topics[name].qos[0]
+            assert qos.reliability.name == "RELIABLE"
+            want = "TRANSIENT_LOCAL" if name in ("/reference/attitude", "/fix") else "VOLATILE"
+            assert qos.durability.name == want, name
+        imu, joint, ref, fix = [], [], None, None
+        for topic, t_bag, data in bag.messages(list(topics.values())):
+            msg = m.deserialize(data, topic.msgtype)
+            if topic.msgtype == m.IMU and len(imu) < 10:
+                imu.append((t_bag, msg))
+            elif topic.msgtype == m.JOINT_STATE and len(joint) < 10:
+                joint.append(msg)
+            elif topic.msgtype == m.QUATERNION_STAMPED:
+                ref = msg
+            elif topic.msgtype == m.NAVSATFIX:
+                fix = msg
+    for k, (t_bag, msg) in enumerate(imu):
+        stamp, w, f = m.imu_sample(msg)
+        assert stamp == t_bag == int(first.stamp_ns[k])
+        assert np.array_equal(w, first.omega_p[k]) and np.array_equal(f, first.f_p[k])
+        assert msg.header.frame_id == "imu_link" and msg.orientation_covariance[0] == -1.0
+    for k, msg in enumerate(joint):
+        assert list(msg.name) == ["turntable"]
+        assert msg.position[0] == first.theta[k] and msg.velocity[0] == first.theta_dot[k]
+    assert np.array_equal(m.quaternion_xyzw(ref), np.asarray(sim.truth.q_bn_xyzw, dtype=float))
+    assert ref.header.frame_id == "enu"
+    site = (sim.truth.lat_deg, sim.truth.lon_deg, sim.truth.h_m)
+    assert (fix.latitude, fix.longitude, fix.altitude) == site
+    sidecar = json.loads(bag_path.with_name(bag_path.name + ".truth.json").read_text())
+    assert TRUTH_KEYS <= set(sidecar)
+    assert sidecar["eta_arcsec"] == pytest.approx(5.0, abs=1e-9)
+    assert sidecar["xi_arcsec"] == pytest.approx(18.0, abs=1e-9)
+    assert sidecar["q_bn_xyzw"] == [float(v) for v in sim.truth.q_bn_xyzw]
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_replay_equals_the_pipeline_fed_directly(short_bags, storage):
+    cfg = AlignmentConfig().replace(**SHORT_ALIGN)
+    want, _ = direct_result(short_sim_dict(), cfg)
+    assert want.phase == "done" and want.dov, "the short run must give a DOV to compare"
+    out_json = short_bags["tmp"] / f"replay_{storage}.json"
+    proc = run_cli("replay", short_bags["bags"][storage], "--params-file", short_bags["params"],
+                   "--json", out_json)
+    assert proc.returncode == 0, proc.stderr
+    got = json.loads(out_json.read_text())
+    ref = json.loads(json.dumps(to_jsonable(want.to_json_dict())))
+    for key in ("dov", "misalignment_arcsec", "attitude", "estimators"):
+        assert got[key] == ref[key], key
+    assert got["samples"]["used"] == want.stats.used and got["samples"]["rejected"] == 0
+    assert got["site"]["source"].startswith("fix")
+    # the same in-process, on the result object itself
+    res = replay_bag(short_bags["bags"][storage], ReplayOptions(config=cfg)).result
+    assert np.array_equal(res.q_bn_xyzw, want.q_bn_xyzw)
+    assert np.array_equal(res.misalignment_rad, want.misalignment_rad)
+    assert res.dov.keys() == want.dov.keys()
+    for name in want.dov:
+        assert res.dov[name] == want.dov[name], name
+    # and the summary shows what the JSON says
+    assert f"{got['dov']['eta_arcsec']:.3f}" in proc.stdout
+
+
+def test_simulate_refuses_an_existing_output(short_bags):
+    out = short_bags["bags"]["sqlite3"]
+    before = sorted(p.name for p in out.iterdir())
+    proc = run_cli("simulate", "--config", short_bags["config"], "--out", out)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("dov-align: error:") and "exists" in lines[0]
+    assert sorted(p.name for p in out.iterdir()) == before
+
+
+def test_simulate_bad_config_is_one_line(tmp_path):
+    bad = short_sim_dict()
+    bad["time"]["rate_hz"] = -5.0
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text(yaml.safe_dump(bad))
+    proc = run_cli("simulate", "--config", cfg, "--out", tmp_path / "out")
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "rate_hz" in lines[0]
+    assert not (tmp_path / "out").exists() and not (tmp_path / "out.truth.json").exists()
+
+
+@pytest.mark.slow
+def test_full_table1_run_lands_on_the_truth(tmp_path):
+    """Paper Table 1 (6 min, continuous rotation): DOV within 1 arcsec of the truth (5", 18")."""
+    out = tmp_path / "table1"
+    table1 = ROOT / "config" / "sim_table1.yaml"
+    proc = run_cli("simulate", "--config", table1, "--out", out, "--storage", "mcap")
+    assert proc.returncode == 0, proc.stderr
+    out_json = tmp_path / "table1.json"
+    proc = run_cli("replay", out, "--params-file", ROOT / "config" / "alignment.yaml", "--json", out_json)
+    assert proc.returncode == 0, proc.stderr
+    got = json.loads(out_json.read_text())
+    truth = json.loads((tmp_path / "table1.truth.json").read_text())
+    assert got["attitude"]["quaternion_xyzw"] is not None
+    for name, est in got["estimators"].items():
+        assert abs(est["eta_arcsec"] - truth["eta_arcsec"]) < 1.0, name
+        assert abs(est["xi_arcsec"] - truth["xi_arcsec"]) < 1.0, name
+    assert abs(got["dov"]["eta_arcsec"] - truth["eta_arcsec"]) < 1.0
+    assert abs(got["dov"]["xi_arcsec"] - truth["xi_arcsec"]) < 1.0
+    assert got["samples"]["used"] == 36000
+    assert got["dov_error_arcsec"]  # the sidecar was found and compared

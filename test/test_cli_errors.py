@@ -1,0 +1,219 @@
+"""Every user error of ``dov-align replay``/``simulate``: exit status 2, exactly one line on stderr
+(``dov-align: error: ...``, no traceback), and no JSON file left behind."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+SRC = ROOT / "src"
+sys.path.insert(0, str(SRC))
+
+from dov_align_ros.bag import messages as m  # noqa: E402
+from dov_align_ros.bag.writer import LATCHED, BagWriter, write_simulation  # noqa: E402
+from imu_sim_ros.config import load_sim_config  # noqa: E402
+from imu_sim_ros.simulator import Simulator  # noqa: E402
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=str(SRC), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID="57")
+    return subprocess.run([sys.executable, "-m", "dov_align_ros.cli", *map(str, args)],
+                          capture_output=True, text=True, env=env, timeout=600)
+
+
+def short_sim(duration: float = 12.0):
+    data = yaml.safe_load((ROOT / "config" / "sim_table1.yaml").read_text())
+    data["time"]["duration_s"] = duration
+    data["turntable"]["sequence"] = [{"rest_s": 2.0}, {"move_deg": 90.0, "duration_s": 10.0}]
+    return Simulator(load_sim_config(data))
+
+
+@pytest.fixture(scope="module")
+def good(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("good")
+    for storage in ("sqlite3", "mcap"):
+        write_simulation(short_sim(), tmp / storage, storage, progress=False)
+    return tmp
+
+
+def _copy(src: Path, dst: Path) -> Path:
+    shutil.copytree(src, dst)
+    return dst
+
+
+def _storage_file(bag: Path) -> Path:
+    return next(p for p in bag.iterdir() if p.suffix in (".db3", ".mcap"))
+
+
+def assert_one_line_error(proc: subprocess.CompletedProcess, *needles: str) -> str:
+    assert proc.returncode == 2, (proc.returncode, proc.stdout, proc.stderr)
+    lines = proc.stderr.splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith("dov-align: error: "), lines[0]
+    assert "Traceback" not in proc.stderr
+    for needle in needles:
+        assert needle in lines[0], (needle, lines[0])
+    return lines[0]
+
+
+def replay_fails(bag: Path, tmp: Path, *extra: str, needles: tuple[str, ...] = ()) -> str:
+    js = tmp / "out.json"
+    plots = tmp / "plots"
+    site = ("--latitude", "34", "--longitude", "108")
+    proc = run_cli("replay", bag, "--json", js, "--plot", plots, *site, *extra)
+    line = assert_one_line_error(proc, *needles)
+    assert not js.exists(), "no JSON may be left behind"
+    assert not [p for p in tmp.iterdir() if p.name.startswith(".out.json")], "no temporary file either"
+    assert not plots.exists() or not any(plots.iterdir())
+    return line
+
+
+# ------------------------------------------------------------------------------------------------
+def test_missing_path(tmp_path):
+    replay_fails(tmp_path / "nope", tmp_path, needles=("does not exist",))
+
+
+def test_folder_that_is_not_a_bag(tmp_path):
+    (tmp_path / "empty").mkdir()
+    replay_fails(tmp_path / "empty", tmp_path, needles=("not a rosbag2",))
+
+
+def test_broken_metadata(good, tmp_path):
+    bag = _copy(good / "mcap", tmp_path / "bag")
+    (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: [unclosed\n")
+    replay_fails(bag, tmp_path, needles=("metadata",))
+
+
+def test_missing_storage_file(good, tmp_path):
+    bag = _copy(good / "sqlite3", tmp_path / "bag")
+    _storage_file(bag).unlink()
+    replay_fails(bag, tmp_path, needles=("missing",))
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+@pytest.mark.parametrize("damage", ["truncate_half", "truncate_tail", "garble_middle", "garble_head",
+                                    "empty"])
+def test_corrupt_and_truncated_storage(good, tmp_path, storage, damage):
+    bag = _copy(good / storage, tmp_path / "bag")
+    f = _storage_file(bag)
+    size = f.stat().st_size
+    if damage == "truncate_half":
+        os.truncate(f, size // 2)
+    elif damage == "truncate_tail":
+        os.truncate(f, size - 100)
+    elif damage == "empty":
+        os.truncate(f, 0)
+    else:
+        at = 0 if damage == "garble_head" else (size // 2) // 4096 * 4096
+        with f.open("r+b") as fh:
+            fh.seek(at)
+            fh.write(b"\xff" * 256)
+    replay_fails(bag, tmp_path, needles=("bag",))
+
+
+def test_no_imu_topic(tmp_path):
+    bag_path = tmp_path / "noimu"
+    with BagWriter(bag_path, "mcap") as bag:
+        bag.add_topic("/fix", m.NAVSATFIX, LATCHED)
+        bag.write("/fix", 1, m.navsatfix_msg(1, 34.0, 108.0, 0.0))
+    replay_fails(bag_path, tmp_path, needles=("no IMU topic", "sensor_msgs/msg/Imu"))
+
+
+def test_named_topic_of_the_wrong_type(good, tmp_path):
+    replay_fails(good / "sqlite3", tmp_path, "--imu-topic", "/fix",
+                 needles=("/fix", "sensor_msgs/msg/NavSatFix", "expected sensor_msgs/msg/Imu"))
+
+
+def test_named_topic_missing(good, tmp_path):
+    replay_fails(good / "mcap", tmp_path, "--turntable-topic", "/robot9/joint_states",
+                 needles=("/robot9/joint_states", "not in the bag"))
+
+
+def test_wrong_joint_name(good, tmp_path):
+    # the simulator's JointState has one joint; a missing name with several joints is an error,
+    # with one joint the only joint is used: so name-only errors need a two-joint bag
+    from dov_align_ros.bag.synth import RecorderLayout, write_recorder_bag
+    sim = short_sim()
+    write_recorder_bag(sim.blocks(), tmp_path / "two", sim.truth, "mcap",
+                       RecorderLayout(joint_names=("a", "b"), extra_topics=False))
+    replay_fails(tmp_path / "two", tmp_path, needles=("joint 'turntable'",))
+
+
+@pytest.mark.parametrize("content,needle", [
+    (None, "does not exist"),
+    ("/**:\n  ros__parameters: [1, 2\n", "not valid YAML"),
+    ("just a string\n", "ros__parameters"),
+    ("/**:\n  ros__parameters:\n    coarse_s: -3.0\n", "coarse_s"),
+    ("/**:\n  ros__parameters:\n    gravity_model: flat\n", "gravity_model"),
+    ("/**:\n  ros__parameters:\n    fine_s: abc\n", "fine_s"),
+])
+def test_bad_params_file(good, tmp_path, content, needle):
+    params = tmp_path / "params.yaml"
+    if content is not None:
+        params.write_text(content)
+    replay_fails(good / "sqlite3", tmp_path, "--params-file", params, needles=(needle,))
+
+
+def test_unreadable_params_file(good, tmp_path):
+    if os.geteuid() == 0:
+        pytest.skip("root reads any file")
+    params = tmp_path / "params.yaml"
+    params.write_text("/**:\n  ros__parameters: {}\n")
+    params.chmod(0)
+    replay_fails(good / "sqlite3", tmp_path, "--params-file", params, needles=("parameters file",))
+
+
+def test_params_file_is_a_folder(good, tmp_path):
+    (tmp_path / "dir.yaml").mkdir()
+    replay_fails(good / "sqlite3", tmp_path, "--params-file", tmp_path / "dir.yaml",
+                 needles=("parameters file",))
+
+
+def test_no_site_anywhere(tmp_path):
+    sim = short_sim()
+    from dov_align_ros.bag.synth import RecorderLayout, write_recorder_bag
+    write_recorder_bag(sim.blocks(), tmp_path / "nofix", sim.truth, "sqlite3",
+                       RecorderLayout(with_fix=False, extra_topics=False))
+    js = tmp_path / "out.json"
+    proc = run_cli("replay", tmp_path / "nofix", "--json", js)
+    assert_one_line_error(proc, "no site")
+    assert not js.exists()
+
+
+def test_latitude_without_longitude(good, tmp_path):
+    js = tmp_path / "out.json"
+    proc = run_cli("replay", good / "sqlite3", "--latitude", "34", "--json", js)
+    assert_one_line_error(proc, "--latitude and --longitude")
+    assert not js.exists()
+
+
+def test_latitude_out_of_range(good, tmp_path):
+    js = tmp_path / "out.json"
+    proc = run_cli("replay", good / "sqlite3", "--latitude", "95", "--longitude", "10", "--json", js)
+    assert_one_line_error(proc, "latitude_deg")
+    assert not js.exists()
+
+
+def test_json_into_a_missing_folder(good, tmp_path):
+    proc = run_cli("replay", good / "sqlite3", "--json", tmp_path / "no" / "out.json")
+    assert_one_line_error(proc, "does not exist")
+
+
+def test_simulate_missing_config(tmp_path):
+    proc = run_cli("simulate", "--config", tmp_path / "none.yaml", "--out", tmp_path / "bag")
+    assert_one_line_error(proc, "none.yaml")
+    assert not (tmp_path / "bag").exists()
+
+
+def test_extension_placeholders_do_not_crash():
+    proc = run_cli("--help")
+    assert proc.returncode == 0
+    for name in ("simulate", "replay", "play", "experiment", "bench"):
+        assert name in proc.stdout

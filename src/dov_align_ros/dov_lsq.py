@@ -41,23 +41,30 @@ class EncoderLsq:
         self.sum_fz = 0.0
         self.n = 0
 
-    def add(self, theta: np.ndarray, f_p: np.ndarray) -> None:
-        """Accumulate samples: encoder angles (N,) rad and specific force (N, 3) in p."""
+    @staticmethod
+    def terms(theta: np.ndarray, f_p: np.ndarray) -> np.ndarray:
+        """Per-sample terms of the normal equations, (N, 8): ``[1, cos, sin, c fx - s fy, s fx + c fy,
+        fx, fy, fz]``; sums of rows (any grouping) feed :meth:`add_sums`."""
         c, s = np.cos(theta), np.sin(theta)
         fx, fy = f_p[:, 0], f_p[:, 1]
-        n = float(len(theta))
-        sc, ss = float(c.sum()), float(s.sum())
+        return np.column_stack([np.ones_like(c), c, s, c * fx - s * fy, s * fx + c * fy, fx, fy, f_p[:, 2]])
+
+    def add_sums(self, sums: np.ndarray) -> None:
+        """Accumulate summed :meth:`terms` of some samples."""
+        n, sc, ss, b0, b1, b2, b3, fz = (float(v) for v in sums)
         self.N += np.array([
             [n, 0.0, sc, -ss],
             [0.0, n, ss, sc],
             [sc, ss, n, 0.0],
             [-ss, sc, 0.0, n],
         ])
-        self.b += np.array([
-            float(c @ fx - s @ fy), float(s @ fx + c @ fy), float(fx.sum()), float(fy.sum()),
-        ])
-        self.sum_fz += float(f_p[:, 2].sum())
-        self.n += len(theta)
+        self.b += np.array([b0, b1, b2, b3])
+        self.sum_fz += fz
+        self.n += int(round(n))
+
+    def add(self, theta: np.ndarray, f_p: np.ndarray) -> None:
+        """Accumulate samples: encoder angles (N,) rad and specific force (N, 3) in p."""
+        self.add_sums(self.terms(theta, f_p).sum(axis=0))
 
     def solve(self, sample_sigma_mps2: float) -> LsqSolution | None:
         """The estimate, or None while the angles do not separate bias from force."""

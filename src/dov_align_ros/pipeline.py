@@ -209,7 +209,7 @@ class AlignmentPipeline:
         self._t0_ns = stamp_ns
         self._att = InertialAttitude(w0)
         self._coarse = CoarseAligner(self._earth, self._f_n_model)
-        self._lsq.add(np.array([theta0]), np.asarray(f0, dtype=float)[None])
+        self._lsq.add_sums(EncoderLsq.terms(np.array([theta0]), np.asarray(f0, dtype=float)[None])[0])
         self._last = (0.0, np.eye(3), np.asarray(f0, dtype=float).copy(), theta0)
         self.phase = "coarse"
 
@@ -222,22 +222,22 @@ class AlignmentPipeline:
         dt = np.diff(tt)
         C = self._att.propagate(w, dt)
         f_ip0 = np.einsum("kij,kj->ki", C, f)
-        self._lsq.add(th, f)
         ff = np.vstack([f_prev_ip0[None], f_ip0])
         incr = 0.5 * (ff[:-1] + ff[1:]) * dt[:, None]
         starts = np.flatnonzero(np.concatenate([[True], step[1:] != step[:-1]]))
         ends = np.concatenate([starts[1:], [len(t)]]) - 1
         S = np.add.reduceat(incr, starts, axis=0)
         C_sum = np.add.reduceat(C, starts, axis=0)
+        lsq_sums = np.add.reduceat(EncoderLsq.terms(th, f), starts, axis=0)
         counts = (ends - starts + 1).astype(float)
-        self._last = (float(t[-1]), C[-1], f_ip0[-1], float(th[-1]))
         prev = t_prev
         for j, k1 in enumerate(ends.tolist()):
             chunk = _Chunk(prev, float(t[k1]), S[j], C_sum[j] / counts[j], C[k1], float(th[k1]))
             prev = chunk.t_end
+            self._last = (chunk.t_end, chunk.C_last, f_ip0[k1], chunk.theta_end)
+            self._lsq.add_sums(lsq_sums[j])
             self._stage(chunk)
             if self.phase == "done":
-                self._last = (chunk.t_end, chunk.C_last, f_ip0[k1], chunk.theta_end)
                 dropped = len(t) - 1 - k1
                 self.stats.skipped += dropped
                 self.stats.used -= dropped
@@ -343,47 +343,52 @@ class AlignmentPipeline:
         t_last, C_ip0, _, theta = self._last
         res.stamp_ns = self._t0_ns + int(round(t_last * 1e9))
         res.theta_rad = theta
-        res.coarse_time_s = min(t_last, self.cfg.coarse_s) if self._A is None else self._coarse.duration
-        if self._A is None:
-            return res
-        C_b_n = self._earth.C_in0_n_many(np.array([t_last]))[0] @ self._A @ C_ip0 @ rot_z(theta).T
-        # Under rotation the computed frame wobbles at the table period (modulated gyro drift and
-        # bias-estimate errors, eqs. 67-69); over one whole revolution these average out.
-        C_b_n = self._revolution.mean(C_b_n)
-        C_p_n = C_b_n @ rot_z(theta)
-        res.q_pn_xyzw = dcm_to_quat(C_p_n)
+        res.coarse_time_s = self._coarse.duration
+        A = self._A
+        if A is None:
+            if self._coarse.duration < MIN_COARSE_S:
+                return res
+            A = self._coarse.solve()  # provisional: the coarse solution from the data so far
+        C_b_n = self._earth.C_in0_n(t_last) @ A @ C_ip0 @ rot_z(theta).T
+        if self._kf is not None:
+            # Under rotation the computed frame wobbles at the table period (modulated gyro drift and
+            # bias-estimate errors, eqs. 67-69); over one whole revolution these average out.
+            C_b_n = self._revolution.mean(C_b_n)
         res.q_bn_xyzw = dcm_to_quat(C_b_n)
+        res.q_pn_xyzw = dcm_to_quat(C_b_n @ rot_z(theta))
         pitch, roll, heading = dcm_to_euler(C_b_n)
         res.pitch_deg, res.roll_deg, res.heading_deg = map(math.degrees, (pitch, roll, heading))
         kf = self._kf
-        res.fine_time_s = max(0.0, t_last - self._fine_t0)
-        res.attitude_sigma_rad = kf.sigma(PHI)
-        res.gyro_bias_rps = kf.x[EPS].copy()
-        res.gyro_bias_sigma_rps = kf.sigma(EPS)
-        res.accel_bias_mps2 = kf.x[NABLA].copy()
-        res.accel_bias_sigma_mps2 = kf.sigma(NABLA)
-        res.covariance = kf.P.copy()
+        if kf is None:
+            noise = self._filter_noise()
+            res.attitude_sigma_rad = np.array(noise.phi0_rad)
+        else:
+            res.fine_time_s = max(0.0, t_last - self._fine_t0)
+            res.attitude_sigma_rad = kf.sigma(PHI)
+            res.gyro_bias_rps = kf.x[EPS].copy()
+            res.gyro_bias_sigma_rps = kf.sigma(EPS)
+            res.accel_bias_mps2 = kf.x[NABLA].copy()
+            res.accel_bias_sigma_mps2 = kf.sigma(NABLA)
+            res.covariance = kf.P.copy()
         if self._C_b_n_ref is not None:
             phi = misalignment(C_b_n, self._C_b_n_ref)
             res.misalignment_rad = phi
-            self._add_dov_estimates(res, phi)
+            self._add_dov_estimates(res, phi, with_kalman=kf is not None)
         return res
 
-    def _add_dov_estimates(self, res: AlignmentResult, phi: np.ndarray) -> None:
+    def _add_dov_estimates(self, res: AlignmentResult, phi: np.ndarray, with_kalman: bool) -> None:
         cfg = self.cfg
         eta_c = cfg.eta_arcsec * ARCSEC if cfg.compensate_dov else 0.0
         xi_c = cfg.xi_arcsec * ARCSEC if cfg.compensate_dov else 0.0
         sig = res.attitude_sigma_rad
-        # Eq. 60 with the horizontal biases modulated out: eta = phi_N, xi = -phi_E.
-        res.dov["kalman"] = DovEstimate(float(phi[1]) + eta_c, float(-phi[0]) + xi_c,
-                                        float(sig[1]), float(sig[0]))
+        if with_kalman:
+            # Eq. 60 with the horizontal biases modulated out: eta = phi_N, xi = -phi_E.
+            res.dov["kalman"] = DovEstimate(float(phi[1]) + eta_c, float(-phi[0]) + xi_c,
+                                            float(sig[1]), float(sig[0]))
         dt_nom = self._guard.nominal_dt or 0.01
         sol = self._lsq.solve(cfg.accel_vrw_ug_rthz * UG / math.sqrt(dt_nom))
         if sol is not None:
             eta, xi, s_eta, s_xi = dov_from_base_force(sol.f_b, sol.cov_xy, self._C_b_n_ref)
             res.dov["lsq"] = DovEstimate(eta, xi, s_eta, s_xi)
-        want = cfg.dov_estimator
-        if want == "best":
-            res.dov_primary = "lsq" if "lsq" in res.dov else "kalman"
-        else:
-            res.dov_primary = want if want in res.dov else "kalman"
+        order = {"best": ("lsq", "kalman"), "kalman": ("kalman", "lsq"), "lsq": ("lsq", "kalman")}
+        res.dov_primary = next((n for n in order[cfg.dov_estimator] if n in res.dov), None)

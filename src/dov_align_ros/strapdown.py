@@ -9,6 +9,8 @@ The attitude at ``t_k`` is paired with the specific force at ``t_k`` (pitfall 2)
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -44,21 +46,23 @@ def rotvec_to_quat_many(alpha: np.ndarray) -> np.ndarray:
 def chain_quaternions(q0: tuple[float, float, float, float], dq: np.ndarray) -> np.ndarray:
     """``q_k = q_{k-1} * dq_k`` (Hamilton product, x-y-z-w), starting after ``q0``; returns (N, 4).
 
-    A plain-float loop: for the short blocks of one filter step this beats vectorised numpy.
+    A plain-float loop (the chain is sequential). Each product is renormalised, so rounding never
+    depends on how the samples were grouped into blocks (node and replay agree to the last bit).
     """
     x0, y0, z0, w0 = q0
-    out = np.empty((len(dq), 4))
-    for k, (x1, y1, z1, w1) in enumerate(dq.tolist()):
+    out = []
+    sqrt = math.sqrt
+    for x1, y1, z1, w1 in dq.tolist():
         x0, y0, z0, w0 = (
             w0 * x1 + x0 * w1 + y0 * z1 - z0 * y1,
             w0 * y1 - x0 * z1 + y0 * w1 + z0 * x1,
             w0 * z1 + x0 * y1 - y0 * x1 + z0 * w1,
             w0 * w1 - x0 * x1 - y0 * y1 - z0 * z1,
         )
-        out[k] = (x0, y0, z0, w0)
-    # Renormalise once per block: rounding drift, not a model error.
-    out /= np.linalg.norm(out, axis=1)[:, None]
-    return out
+        r = 1.0 / sqrt(x0 * x0 + y0 * y0 + z0 * z0 + w0 * w0)
+        x0, y0, z0, w0 = x0 * r, y0 * r, z0 * r, w0 * r
+        out.append((x0, y0, z0, w0))
+    return np.array(out).reshape(len(dq), 4)
 
 
 def quat_to_dcm_many(q: np.ndarray) -> np.ndarray:

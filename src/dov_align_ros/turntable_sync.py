@@ -97,6 +97,8 @@ class TurntableSync:
     def _release(self, flush: bool) -> SampleBatch | None:
         if not self._imu_t:
             return None
+        if not flush and self.expect is not False and self._nothing_to_release():
+            return None
         t = np.concatenate(self._imu_t) if len(self._imu_t) > 1 else self._imu_t[0]
         w = np.concatenate(self._imu_w) if len(self._imu_w) > 1 else self._imu_w[0]
         f = np.concatenate(self._imu_f) if len(self._imu_f) > 1 else self._imu_f[0]
@@ -123,11 +125,22 @@ class TurntableSync:
                 n = len(t)
         if n == 0:
             return self._keep(t, w, f, 0)
-        theta = np.interp(t[:n].astype(float), self._jt.astype(float), self._jtheta)
+        ref = int(self._jt[0])  # interpolate in ns relative to a joint stamp: exact in float64
+        theta = np.interp((t[:n] - ref).astype(float), (self._jt - ref).astype(float), self._jtheta)
         self.held += int(np.count_nonzero(t[:n] > last_joint))
         batch = self._emit(t, w, f, theta, n)
         self._trim_joints(int(t[n - 1]))
         return batch
+
+    def _nothing_to_release(self) -> bool:
+        """Cheap test before concatenating the buffer: the oldest pending sample is not covered by
+        the joint stream and has not timed out."""
+        oldest = int(self._imu_t[0][0])
+        newest = int(self._imu_t[-1][-1])
+        if len(self._jt):
+            last_joint = int(self._jt[-1])
+            return oldest > last_joint and newest - max(last_joint, oldest) < self.timeout_ns
+        return newest - oldest < self.timeout_ns
 
     def _emit(self, t, w, f, theta, n) -> SampleBatch:
         batch = SampleBatch(t[:n], w[:n], f[:n], theta)

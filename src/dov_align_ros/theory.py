@@ -45,7 +45,13 @@ def rotation_averaged_p_to_b(omega_rps: float, t_s: float) -> np.ndarray:
 
 def misalignment_rotating(C_b_n: np.ndarray, nabla_p: np.ndarray, eps_p: np.ndarray, eta: float,
                           xi: float, lat_rad: float, g: float, omega_rps: float, t_s: float) -> np.ndarray:
-    """Eqs. 67-69 generalised to any base attitude: eq. 60 with the rotation-averaged sensor errors."""
+    """Eqs. 67-69 generalised to any base attitude: eq. 60 with the rotation-averaged sensor errors.
+
+    Derived from eq. 60 with eqs. 64-66, not copied from eqs. 67-69 as printed: the printed closed
+    forms of eqs. 67 and 68 (and the first term of eq. 69) carry the opposite sign to what eq. 60
+    with eqs. 64/65 gives (checked against direct quadrature in the tests); and the paper's
+    ``alpha = arccos(nabla_x / |nabla|)`` holds only for ``nabla_y >= 0``.
+    """
     M = rotation_averaged_p_to_b(omega_rps, t_s)
     return misalignment_eq60(C_b_n @ M @ nabla_p, C_b_n @ M @ eps_p, eta, xi, lat_rad, g)
 

@@ -1,9 +1,10 @@
 """Pairs IMU samples with the turntable angle, interpolated to each IMU stamp.
 
 The turntable encoder may come at another rate than the IMU, late or not at all. An IMU sample is
-released once a joint sample at or after its stamp exists (so it is interpolated, never guessed), or
-when the turntable stream is absent or stale for longer than ``timeout_s`` of IMU time (then the last
-angle is held and the sample is counted in ``held``). The node and ``dov-align replay`` both feed
+released once a joint sample at or after its stamp exists (so it is interpolated), or when the
+turntable stream is absent or stale for longer than ``timeout_s`` of IMU time (then the last angle
+is held). Samples outside the joint stream's span (before its first sample, or held) take the
+nearest angle and are counted in ``held``. The node and ``dov-align replay`` both feed
 their messages through this class in arrival order, so the same data gives the same angles.
 """
 
@@ -127,7 +128,7 @@ class TurntableSync:
             return self._keep(t, w, f, 0)
         ref = int(self._jt[0])  # interpolate in ns relative to a joint stamp: exact in float64
         theta = np.interp((t[:n] - ref).astype(float), (self._jt - ref).astype(float), self._jtheta)
-        self.held += int(np.count_nonzero(t[:n] > last_joint))
+        self.held += int(np.count_nonzero((t[:n] > last_joint) | (t[:n] < int(self._jt[0]))))
         batch = self._emit(t, w, f, theta, n)
         self._trim_joints(int(t[n - 1]))
         return batch

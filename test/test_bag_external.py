@@ -5,27 +5,19 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 import yaml
 
-ROOT = Path(__file__).resolve().parents[1]
-SRC = ROOT / "src"
+from support import ROOT, run_cli
+
 DATA = Path(os.environ.get("DOV_SHARED_DATA", ROOT.parent / "shared" / "data"))
 BAG = DATA / "continuous_45n"
 TRUTH = DATA / "continuous_45n.truth.json"
 
 pytestmark = pytest.mark.skipif(not (BAG / "metadata.yaml").is_file() or not TRUTH.is_file(),
                                 reason=f"external test bag {BAG} (and its truth json) not present")
-
-
-def run_cli(*args: str) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PYTHONPATH=str(SRC), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID="57")
-    return subprocess.run([sys.executable, "-m", "dov_align_ros.cli", *map(str, args)],
-                          capture_output=True, text=True, env=env, timeout=600)
 
 
 def test_external_bag_lands_on_its_truth(tmp_path):

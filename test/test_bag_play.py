@@ -10,20 +10,13 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
-import yaml
 
-ROOT = Path(__file__).resolve().parents[1]
-SRC = ROOT / "src"
-sys.path.insert(0, str(SRC))
-
-from dov_align_ros.bag import messages as m  # noqa: E402
-from dov_align_ros.bag.reader import BagReader  # noqa: E402
-from dov_align_ros.bag.writer import write_simulation  # noqa: E402
-from imu_sim_ros.config import load_sim_config  # noqa: E402
-from imu_sim_ros.simulator import Simulator  # noqa: E402
+from dov_align_ros.bag import messages as m
+from dov_align_ros.bag.reader import BagReader
+from dov_align_ros.bag.writer import write_simulation
+from support import SRC, short_sim
 
 pytestmark = pytest.mark.ros
 
@@ -94,12 +87,10 @@ def ros_env() -> dict[str, str]:
 
 @pytest.fixture(scope="module")
 def short_bag(tmp_path_factory):
-    data = yaml.safe_load((ROOT / "config" / "sim_table1.yaml").read_text())
-    data["time"]["duration_s"] = 3.0
-    data["turntable"]["sequence"] = [{"rest_s": 1.0}, {"move_deg": 10.0, "duration_s": 2.0}]
     tmp = tmp_path_factory.mktemp("play")
     bag = tmp / "bag"
-    write_simulation(Simulator(load_sim_config(data)), bag, "sqlite3", progress=False)
+    sim = short_sim(duration_s=3.0, rest_s=1.0, move_deg=10.0, move_s=2.0)
+    write_simulation(sim, bag, "sqlite3", progress=False)
     stamps: dict[str, list[int]] = {}
     with BagReader(bag) as reader:
         for topic, _, raw in reader.messages(reader.topics()):

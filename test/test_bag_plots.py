@@ -2,41 +2,20 @@
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
+import matplotlib
 import numpy as np
 import yaml
 
-ROOT = Path(__file__).resolve().parents[1]
-SRC = ROOT / "src"
-sys.path.insert(0, str(SRC))
-
-import matplotlib  # noqa: E402
-
 matplotlib.use("Agg")
-import matplotlib.image as mpimg  # noqa: E402
+import matplotlib.image as mpimg
 
-from dov_align_ros.bag.plots import FIGURES  # noqa: E402
-from dov_align_ros.bag.synth import RecorderLayout, write_recorder_bag  # noqa: E402
-from dov_align_ros.bag.writer import write_simulation  # noqa: E402
-from imu_sim_ros.config import load_sim_config  # noqa: E402
-from imu_sim_ros.simulator import Simulator  # noqa: E402
-
-
-def run_cli(*args: str) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PYTHONPATH=str(SRC), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID="57")
-    return subprocess.run([sys.executable, "-m", "dov_align_ros.cli", *map(str, args)],
-                          capture_output=True, text=True, env=env, timeout=600)
-
-
-def short_sim():
-    data = yaml.safe_load((ROOT / "config" / "sim_table1.yaml").read_text())
-    data["time"]["duration_s"] = 40.0
-    data["turntable"]["sequence"] = [{"rest_s": 10.0}, {"move_deg": 300.0, "duration_s": 30.0}]
-    return Simulator(load_sim_config(data))
+from dov_align_ros.bag.plots import FIGURES
+from dov_align_ros.bag.synth import RecorderLayout, write_recorder_bag
+from dov_align_ros.bag.writer import write_simulation
+from imu_sim_ros.simulator import Simulator
+from support import run_cli, short_sim
 
 
 def params(tmp: Path) -> Path:

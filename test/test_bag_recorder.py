@@ -6,42 +6,20 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 import yaml
 
-ROOT = Path(__file__).resolve().parents[1]
-SRC = ROOT / "src"
-sys.path.insert(0, str(SRC))
-
-from dov_align_ros.bag.errors import BagError  # noqa: E402
-from dov_align_ros.bag.reader import BagReader, TopicInfo, find_topic  # noqa: E402
-from dov_align_ros.bag.replay import ReplayOptions, replay_bag  # noqa: E402
-from dov_align_ros.bag.synth import RecorderLayout, downgrade_metadata, write_recorder_bag  # noqa: E402
-from dov_align_ros.bag.writer import write_simulation  # noqa: E402
-from dov_align_ros.config import AlignmentConfig  # noqa: E402
-from imu_sim_ros.config import load_sim_config  # noqa: E402
-from imu_sim_ros.simulator import Simulator  # noqa: E402
+from dov_align_ros.bag.errors import BagError
+from dov_align_ros.bag.reader import BagReader, TopicInfo, find_topic
+from dov_align_ros.bag.replay import ReplayOptions, replay_bag
+from dov_align_ros.bag.synth import RecorderLayout, downgrade_metadata, write_recorder_bag
+from dov_align_ros.bag.writer import write_simulation
+from dov_align_ros.config import AlignmentConfig
+from support import run_cli, short_sim
 
 ARCSEC = math.pi / 180.0 / 3600.0
 CFG = AlignmentConfig().replace(coarse_s=20.0, fine_s=20.0, reuse_s=10.0)
-
-
-def run_cli(*args: str) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PYTHONPATH=str(SRC), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID="57")
-    return subprocess.run([sys.executable, "-m", "dov_align_ros.cli", *map(str, args)],
-                          capture_output=True, text=True, env=env, timeout=600)
-
-
-def short_sim():
-    data = yaml.safe_load((ROOT / "config" / "sim_table1.yaml").read_text())
-    data["time"]["duration_s"] = 40.0
-    data["turntable"]["sequence"] = [{"rest_s": 10.0}, {"move_deg": 300.0, "duration_s": 30.0}]
-    return Simulator(load_sim_config(data))
 
 
 @pytest.fixture(scope="module")

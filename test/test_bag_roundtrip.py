@@ -6,52 +6,25 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 
-ROOT = Path(__file__).resolve().parents[1]
-SRC = ROOT / "src"
-sys.path.insert(0, str(SRC))
-
-from dov_align_ros.bag import messages as m  # noqa: E402
-from dov_align_ros.bag.reader import BagReader  # noqa: E402
-from dov_align_ros.bag.replay import ReplayOptions, replay_bag  # noqa: E402
-from dov_align_ros.config import AlignmentConfig  # noqa: E402
-from dov_align_ros.jsonio import to_jsonable  # noqa: E402
-from dov_align_ros.pipeline import AlignmentPipeline  # noqa: E402
-from imu_sim_ros.config import load_sim_config  # noqa: E402
-from imu_sim_ros.simulator import Simulator  # noqa: E402
+from dov_align_ros.bag import messages as m
+from dov_align_ros.bag.reader import BagReader
+from dov_align_ros.bag.replay import ReplayOptions, replay_bag
+from dov_align_ros.config import AlignmentConfig
+from dov_align_ros.jsonio import to_jsonable
+from dov_align_ros.pipeline import AlignmentPipeline
+from imu_sim_ros.config import load_sim_config
+from imu_sim_ros.simulator import Simulator
+from support import ROOT, run_cli, short_sim_dict
 
 ARCSEC = math.pi / 180.0 / 3600.0
 SHORT_ALIGN = {"coarse_s": 20.0, "fine_s": 20.0, "reuse_s": 10.0}
 TRUTH_KEYS = {"eta_arcsec", "xi_arcsec", "q_bn_xyzw", "lat_deg", "lon_deg", "h_m", "dg_mgal"}
-
-
-def cli_env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(SRC) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env["ROS_DOMAIN_ID"] = env.get("DOV_TEST_ROS_DOMAIN_ID", "57")
-    return env
-
-
-def run_cli(*args: str, timeout: float = 900) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "dov_align_ros.cli", *map(str, args)],
-                          capture_output=True, text=True, env=cli_env(), timeout=timeout)
-
-
-def short_sim_dict() -> dict:
-    """config/sim_table1.yaml with 40 s instead of 6 min: 10 s still, then 300 deg in 30 s."""
-    data = yaml.safe_load((ROOT / "config" / "sim_table1.yaml").read_text())
-    data["time"]["duration_s"] = 40.0
-    data["turntable"]["sequence"] = [{"rest_s": 10.0}, {"move_deg": 300.0, "duration_s": 30.0}]
-    return data
 
 
 def write_params(path: Path, **params: float) -> Path:

@@ -6,40 +6,25 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
-import yaml
 
-ROOT = Path(__file__).resolve().parents[1]
-SRC = ROOT / "src"
-sys.path.insert(0, str(SRC))
-
-from dov_align_ros.bag import messages as m  # noqa: E402
-from dov_align_ros.bag.writer import LATCHED, BagWriter, write_simulation  # noqa: E402
-from imu_sim_ros.config import load_sim_config  # noqa: E402
-from imu_sim_ros.simulator import Simulator  # noqa: E402
+from dov_align_ros.bag import messages as m
+from dov_align_ros.bag.writer import LATCHED, BagWriter, write_simulation
+from support import run_cli, short_sim
 
 
-def run_cli(*args: str) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PYTHONPATH=str(SRC), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID="57")
-    return subprocess.run([sys.executable, "-m", "dov_align_ros.cli", *map(str, args)],
-                          capture_output=True, text=True, env=env, timeout=600)
-
-
-def short_sim(duration: float = 12.0):
-    data = yaml.safe_load((ROOT / "config" / "sim_table1.yaml").read_text())
-    data["time"]["duration_s"] = duration
-    data["turntable"]["sequence"] = [{"rest_s": 2.0}, {"move_deg": 90.0, "duration_s": 10.0}]
-    return Simulator(load_sim_config(data))
+def tiny_sim():
+    """12 s: 2 s still, then 90 deg in 10 s."""
+    return short_sim(duration_s=12.0, rest_s=2.0, move_deg=90.0, move_s=10.0)
 
 
 @pytest.fixture(scope="module")
 def good(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("good")
     for storage in ("sqlite3", "mcap"):
-        write_simulation(short_sim(), tmp / storage, storage, progress=False)
+        write_simulation(tiny_sim(), tmp / storage, storage, progress=False)
     return tmp
 
 
@@ -140,7 +125,7 @@ def test_wrong_joint_name(good, tmp_path):
     # the simulator's JointState has one joint; a missing name with several joints is an error,
     # with one joint the only joint is used: so name-only errors need a two-joint bag
     from dov_align_ros.bag.synth import RecorderLayout, write_recorder_bag
-    sim = short_sim()
+    sim = tiny_sim()
     write_recorder_bag(sim.blocks(), tmp_path / "two", sim.truth, "mcap",
                        RecorderLayout(joint_names=("a", "b"), extra_topics=False))
     replay_fails(tmp_path / "two", tmp_path, needles=("joint 'turntable'",))
@@ -177,7 +162,7 @@ def test_params_file_is_a_folder(good, tmp_path):
 
 
 def test_no_site_anywhere(tmp_path):
-    sim = short_sim()
+    sim = tiny_sim()
     from dov_align_ros.bag.synth import RecorderLayout, write_recorder_bag
     write_recorder_bag(sim.blocks(), tmp_path / "nofix", sim.truth, "sqlite3",
                        RecorderLayout(with_fix=False, extra_topics=False))

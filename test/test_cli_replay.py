@@ -5,25 +5,19 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 
-ROOT = Path(__file__).resolve().parents[1]
-SRC = ROOT / "src"
-sys.path.insert(0, str(SRC))
-
-from dov_align_ros.bag.replay import ReplayOptions, load_params_file, replay_bag  # noqa: E402
-from dov_align_ros.bag.synth import RecorderLayout, array_blocks, write_recorder_bag  # noqa: E402
-from dov_align_ros.bag.writer import write_simulation  # noqa: E402
-from dov_align_ros.config import AlignmentConfig  # noqa: E402
-from imu_sim_ros.config import load_sim_config  # noqa: E402
-from imu_sim_ros.simulator import Simulator  # noqa: E402
+from dov_align_ros.bag.replay import ReplayOptions, load_params_file, replay_bag
+from dov_align_ros.bag.synth import RecorderLayout, array_blocks, write_recorder_bag
+from dov_align_ros.bag.writer import write_simulation
+from dov_align_ros.config import AlignmentConfig
+from imu_sim_ros.config import load_sim_config
+from imu_sim_ros.simulator import Simulator
+from support import ROOT, run_cli
 
 SHORT = {"coarse_s": 20.0, "fine_s": 20.0, "reuse_s": 10.0}
 CFG = AlignmentConfig().replace(**SHORT)
@@ -33,12 +27,6 @@ SPEC_KEYS = {
     "attitude": {"quaternion_xyzw", "pitch_deg", "roll_deg", "heading_deg"},
     "samples": {"used", "rejected", "gaps"},
 }
-
-
-def run_cli(*args: str) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PYTHONPATH=str(SRC), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID="57")
-    return subprocess.run([sys.executable, "-m", "dov_align_ros.cli", *map(str, args)],
-                          capture_output=True, text=True, env=env, timeout=600)
 
 
 def sim_dict(static: bool = False) -> dict:

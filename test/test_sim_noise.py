@@ -4,33 +4,17 @@ misalignment, lever arm and encoder noise."""
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from imu_sim_ros.config import load_sim_config
 from imu_sim_ros.simulator import Simulator
+from support import ERROR_FREE, TABLE1
 
-ROOT = Path(__file__).resolve().parents[1]
-TABLE1 = ROOT / "config" / "sim_table1.yaml"
 DEG = math.pi / 180.0
 ARCSEC = DEG / 3600.0
 UG = 9.80665e-6
-
-ERROR_FREE = {
-    "gyro_drift_dph": [0.0, 0.0, 0.0],
-    "gyro_arw_dpsh": [0.0, 0.0, 0.0],
-    "accel_bias_ug": [0.0, 0.0, 0.0],
-    "accel_vrw_ug_rthz": [0.0, 0.0, 0.0],
-    "gyro_scale_ppm": [0.0, 0.0, 0.0],
-    "accel_scale_ppm": [0.0, 0.0, 0.0],
-    "gyro_misalignment_arcsec": [0.0] * 6,
-    "accel_misalignment_arcsec": [0.0] * 6,
-    "accel_lever_arm_m": [[0.0] * 3] * 3,
-    "encoder_noise_arcsec": 0.0,
-    "noise": False,
-}
 
 
 def cfg_with(imu: dict | None = None, **overrides):

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,9 +11,8 @@ import yaml
 
 from imu_sim_ros.config import ConfigError, SimConfig, load_sim_config
 from imu_sim_ros.simulator import Simulator
+from support import ROOT, TABLE1
 
-ROOT = Path(__file__).resolve().parents[1]
-TABLE1 = ROOT / "config" / "sim_table1.yaml"
 DUAL = ROOT / "config" / "sim_dual_position.yaml"
 DEG = math.pi / 180.0
 

@@ -1,28 +1,31 @@
-# Shared set-up for scripts/*.sh (sourced, not run): a project venv with the ROS 2 Jazzy wheels and this
-# (bash only: uses BASH_SOURCE)
-# package installed, and the ROS environment every process here must run with.
+# Shared set-up for scripts/*.sh (sourced by bash, not run): a project venv with the ROS 2 Jazzy wheels
+# and this package installed, and the ROS environment every process here must run with.
 # Re-running on a ready machine only reinstalls the package itself (a few seconds).
 set -eu
 ROOT=$(CDPATH= cd -- "$(dirname -- "${BASH_SOURCE[0]}")/.." && pwd)
 VENV=${DOV_ALIGN_VENV:-$ROOT/.venv}
 PY=${PYTHON:-python3}
-if [ ! -x "$VENV/bin/python" ]; then
-  echo "[env] creating $VENV" >&2
-  "$PY" -m venv "$VENV"
+# DOV_ALIGN_ENV_READY=1: the environment is already bootstrapped (e.g. a script started by the test
+# suite): take the venv as it is.
+if [ "${DOV_ALIGN_ENV_READY:-0}" != 1 ]; then
+  if [ ! -x "$VENV/bin/python" ]; then
+    echo "[env] creating $VENV" >&2
+    "$PY" -m venv "$VENV"
+  fi
+  # Dependencies: reinstalled only when setup.py or constraints.txt change.
+  stamp="$VENV/.dov_align_deps"
+  want=$(cat "$ROOT/setup.py" "$ROOT/constraints.txt" | sha256sum | cut -c1-16)
+  if [ "$(cat "$stamp" 2>/dev/null || true)" != "$want" ]; then
+    echo "[env] installing dependencies into $VENV" >&2
+    "$VENV/bin/python" -m pip install -q --disable-pip-version-check --upgrade pip setuptools wheel
+    "$VENV/bin/python" -m pip install -q --disable-pip-version-check -c "$ROOT/constraints.txt" \
+      "$ROOT[ros,test]"
+    echo "$want" > "$stamp"
+  fi
+  # The package itself, every time (non-editable: data_files such as the ament marker need a real install).
+  "$VENV/bin/python" -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation \
+    --force-reinstall "$ROOT" >/dev/null
 fi
-# Dependencies: reinstalled only when setup.py or constraints.txt change.
-stamp="$VENV/.dov_align_deps"
-want=$(cat "$ROOT/setup.py" "$ROOT/constraints.txt" | sha256sum | cut -c1-16)
-if [ "$(cat "$stamp" 2>/dev/null || true)" != "$want" ]; then
-  echo "[env] installing dependencies into $VENV" >&2
-  "$VENV/bin/python" -m pip install -q --disable-pip-version-check --upgrade pip setuptools wheel
-  "$VENV/bin/python" -m pip install -q --disable-pip-version-check -c "$ROOT/constraints.txt" \
-    "$ROOT[ros,test]"
-  echo "$want" > "$stamp"
-fi
-# The package itself, every time (non-editable: data_files such as the ament marker need a real install).
-"$VENV/bin/python" -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation \
-  --force-reinstall "$ROOT" >/dev/null
 export VIRTUAL_ENV="$VENV"
 export PATH="$VENV/bin:$PATH"
 export AMENT_PREFIX_PATH="$VENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"

@@ -147,11 +147,10 @@ def test_bad_params_file(good, tmp_path, content, needle):
 
 
 def test_unreadable_params_file(good, tmp_path):
-    if os.geteuid() == 0:
-        pytest.skip("root reads any file")
-    params = tmp_path / "params.yaml"
-    params.write_text("/**:\n  ros__parameters: {}\n")
-    params.chmod(0)
+    """An OSError on open (here ENOTDIR: the path runs through a regular file, which fails for root
+    too, unlike a chmod 0 file) is one line, not a traceback."""
+    (tmp_path / "plain").write_text("not a folder\n")
+    params = tmp_path / "plain" / "params.yaml"
     replay_fails(good / "sqlite3", tmp_path, "--params-file", params, needles=("parameters file",))
 
 

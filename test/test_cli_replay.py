@@ -89,11 +89,12 @@ def test_params_file_layouts(tmp_path):
     node.write_text(yaml.safe_dump({
         "imu_sim_node": {"ros__parameters": {"rate_hz": 100.0}},
         "/robot1/alignment_node": {"ros__parameters": {"coarse_s": 200.0, "turntable_joint": "table",
-                                                       "publish_rate_hz": 5.0}}}))
+                                                       "publish_rate_hz": 5.0, "frobnicate": 1}}}))
     pf = load_params_file(node)
     assert pf.alignment == {"coarse_s": 200.0}
     assert pf.node == {"turntable_joint": "table"}
-    assert pf.ignored == ["publish_rate_hz"]
+    # the node's own parameters mean nothing offline and pass silently; anything else is reported
+    assert pf.ignored == ["frobnicate"]
     pf = load_params_file(ROOT / "config" / "alignment.yaml")
     cfg, default = AlignmentConfig.from_params(pf.alignment), AlignmentConfig()
     no_site = {"latitude_deg": 0.0, "longitude_deg": 0.0}

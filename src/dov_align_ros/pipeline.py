@@ -92,6 +92,11 @@ class AlignmentPipeline:
         self._C_b_n_ref = quat_to_dcm(np.asarray(q_bn_xyzw, dtype=float))
 
     @property
+    def nominal_dt(self) -> float | None:
+        """Nominal sample period (s) learnt from the first intervals, or None before."""
+        return self._guard.nominal_dt
+
+    @property
     def has_reference(self) -> bool:
         return self._C_b_n_ref is not None
 
@@ -385,7 +390,7 @@ class AlignmentPipeline:
             # Eq. 60 with the horizontal biases modulated out: eta = phi_N, xi = -phi_E.
             res.dov["kalman"] = DovEstimate(float(phi[1]) + eta_c, float(-phi[0]) + xi_c,
                                             float(sig[1]), float(sig[0]))
-        dt_nom = self._guard.nominal_dt or 0.01
+        dt_nom = self.nominal_dt or 0.01
         sol = self._lsq.solve(cfg.accel_vrw_ug_rthz * UG / math.sqrt(dt_nom))
         if sol is not None:
             eta, xi, s_eta, s_xi = dov_from_base_force(sol.f_b, sol.cov_xy, self._C_b_n_ref)

@@ -21,6 +21,7 @@ import numpy as np
 import yaml
 
 from ..config import AlignmentConfig
+from ..node.params import NODE_PARAM_NAMES
 from . import messages as m
 from .errors import BagError, UsageError
 from .reader import BagReader, TopicInfo, find_topic
@@ -36,8 +37,8 @@ DEFAULT_TOPICS = {
 }
 # Parameters the node declares beside the AlignmentConfig fields that replay uses itself.
 REPLAY_NODE_PARAMS = {"turntable_joint": "turntable"}
-# Parameters that mean nothing offline and are dropped without a warning.
-SILENT_NODE_PARAMS = {"use_sim_time"}
+# Parameters that mean nothing offline (the node's own, ROS's) and are dropped without a warning.
+SILENT_NODE_PARAMS = {"use_sim_time"} | (set(NODE_PARAM_NAMES) - set(REPLAY_NODE_PARAMS))
 
 
 # ------------------------------------------------------------------------------------------------

@@ -1,0 +1,175 @@
+"""Benchmark (not a test): alignment_node fed 1 kHz in real time from another process.
+
+    PYTHONPATH=src .venv/bin/python bench/node_latency.py [--rate 1000] [--duration 60] [--json FILE]
+
+This process starts alignment_node (its own process, LOCALHOST discovery, a private domain), then
+publishes simulator samples (config/sim_table1.yaml at --rate) on imu/data_raw and
+turntable/joint_states, each stamped with the wall clock at the moment it is sent, and listens to
+imu/data. It prints:
+* samples lost: the publisher's count against what the node received and used (from /diagnostics) and
+  against the imu/data messages that came back;
+* node CPU: utime + stime from /proc/<pid>/stat over the run, as a fraction of one core;
+* latency from the IMU stamp (wall clock at send) to the reception of its imu/data in this process
+  (which includes the node -> subscriber hop): p50, p99, max.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "src"))
+
+from dov_align_ros.node.harness import (  # noqa: E402
+    FastStampCollector,
+    NodeProcess,
+    RosSession,
+    module_command,
+    pick_domain,
+    ros_env,
+    wait_until,
+)
+
+
+def cpu_seconds(pid: int) -> float:
+    """utime + stime of a process, s (fields 14 and 15 of /proc/<pid>/stat)."""
+    with open(f"/proc/{pid}/stat", encoding="ascii") as fh:
+        fields = fh.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--rate", type=float, default=1000.0, help="IMU rate, Hz (default 1000)")
+    ap.add_argument("--duration", type=float, default=60.0, help="seconds of real-time feeding (default 60)")
+    ap.add_argument("--json", help="also write the figures to this file")
+    ap.add_argument("--profile", metavar="FILE", help="run the node under cProfile, writing FILE")
+    args = ap.parse_args(argv)
+
+    import numpy as np
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import QuaternionStamped
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import Imu, JointState, NavSatFix, NavSatStatus
+
+    from dov_align_ros.node.diagnostics import STATUS_NAME, status_values
+    from imu_sim_ros.config import load_sim_config
+    from imu_sim_ros.simulator import Simulator
+
+    domain = pick_domain(47)
+    sim = Simulator(load_sim_config(REPO / "config" / "sim_table1.yaml",
+                                    {"time.rate_hz": args.rate, "time.duration_s": args.duration + 1.0}))
+    blk = sim.all_samples()
+    n = min(len(blk.stamp_ns), int(round(args.rate * args.duration)))
+    omega, force, theta = blk.omega_p.tolist(), blk.f_p.tolist(), blk.theta.tolist()
+
+    session = RosSession(domain, "node_latency_bench")
+    log = Path(os.environ.get("TMPDIR", "/tmp")) / f"node_latency_{os.getpid()}.log"
+    ros_args = ["--params-file", str(REPO / "config" / "alignment.yaml")]
+    cmd = module_command("dov_align_ros.node.alignment_node:main", ros_args)
+    if args.profile:
+        cmd = [sys.executable, "-m", "cProfile", "-o", args.profile, "-m",
+               "dov_align_ros.node.alignment_node", "--ros-args", *ros_args]
+    node = NodeProcess(cmd, ros_env(domain), log, "alignment_node")
+    try:
+        node_ = session.node
+        rel = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        pub_imu = node_.create_publisher(Imu, "imu/data_raw", rel)
+        pub_joint = node_.create_publisher(JointState, "turntable/joint_states", rel)
+        pub_fix = node_.create_publisher(NavSatFix, "fix", latched)
+        pub_ref = node_.create_publisher(QuaternionStamped, "reference/attitude", latched)
+        diags = session.collect(DiagnosticArray, "/diagnostics", QoSProfile(depth=100))
+        back = FastStampCollector(session, Imu, "imu/data", QoSProfile(depth=5000))
+        fix = NavSatFix()
+        fix.status.status = NavSatStatus.STATUS_FIX
+        fix.latitude, fix.longitude, fix.altitude = sim.truth.lat_deg, sim.truth.lon_deg, sim.truth.h_m
+        pub_fix.publish(fix)
+        ref = QuaternionStamped()
+        ref.quaternion.x, ref.quaternion.y, ref.quaternion.z, ref.quaternion.w = \
+            (float(v) for v in sim.truth.q_bn_xyzw)
+        pub_ref.publish(ref)
+        if not wait_until(lambda: pub_imu.get_subscription_count() >= 1 and back.publisher_count() >= 1
+                          and pub_joint.get_subscription_count() >= 1, 30.0):
+            print(f"alignment_node did not connect:\n{node.output()}", file=sys.stderr)
+            return 1
+        time.sleep(1.0)
+
+        imu, joint = Imu(), JointState()
+        imu.header.frame_id = "imu_link"
+        imu.orientation_covariance[0] = -1.0
+        joint.name, joint.position, joint.velocity = ["turntable"], [0.0], [0.0]
+        cpu0, wall0 = cpu_seconds(node.pid), time.monotonic()
+        period = 1.0 / args.rate
+        sent_ns = np.zeros(n, dtype=np.int64)
+        for k in range(n):
+            due = wall0 + k * period
+            dt = due - time.monotonic()
+            if dt > 0:
+                time.sleep(dt)
+            s = time.time_ns()
+            sent_ns[k] = s
+            sec, nsec = divmod(s, 1_000_000_000)
+            imu.header.stamp.sec, imu.header.stamp.nanosec = sec, nsec
+            imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = omega[k]
+            imu.linear_acceleration.x, imu.linear_acceleration.y, imu.linear_acceleration.z = force[k]
+            pub_imu.publish(imu)
+            joint.header.stamp.sec, joint.header.stamp.nanosec = sec, nsec
+            joint.position[0] = theta[k]
+            pub_joint.publish(joint)
+        wall = time.monotonic() - wall0
+        time.sleep(1.0)
+        cpu = cpu_seconds(node.pid) - cpu0
+        wait_until(lambda: len(back.stamps) >= n, 3.0)
+        time.sleep(1.2)  # one more /diagnostics
+        values = {}
+        with session.lock:
+            for arr in reversed(diags):
+                st = next((s for s in arr.status if s.name == STATUS_NAME), None)
+                if st is not None:
+                    values = status_values(st)
+                    break
+        back.close()
+    finally:
+        rc = node.stop()
+        session.close()
+
+    stamps = np.array(back.stamps, dtype=np.int64)
+    recv = np.array(back.recv_ns, dtype=np.int64)
+    lat_ms = (recv - stamps) * 1e-6
+    received = int(values.get("imu messages", -1))
+    used = int(values.get("samples used", -1))
+    out = {
+        "rate_hz": args.rate, "duration_s": wall, "published": n,
+        "node_received": received, "node_used": used,
+        "node_rejected": int(values.get("samples rejected", -1)),
+        "gaps": int(values.get("gaps", -1)), "lost_in_node": n - received if received >= 0 else None,
+        "imu_data_received": len(stamps), "lost_end_to_end": n - len(set(stamps.tolist())),
+        "node_cpu_fraction": cpu / wall,
+        "latency_ms": {"p50": float(np.percentile(lat_ms, 50)) if len(lat_ms) else math.nan,
+                       "p99": float(np.percentile(lat_ms, 99)) if len(lat_ms) else math.nan,
+                       "max": float(lat_ms.max()) if len(lat_ms) else math.nan},
+        "node_exit": rc,
+    }
+    print(f"alignment_node fed {n} samples at {args.rate:g} Hz over {wall:.1f} s (real time)")
+    print(f"  samples lost: {out['lost_in_node']} in the node (received {received}, used {used}, "
+          f"rejected {out['node_rejected']}, gaps {out['gaps']}); {out['lost_end_to_end']} end to end "
+          f"(imu/data back: {len(stamps)})")
+    print(f"  node CPU: {100 * out['node_cpu_fraction']:.1f} % of one core")
+    lm = out["latency_ms"]
+    print(f"  latency IMU stamp -> imu/data received: p50 {lm['p50']:.2f} ms, p99 {lm['p99']:.2f} ms, "
+          f"max {lm['max']:.2f} ms")
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=2) + "\n", encoding="utf-8")
+    return 0 if rc == 0 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

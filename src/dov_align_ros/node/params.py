@@ -1,0 +1,164 @@
+"""Parameters of ``alignment_node``: every :class:`~dov_align_ros.config.AlignmentConfig` field plus the
+node-only ones, declared with descriptors (description, range) and checked in one place.
+
+The alignment parameters take their descriptions and ranges from :data:`dov_align_ros.config.PARAM_SPECS`
+and are validated with :meth:`AlignmentConfig.replace` (so the node refuses exactly what ``dov-align
+replay`` refuses). ``latitude_deg`` / ``longitude_deg`` may be NaN (site from ``fix``): their range is
+checked by the callback, not by a ``FloatingPointRange`` (which would refuse NaN).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+
+from ..config import PARAM_SPECS, AlignmentConfig
+from .conversions import unit_quaternion
+
+STAMP_SOURCES = ("header", "receive")
+
+
+@dataclass(frozen=True)
+class NodeParam:
+    name: str
+    default: Any
+    description: str
+    low: float | None = None
+    high: float | None = None
+    choices: tuple[str, ...] | None = None
+    read_only: bool = False
+
+
+NODE_PARAMS: tuple[NodeParam, ...] = (
+    NodeParam("reference_from_topic", True,
+              "take the reference attitude b->n from reference/attitude (transient-local); "
+              "reference_q_xyzw is used until a message arrives"),
+    NodeParam("reference_q_xyzw", [0.0, 0.0, 0.0, 0.0],
+              "reference attitude b->n (x, y, z, w) for misalignment and DOV; all zeros: none"),
+    NodeParam("site_from_fix", True,
+              "take the site from the fix topic when latitude_deg / longitude_deg are NaN"),
+    NodeParam("turntable_joint", "turntable", "name of the turntable joint in turntable/joint_states"),
+    NodeParam("publish_rate_hz", 10.0, "rate of the alignment/* outputs, Hz (wall clock)", 0.1, 100.0),
+    NodeParam("stamp_source", "header",
+              "time of a sample: header (header.stamp, works under use_sim_time and accelerated "
+              "simulation) or receive (the node clock at reception)", choices=STAMP_SOURCES),
+    NodeParam("turntable_timeout_s", 1.0,
+              "IMU time without turntable coverage after which samples are released with the last "
+              "angle held (and an absent stream means a static table), s", 0.01, 60.0),
+    NodeParam("finish_timeout_s", 2.0,
+              "end of data: after this long (wall clock) without IMU samples a running alignment is "
+              "finished with what it has, as replay does at the end of a bag; 0: never", 0.0, 3600.0),
+    NodeParam("imu_qos_depth", 2000,
+              "history depth of the sensor-data (best effort) subscriptions; start-up only", 10, 100000,
+              read_only=True),
+)
+NODE_PARAM_NAMES = frozenset(p.name for p in NODE_PARAMS)
+ALIGNMENT_PARAM_NAMES = tuple(f.name for f in fields(AlignmentConfig))
+ALIGNMENT_FIELD_TYPES = {f.name: str(f.type) for f in fields(AlignmentConfig)}
+
+
+def alignment_descriptor(name: str):
+    from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+
+    spec = PARAM_SPECS[name]
+    desc = spec.description
+    d = ParameterDescriptor(description=desc)
+    if spec.choices:
+        d.additional_constraints = "one of: " + ", ".join(spec.choices)
+    elif spec.low is not None and spec.high is not None and ALIGNMENT_FIELD_TYPES[name] == "float":
+        if name in ("latitude_deg", "longitude_deg"):  # NaN allowed: range checked by the callback
+            d.additional_constraints = f"NaN or in [{spec.low:g}, {spec.high:g}]"
+        else:
+            d.floating_point_range = [FloatingPointRange(from_value=float(spec.low),
+                                                         to_value=float(spec.high), step=0.0)]
+    return d
+
+
+def node_descriptor(p: NodeParam):
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+
+    d = ParameterDescriptor(description=p.description, read_only=p.read_only)
+    if p.choices:
+        d.additional_constraints = "one of: " + ", ".join(p.choices)
+    elif p.low is not None and p.high is not None and not isinstance(p.default, bool):
+        if isinstance(p.default, int):
+            d.integer_range = [IntegerRange(from_value=int(p.low), to_value=int(p.high), step=1)]
+        elif isinstance(p.default, float):
+            d.floating_point_range = [FloatingPointRange(from_value=float(p.low), to_value=float(p.high),
+                                                         step=0.0)]
+    if p.name == "reference_q_xyzw":
+        d.additional_constraints = "4 values, a unit quaternion (x, y, z, w), or all zeros"
+    return d
+
+
+def double_param_names() -> list[str]:
+    names = [n for n in ALIGNMENT_PARAM_NAMES if ALIGNMENT_FIELD_TYPES[n] == "float"]
+    names += [p.name for p in NODE_PARAMS if isinstance(p.default, float)
+              or (isinstance(p.default, list) and all(isinstance(v, float) for v in p.default))]
+    return names
+
+
+def check_node_param(name: str, value: Any) -> str | None:
+    """Why ``value`` is refused for node parameter ``name`` (None: accepted)."""
+    spec = next((p for p in NODE_PARAMS if p.name == name), None)
+    if spec is None:
+        return None
+    if spec.choices is not None:
+        return None if value in spec.choices else \
+            f"{name} must be one of {', '.join(spec.choices)}, got {value!r}"
+    if name == "reference_q_xyzw":
+        vals = list(value)
+        if len(vals) == 4 and all(v == 0.0 for v in vals):
+            return None
+        if unit_quaternion(vals) is None:
+            return f"reference_q_xyzw must be 4 values of a unit quaternion (x, y, z, w) or all zeros, " \
+                   f"got {vals!r}"
+        return None
+    if name == "turntable_joint" and not str(value):
+        return "turntable_joint must not be empty"
+    if isinstance(spec.default, float) and isinstance(value, (int, float)) and not isinstance(value, bool):
+        if not math.isfinite(value):
+            return f"{name} must be a finite number, got {value!r}"
+    if spec.low is not None and isinstance(value, (int, float)) and not isinstance(value, bool):
+        if not (spec.low <= value <= spec.high):
+            return f"{name} must be in [{spec.low:g}, {spec.high:g}], got {value!r}"
+    return None
+
+
+def reference_from_param(value) -> np.ndarray | None:
+    """The quaternion of ``reference_q_xyzw`` (None: all zeros, or not a unit quaternion)."""
+    vals = list(value)
+    if len(vals) == 4 and all(v == 0.0 for v in vals):
+        return None
+    return unit_quaternion(vals)
+
+
+def split_changes(params) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(alignment changes, node changes) of a list of rclpy Parameters; other names are ignored."""
+    align: dict[str, Any] = {}
+    node: dict[str, Any] = {}
+    for p in params:
+        if p.name in PARAM_SPECS:
+            align[p.name] = p.value
+        elif p.name in NODE_PARAM_NAMES:
+            node[p.name] = p.value
+    return align, node
+
+
+def validate_changes(cfg: AlignmentConfig, align: dict[str, Any], node: dict[str, Any]) -> tuple[
+        AlignmentConfig | None, str | None]:
+    """(new config, None) or (None, reason naming the parameter and the refused value)."""
+    new_cfg = cfg
+    if align:
+        try:
+            new_cfg = cfg.replace(**align)
+        except (TypeError, ValueError) as exc:
+            return None, str(exc)
+    for name, value in node.items():
+        why = check_node_param(name, value)
+        if why:
+            return None, why
+    return new_cfg, None

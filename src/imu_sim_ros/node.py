@@ -1,0 +1,395 @@
+"""``imu_sim_node``: the simulator on live ROS 2 topics, at real time or faster.
+
+Publishes (relative names; stamps = simulated sample time, ``Simulator.start_ns`` + k / rate):
+
+* ``imu/data_raw`` (sensor_msgs/Imu): ``angular_velocity`` = omega_ip^p (rad/s, Earth rate included),
+  ``linear_acceleration`` = specific force (m/s^2), ``orientation_covariance[0] = -1``, frame ``imu_link``;
+* ``turntable/joint_states`` (sensor_msgs/JointState): ``name = ["turntable"]``, ``position = [theta]``
+  (encoder reading), ``velocity = [theta_dot]``; one message per IMU sample, same stamp;
+* ``reference/attitude`` (geometry_msgs/QuaternionStamped, b -> n ENU) and ``fix`` (sensor_msgs/NavSatFix),
+  transient-local, once at start;
+* ``/clock`` (rosgraph_msgs/Clock, simulated time) when ``speed_factor != 1`` or ``publish_clock``.
+
+All publishers are RELIABLE (REP-2003: the subscriber picks sensor-data QoS if it wants best effort).
+Samples are published in timer-driven batches (``batch_period_s``, wall clock): at each tick every sample
+whose simulated time is due is sent, so 1 kHz at ``speed_factor`` 10 is 100 messages per 10 ms tick and no
+stamp is skipped when a tick comes late.
+
+Parameters (``ros2 param describe`` gives each range): ``config_file``, ``speed_factor``, ``rate_hz``,
+``duration_s``, ``seed``, ``exit_when_done``, ``wait_for_subscribers``, ``publish_clock``,
+``batch_period_s``, ``frame_id``, ``wall_clock_stamps``. Only ``speed_factor`` may change at run time
+(the timeline is re-anchored); the others are read-only. A bad value at start-up prints one line and
+exits with status 2.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+NODE_NAME = "imu_sim_node"
+DEFAULT_CONFIG = "sim_table1.yaml"
+INT32_MAX = 2**31 - 1
+
+
+def default_config_file() -> str:
+    """The installed ``share/dov_align_ros/config/sim_table1.yaml`` (ament index), else the source tree's."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        path = Path(get_package_share_directory("dov_align_ros")) / "config" / DEFAULT_CONFIG
+        if path.is_file():
+            return str(path)
+    except Exception:  # not installed / no ament index: fall back to the source tree
+        pass
+    return str(Path(__file__).resolve().parents[2] / "config" / DEFAULT_CONFIG)
+
+
+class _StartupError(Exception):
+    """A bad configuration or parameter at start-up: one line on stderr, exit status 2."""
+
+
+# (name, default, description, (low, high) or None, read_only); rate_hz / duration_s 0 = from the config,
+# seed -1 = from the config.
+PARAMS: list[tuple[str, Any, str, tuple[float, float] | None, bool]] = [
+    ("config_file", "", "simulator YAML (schema of config/sim_table1.yaml); default: the installed "
+     "share/dov_align_ros/config/sim_table1.yaml (ament index)", None, True),
+    ("speed_factor", 1.0, "simulated seconds per wall-clock second (1: real time; otherwise /clock is "
+     "published)", (0.1, 100.0), False),
+    ("rate_hz", 0.0, "IMU rate override, Hz (0: the config's time.rate_hz; else 1..2000)",
+     (0.0, 2000.0), True),
+    ("duration_s", 0.0, "run length override, s (0: the config's time.duration_s)", (0.0, 1.0e6), True),
+    ("seed", -1, "noise seed override (-1: the config's seed)", (-1, INT32_MAX), True),
+    ("exit_when_done", False, "exit (status 0) once every sample is published", None, True),
+    ("wait_for_subscribers", 0, "start the timeline only when this many subscriptions listen on "
+     "imu/data_raw (0: start at once)", (0, 100), True),
+    ("publish_clock", False, "publish /clock even at speed_factor 1", None, True),
+    ("batch_period_s", 0.01, "wall-clock period of the publishing timer, s", (0.001, 0.1), True),
+    ("frame_id", "imu_link", "header.frame_id of imu/data_raw", None, True),
+    ("wall_clock_stamps", False, "shift every stamp so that sample 0 is the wall-clock time at start "
+     "(default: the config's time.start_time_s)", None, True),
+]
+
+
+def _descriptor(name: str, default: Any, description: str, rng, read_only: bool):
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+
+    d = ParameterDescriptor(description=description, read_only=read_only)
+    if rng is not None:
+        if isinstance(default, bool):
+            pass
+        elif isinstance(default, int):
+            d.integer_range = [IntegerRange(from_value=int(rng[0]), to_value=int(rng[1]), step=1)]
+        elif isinstance(default, float):
+            d.floating_point_range = [FloatingPointRange(from_value=float(rng[0]), to_value=float(rng[1]),
+                                                         step=0.0)]
+    return d
+
+
+def check_sim_param(name: str, value: Any) -> str | None:
+    """Why ``value`` is not acceptable for ``name`` (None: fine); ranges beyond the descriptors'."""
+    for pname, default, _, rng, _ in PARAMS:
+        if pname != name:
+            continue
+        if isinstance(default, float):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                return f"{name} must be a finite number, got {value!r}"
+        if rng is not None and not isinstance(default, bool) and not (rng[0] <= value <= rng[1]):
+            return f"{name} must be in [{rng[0]:g}, {rng[1]:g}], got {value!r}"
+        if name == "rate_hz" and 0.0 < value < 1.0:
+            return f"rate_hz must be 0 (from the config) or in [1, 2000], got {value!r}"
+        if name == "frame_id" and not str(value):
+            return "frame_id must not be empty"
+        return None
+    return None
+
+
+def _widen_int_overrides(node, names: list[str]) -> None:
+    """``speed_factor:=8`` (an integer) for a double parameter: use it as 8.0 instead of refusing it."""
+    from rclpy.parameter import Parameter
+
+    overrides = getattr(node, "_parameter_overrides", None)
+    if not isinstance(overrides, dict):
+        return
+    for name in names:
+        p = overrides.get(name)
+        if p is not None and p.type_ == Parameter.Type.INTEGER:
+            overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(p.value))
+
+
+def _make_node_class():
+    from geometry_msgs.msg import QuaternionStamped
+    from rcl_interfaces.msg import SetParametersResult
+    from rclpy.clock import Clock, ClockType
+    from rclpy.node import Node
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock as ClockMsg
+    from sensor_msgs.msg import Imu, JointState, NavSatFix, NavSatStatus
+
+    from .config import ConfigError, load_sim_config
+    from .simulator import Simulator
+
+    class ImuSimNode(Node):
+        """Publishes one simulated run (see the module docstring)."""
+
+        def __init__(self, **kwargs):
+            super().__init__(NODE_NAME, **kwargs)
+            _widen_int_overrides(self, [p[0] for p in PARAMS if isinstance(p[1], float)])
+            try:
+                for name, default, desc, rng, ro in PARAMS:
+                    if name == "config_file":
+                        default = default_config_file()
+                    self.declare_parameter(name, default, _descriptor(name, default, desc, rng, ro))
+            except Exception as exc:  # out of range / wrong type on the command line or params file
+                raise _StartupError(_param_error_text(exc)) from None
+            values = {p[0]: self.get_parameter(p[0]).value for p in PARAMS}
+            for name, value in values.items():
+                why = check_sim_param(name, value)
+                if why:
+                    raise _StartupError(why)
+            self.add_on_set_parameters_callback(self._on_set)
+            self.add_post_set_parameters_callback(self._after_set)
+
+            path = values["config_file"] or default_config_file()
+            overrides: dict[str, Any] = {}
+            if values["rate_hz"] > 0.0:
+                overrides["time.rate_hz"] = float(values["rate_hz"])
+            if values["duration_s"] > 0.0:
+                overrides["time.duration_s"] = float(values["duration_s"])
+            try:
+                cfg = load_sim_config(path, overrides)
+                seed = None if values["seed"] < 0 else int(values["seed"])
+                self.sim = Simulator(cfg, seed=seed)
+            except ConfigError as exc:
+                raise _StartupError(f"config {path}: {exc}") from None
+            except (OSError, ValueError) as exc:
+                raise _StartupError(f"config {path}: {exc}") from None
+            self.config_path = path
+            self.speed = float(values["speed_factor"])
+            self.exit_when_done = bool(values["exit_when_done"])
+            self.wait_for = int(values["wait_for_subscribers"])
+            self.clock_on = bool(values["publish_clock"]) or self.speed != 1.0
+            self.frame_id = str(values["frame_id"])
+            self.stamp_offset_ns = 0
+            if values["wall_clock_stamps"]:
+                self.stamp_offset_ns = time.time_ns() - self.sim.start_ns
+
+            reliable = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                                  reliability=ReliabilityPolicy.RELIABLE,
+                                  durability=DurabilityPolicy.VOLATILE)
+            latched = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                                 reliability=ReliabilityPolicy.RELIABLE,
+                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
+            self.pub_imu = self.create_publisher(Imu, "imu/data_raw", reliable)
+            self.pub_joint = self.create_publisher(JointState, "turntable/joint_states", reliable)
+            self.pub_ref = self.create_publisher(QuaternionStamped, "reference/attitude", latched)
+            self.pub_fix = self.create_publisher(NavSatFix, "fix", latched)
+            self.pub_clock = self.create_publisher(
+                ClockMsg, "/clock", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)) \
+                if self.clock_on else None
+            self._ClockMsg = ClockMsg
+
+            # Reused messages: publish() serialises at once, so mutating them afterwards is safe.
+            self._imu = Imu()
+            self._imu.header.frame_id = self.frame_id
+            self._imu.orientation_covariance[0] = -1.0
+            self._joint = JointState()
+            self._joint.name = ["turntable"]
+            self._joint.position = [0.0]
+            self._joint.velocity = [0.0]
+            self._clock_msg = ClockMsg()
+
+            tr = self.sim.truth
+            stamp0 = self.sim.start_ns + self.stamp_offset_ns
+            ref = QuaternionStamped()
+            ref.header.frame_id = "enu"
+            _set_stamp(ref.header.stamp, stamp0)
+            q = [float(v) for v in tr.q_bn_xyzw]
+            ref.quaternion.x, ref.quaternion.y, ref.quaternion.z, ref.quaternion.w = q
+            self.pub_ref.publish(ref)
+            fix = NavSatFix()
+            fix.header.frame_id = "base_link"
+            _set_stamp(fix.header.stamp, stamp0)
+            fix.status.status = NavSatStatus.STATUS_FIX
+            fix.status.service = NavSatStatus.SERVICE_GPS
+            fix.latitude, fix.longitude, fix.altitude = float(tr.lat_deg), float(tr.lon_deg), float(tr.h_m)
+            fix.position_covariance = [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-4]
+            fix.position_covariance_type = NavSatFix.COVARIANCE_TYPE_DIAGONAL_KNOWN
+            self.pub_fix.publish(fix)
+
+            # Timeline: sample k is due when (wall - wall0) * speed + sim0 >= offset_k.
+            self.n = self.sim.n_samples
+            self.k = 0  # next sample to publish
+            self.published = 0
+            self.done = False
+            self.started = False
+            self._wait_since: float | None = None
+            self._blocks = self.sim.blocks(max(100, int(round(self.sim.rate_hz))))
+            self._blk = None
+            self._blk_start = 0
+            self._blk_lists: tuple | None = None
+            self._wall0 = 0.0
+            self._sim0_ns = 0
+            self._last_offset_ns = int(self.sim.offsets_ns(self.n - 1, self.n)[0]) if self.n else 0
+            self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+            self.timer = self.create_timer(float(values["batch_period_s"]), self._tick, clock=self._steady)
+            self.get_logger().info(
+                f"{path}: {self.n} samples at {self.sim.rate_hz:g} Hz ({self.sim.duration_s:g} s), seed "
+                f"{self.sim.seed}, speed x{self.speed:g}"
+                + (f", waiting for {self.wait_for} subscriber(s)" if self.wait_for else ""))
+
+        # -- parameters ----------------------------------------------------------------------
+        def _on_set(self, params) -> SetParametersResult:
+            for p in params:
+                why = check_sim_param(p.name, p.value)
+                if why:
+                    return SetParametersResult(successful=False, reason=why)
+            return SetParametersResult(successful=True)
+
+        def _after_set(self, params) -> None:
+            for p in params:
+                if p.name == "speed_factor" and hasattr(self, "sim"):
+                    self._reanchor(float(p.value))
+
+        def _reanchor(self, speed: float) -> None:
+            if self.started:
+                now = time.monotonic()
+                self._sim0_ns = self._sim_offset_ns(now)
+                self._wall0 = now
+            self.speed = speed
+            if speed != 1.0 and self.pub_clock is None:
+                self.get_logger().warning("speed_factor changed from 1: /clock is not published (set "
+                                          "publish_clock or start with speed_factor != 1)")
+
+        # -- publishing ----------------------------------------------------------------------
+        def _sim_offset_ns(self, wall: float) -> int:
+            return self._sim0_ns + int((wall - self._wall0) * self.speed * 1e9)
+
+        def _tick(self) -> None:
+            if self.done:
+                return
+            if not self.started:
+                if self.pub_imu.get_subscription_count() < self.wait_for:
+                    return
+                now = time.monotonic()
+                if self.wait_for and self._wait_since is None:
+                    self._wait_since = now  # let the other endpoints of the subscriber match too
+                if self.wait_for and now - self._wait_since < 0.5:
+                    return
+                self.started = True
+                self._wall0, self._sim0_ns = now, 0
+                self.get_logger().info("timeline started")
+            due_ns = self._sim_offset_ns(time.monotonic())
+            self._publish_until(due_ns)
+            if self.pub_clock is not None:
+                self._clock_msg.clock = _stamp_msg(self.sim.start_ns + self.stamp_offset_ns
+                                                   + min(due_ns, self._last_offset_ns))
+                self.pub_clock.publish(self._clock_msg)
+            if self.k >= self.n:
+                self.done = True
+                self.get_logger().info(f"all {self.published} samples published")
+
+        def _publish_until(self, due_ns: int) -> None:
+            imu, joint = self._imu, self._joint
+            pub_imu, pub_joint = self.pub_imu.publish, self.pub_joint.publish
+            hdr_i, hdr_j = imu.header.stamp, joint.header.stamp
+            av, la = imu.angular_velocity, imu.linear_acceleration
+            pos, vel = joint.position, joint.velocity
+            off = self.stamp_offset_ns
+            while self.k < self.n:
+                if self._blk is None or self.k >= self._blk_start + len(self._blk):
+                    self._blk_start = self.k
+                    self._blk = next(self._blocks)
+                    b = self._blk
+                    self._blk_lists = (b.stamp_ns.tolist(), (b.stamp_ns - self.sim.start_ns).tolist(),
+                                       b.omega_p.tolist(), b.f_p.tolist(), b.theta.tolist(),
+                                       b.theta_dot.tolist())
+                stamps, offsets, omega, force, theta, theta_dot = self._blk_lists
+                j = self.k - self._blk_start
+                end = len(stamps)
+                while j < end and offsets[j] <= due_ns:
+                    s = stamps[j] + off
+                    sec, nsec = divmod(s, 1_000_000_000)
+                    hdr_i.sec = sec
+                    hdr_i.nanosec = nsec
+                    w = omega[j]
+                    av.x, av.y, av.z = w
+                    f = force[j]
+                    la.x, la.y, la.z = f
+                    pub_imu(imu)
+                    hdr_j.sec = sec
+                    hdr_j.nanosec = nsec
+                    pos[0] = theta[j]
+                    vel[0] = theta_dot[j]
+                    pub_joint(joint)
+                    j += 1
+                published = j - (self.k - self._blk_start)
+                self.k += published
+                self.published += published
+                if j < end:
+                    return
+
+    return ImuSimNode
+
+
+def _set_stamp(stamp, ns: int) -> None:
+    stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)
+
+
+def _stamp_msg(ns: int):
+    from builtin_interfaces.msg import Time
+
+    sec, nsec = divmod(int(ns), 1_000_000_000)
+    return Time(sec=sec, nanosec=nsec)
+
+
+def _param_error_text(exc: Exception) -> str:
+    """One line naming the parameter and the refused value (rclpy puts ``: <name>`` at the end)."""
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    msg, sep, name = text.rpartition(": ")
+    if sep and name and " " not in name:
+        return f"parameter {name}: {msg}"
+    return text
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``ros2 run dov_align_ros imu_sim_node``; returns the exit status."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    rclpy.init(args=args)
+    node = None
+    try:
+        try:
+            node = _make_node_class()()
+        except _StartupError as exc:
+            print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
+            return 2
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+            if node.done and node.exit_when_done:
+                # Let reliable deliveries of the last batch complete before leaving.
+                end = time.monotonic() + 0.5
+                while time.monotonic() < end and rclpy.ok():
+                    executor.spin_once(timeout_sec=0.05)
+                break
+        return 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    finally:
+        if node is not None:
+            try:
+                node.destroy_node()
+            except Exception:
+                pass
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main(sys.argv))
+

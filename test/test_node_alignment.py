@@ -1,0 +1,260 @@
+"""imu_sim_node -> alignment_node across processes on the Table 1 run (360 s at speed 20), observed by
+default-QoS and late subscribers in this process; then restart and parameter checks on the same node.
+
+The node must give the same estimate as the pipeline fed directly with the same samples (to 1e-6
+arcsec), which also proves that it used every sample.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from dov_align_ros.node.harness import (  # noqa: E402
+    REPO_DIR,
+    NodeProcess,
+    RosSession,
+    module_command,
+    pick_domain,
+    ros_env,
+    wait_until,
+)
+
+pytestmark = pytest.mark.ros
+DOMAIN = pick_domain(42)
+ARCSEC = math.pi / 180.0 / 3600.0
+SPEED = 20.0
+SEED = 3
+PARAMS_FILE = REPO_DIR / "config" / "alignment.yaml"
+SIM_FILE = REPO_DIR / "config" / "sim_table1.yaml"
+OUTPUTS = ["alignment/attitude", "alignment/misalignment", "alignment/dov", "alignment/gyro_bias",
+           "alignment/accel_bias"]
+
+
+def _status(diags):
+    """The latest dov_align status of a list of DiagnosticArray messages, as (level int, message, dict)."""
+    from dov_align_ros.node.diagnostics import STATUS_NAME, level_value, status_values
+
+    for arr in reversed(diags):
+        for st in arr.status:
+            if st.name == STATUS_NAME:
+                return level_value(st.level), st.message, status_values(st)
+    return None
+
+
+class Run:
+    pass
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+    from rclpy.qos import QoSProfile
+    from sensor_msgs.msg import Imu
+
+    tmp = tmp_path_factory.mktemp("node_alignment")
+    s = RosSession(DOMAIN, "test_node_alignment")
+    r = Run()
+    r.session, r.tmp = s, tmp
+    default = QoSProfile(depth=100)  # reliable, volatile: the default QoS
+    r.out = {t: s.collect(QuaternionStamped if t.endswith("attitude") else Vector3Stamped, t, default)
+             for t in OUTPUTS}
+    r.diag = s.collect(DiagnosticArray, "/diagnostics", default)
+    r.imu = s.collect(Imu, "imu/data", QoSProfile(depth=20000))
+    r.node = NodeProcess(module_command("dov_align_ros.node.alignment_node:main",
+                                        ["--params-file", str(PARAMS_FILE)]),
+                         ros_env(DOMAIN), tmp / "alignment_node.log", "alignment_node")
+    r.sim = None
+    try:
+        assert wait_until(lambda: _status(r.diag) is not None, 20.0), r.node.output()
+        r.sim = NodeProcess(module_command("imu_sim_ros.node:main", [
+            "-p", f"config_file:={SIM_FILE}", "-p", f"speed_factor:={SPEED}", "-p", f"seed:={SEED}",
+            "-p", "exit_when_done:=true", "-p", "wait_for_subscribers:=1"]),
+            ros_env(DOMAIN), tmp / "imu_sim_node.log", "imu_sim_node")
+        rc = r.sim.wait(timeout=360.0 / SPEED + 40.0)
+        assert rc == 0, f"imu_sim_node exit {rc}\n{r.sim.output()}"
+        done = wait_until(lambda: (_status(r.diag) or (0, "", {}))[2].get("phase") == "done", 20.0)
+        assert done, f"no done phase: {_status(r.diag)}\n{r.node.output()}"
+        time.sleep(0.5)
+        yield r
+    finally:
+        if r.sim is not None:
+            r.sim.stop()
+        r.node_rc = r.node.stop()
+        s.close()
+
+
+@pytest.fixture(scope="module")
+def direct():
+    """The pipeline fed directly with the simulator's samples, as dov-align replay feeds it."""
+    from dov_align_ros.bag.replay import load_params_file
+    from dov_align_ros.config import AlignmentConfig
+    from dov_align_ros.pipeline import AlignmentPipeline
+    from dov_align_ros.turntable_sync import TurntableSync
+    from imu_sim_ros.config import load_sim_config
+    from imu_sim_ros.simulator import Simulator
+
+    sim = Simulator(load_sim_config(SIM_FILE), seed=SEED)
+    cfg = AlignmentConfig.from_params(load_params_file(PARAMS_FILE).alignment)
+    pipe = AlignmentPipeline(cfg)
+    tr = sim.truth
+    pipe.set_site(tr.lat_deg, tr.lon_deg, tr.h_m)
+    pipe.set_reference(tr.q_bn_xyzw)
+    sync = TurntableSync(expect_turntable=None, timeout_s=1.0)
+    blk = sim.all_samples()
+    sync.add_joint(blk.stamp_ns, blk.theta)
+    sync.add_imu(blk.stamp_ns, blk.omega_p, blk.f_p)
+    for batch in (sync.ready(), sync.flush()):
+        if batch is not None and len(batch):
+            pipe.push(batch.stamp_ns, batch.omega_p, batch.f_p, batch.theta)
+    return sim, pipe.finish(), blk
+
+
+def _last(box, lock):
+    with lock:
+        return box[-1] if box else None
+
+
+def test_dov_within_1_arcsec_of_truth(run, direct):
+    sim, _, _ = direct
+    msg = _last(run.out["alignment/dov"], run.session.lock)
+    assert msg is not None, run.node.output()
+    eta, xi = msg.vector.x, msg.vector.y
+    assert abs(eta - sim.truth.eta_rad) < 1.0 * ARCSEC, f"eta {eta / ARCSEC:.3f}\""
+    assert abs(xi - sim.truth.xi_rad) < 1.0 * ARCSEC, f"xi {xi / ARCSEC:.3f}\""
+    _, _, values = _status(run.diag)
+    for name in ("kalman", "lsq"):  # both estimators, as /diagnostics reports them
+        assert abs(float(values[f"DOV {name} eta (arcsec)"]) - sim.truth.eta_rad / ARCSEC) < 1.0
+        assert abs(float(values[f"DOV {name} xi (arcsec)"]) - sim.truth.xi_rad / ARCSEC) < 1.0
+
+
+def test_same_numbers_as_direct_pipeline(run, direct):
+    _, res, blk = direct
+    lock = run.session.lock
+    dov = _last(run.out["alignment/dov"], lock)
+    prim = res.primary_dov
+    assert abs(dov.vector.x - prim.eta_rad) < 1e-6 * ARCSEC
+    assert abs(dov.vector.y - prim.xi_rad) < 1e-6 * ARCSEC
+    mis = _last(run.out["alignment/misalignment"], lock)
+    assert np.allclose([mis.vector.x, mis.vector.y, mis.vector.z], res.misalignment_rad, rtol=0,
+                       atol=1e-6 * ARCSEC)
+    att = _last(run.out["alignment/attitude"], lock)
+    q = np.array([att.quaternion.x, att.quaternion.y, att.quaternion.z, att.quaternion.w])
+    assert np.allclose(q, res.q_bn_xyzw, rtol=0, atol=1e-12)
+    gb = _last(run.out["alignment/gyro_bias"], lock)
+    assert np.allclose([gb.vector.x, gb.vector.y, gb.vector.z], res.gyro_bias_rps, rtol=0, atol=1e-15)
+    # No sample dropped: the node used exactly what was published and what the direct run used.
+    _, _, values = _status(run.diag)
+    assert int(values["samples used"]) == res.stats.used == len(blk.stamp_ns)
+    assert int(values["imu messages"]) == len(blk.stamp_ns)
+    assert int(values["samples rejected"]) == 0 and int(values["gaps"]) == 0
+    for name, est in res.dov.items():
+        assert abs(float(values[f"DOV {name} eta (arcsec)"]) - est.eta_rad / ARCSEC) < 1e-3
+
+
+def test_every_output_reaches_default_qos_subscriber(run, direct):
+    _, res, blk = direct
+    lock = run.session.lock
+    with lock:
+        counts = {t: len(v) for t, v in run.out.items()}
+        imu = list(run.imu)
+    for topic, n in counts.items():
+        assert n > 0, f"nothing on {topic} for a default-QoS subscriber"
+    assert len(run.diag) >= 10
+    level, message, values = _status(run.diag)
+    assert level == 0 and values["phase"] == "done", (level, message)
+    # imu/data: every input sample, republished with the orientation of p once attitude is known.
+    assert len(imu) == len(blk.stamp_ns)
+    stamps = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in imu])
+    assert np.array_equal(stamps, blk.stamp_ns)
+    # coarse (0..180 s): covariance "unknown", even once a provisional orientation exists (after 10 s)
+    assert imu[100].orientation_covariance[0] == -1.0
+    assert imu[17000].orientation_covariance[0] == -1.0
+    assert imu[17000].orientation.w != 1.0 or imu[17000].orientation.z != 0.0
+    from dov_align_ros.node.conversions import quat_times_rz
+    k = len(imu) - 10
+    m = imu[k]
+    assert m.orientation_covariance[0] > 0.0 and m.orientation_covariance[4] > 0.0
+    q = np.array([m.orientation.x, m.orientation.y, m.orientation.z, m.orientation.w])
+    expect = quat_times_rz(res.q_bn_xyzw, blk.theta[k])
+    assert min(np.linalg.norm(q - expect), np.linalg.norm(q + expect)) < 1e-4  # estimate of that time
+    assert (m.angular_velocity.x, m.linear_acceleration.z) == (blk.omega_p[k, 0], blk.f_p[k, 2])
+    assert m.header.frame_id == "imu_link"
+
+
+def test_late_subscribers_get_final_values(run, direct):
+    from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    _, res, _ = direct
+    s = run.session
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    late = {t: s.collect(QuaternionStamped if t.endswith("attitude") else Vector3Stamped, t, latched)
+            for t in OUTPUTS}
+    late_default = s.collect(Vector3Stamped, "alignment/dov", QoSProfile(depth=10))
+    assert wait_until(lambda: all(late.values()), 10.0), {t: len(v) for t, v in late.items()}
+    dov = late["alignment/dov"][0]
+    assert abs(dov.vector.x - res.primary_dov.eta_rad) < 1e-6 * ARCSEC
+    assert abs(dov.vector.y - res.primary_dov.xi_rad) < 1e-6 * ARCSEC
+    # A late default-QoS (volatile) subscriber gets no history, but the final values are re-published
+    # at publish_rate_hz, so it hears them within one period.
+    assert wait_until(lambda: bool(late_default), 5.0)
+    assert abs(late_default[-1].vector.y - res.primary_dov.xi_rad) < 1e-6 * ARCSEC
+
+
+def test_invalid_parameters_refused_with_reason(run):
+    s = run.session
+    cases = {"coarse_s": 5.0, "reuse_s": 500.0, "dov_estimator": "bogus", "stamp_source": "bogus",
+             "publish_rate_hz": 0.0, "latitude_deg": 95.0, "reference_q_xyzw": [0.0, 0.0, 0.5, 0.5],
+             "imu_qos_depth": 50}
+    for name, value in cases.items():
+        res = s.set_parameters("alignment_node", {name: value})[0]
+        assert not res.successful, f"{name}={value!r} accepted"
+        assert name in res.reason, f"{name}: reason {res.reason!r} does not name it"
+    values = s.get_parameters("alignment_node", ["coarse_s", "dov_estimator"])
+    assert values == {"coarse_s": 180.0, "dov_estimator": "best"}
+
+
+def test_restart_service_and_parameter_change_restart(run):
+    from std_srvs.srv import Trigger
+
+    s = run.session
+    _, _, before = _status(run.diag)
+    assert int(before["samples used"]) > 0
+    restarts0 = int(before["restarts"])
+    resp = s.call(Trigger, "alignment/restart", Trigger.Request())
+    assert resp.success
+    n0 = len(run.diag)
+
+    def fresh(restarts):
+        def pred():
+            st = _status(run.diag[n0:]) if len(run.diag) > n0 else None
+            return st is not None and st[2]["phase"] == "waiting" and int(st[2]["samples used"]) == 0 \
+                and int(st[2]["restarts"]) == restarts and int(st[2]["imu messages"]) == 0
+        return pred
+
+    assert wait_until(fresh(restarts0 + 1), 5.0), _status(run.diag)
+    level, _, _ = _status(run.diag)
+    assert level == 1  # WARN while waiting
+    # A valid alignment parameter change is accepted and restarts the alignment.
+    res = s.set_parameters("alignment_node", {"coarse_s": 200.0})[0]
+    assert res.successful, res.reason
+    n0 = len(run.diag)
+    assert wait_until(fresh(restarts0 + 2), 5.0), _status(run.diag)
+    assert run.node.alive()
+
+
+def test_clean_exit_on_sigint(run):
+    rc = run.node.stop()
+    assert rc == 0, run.node.output()
+    out = run.node.output()
+    assert "Traceback" not in out, out
+    assert Path(run.node.log_path).exists()

@@ -30,6 +30,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from dov_align_ros.node.runtime import StartupError, param_error_text, run_node
+
 NODE_NAME = "imu_sim_node"
 DEFAULT_CONFIG = "sim_table1.yaml"
 INT32_MAX = 2**31 - 1
@@ -46,10 +48,6 @@ def default_config_file() -> str:
     except Exception:  # not installed / no ament index: fall back to the source tree
         pass
     return str(Path(__file__).resolve().parents[2] / "config" / DEFAULT_CONFIG)
-
-
-class _StartupError(Exception):
-    """A bad configuration or parameter at start-up: one line on stderr, exit status 2."""
 
 
 # (name, default, description, (low, high) or None, read_only); rate_hz / duration_s 0 = from the config,
@@ -144,12 +142,12 @@ def _make_node_class():
                         default = default_config_file()
                     self.declare_parameter(name, default, _descriptor(name, default, desc, rng, ro))
             except Exception as exc:  # out of range / wrong type on the command line or params file
-                raise _StartupError(_param_error_text(exc)) from None
+                raise StartupError(param_error_text(exc)) from None
             values = {p[0]: self.get_parameter(p[0]).value for p in PARAMS}
             for name, value in values.items():
                 why = check_sim_param(name, value)
                 if why:
-                    raise _StartupError(why)
+                    raise StartupError(why)
             self.add_on_set_parameters_callback(self._on_set)
             self.add_post_set_parameters_callback(self._after_set)
 
@@ -164,9 +162,9 @@ def _make_node_class():
                 seed = None if values["seed"] < 0 else int(values["seed"])
                 self.sim = Simulator(cfg, seed=seed)
             except ConfigError as exc:
-                raise _StartupError(f"config {path}: {exc}") from None
+                raise StartupError(f"config {path}: {exc}") from None
             except (OSError, ValueError) as exc:
-                raise _StartupError(f"config {path}: {exc}") from None
+                raise StartupError(f"config {path}: {exc}") from None
             self.config_path = path
             self.speed = float(values["speed_factor"])
             self.exit_when_done = bool(values["exit_when_done"])
@@ -346,48 +344,23 @@ def _stamp_msg(ns: int):
     return Time(sec=sec, nanosec=nsec)
 
 
-def _param_error_text(exc: Exception) -> str:
-    """One line naming the parameter and the refused value (rclpy puts ``: <name>`` at the end)."""
-    text = " ".join(str(exc).split()) or type(exc).__name__
-    msg, sep, name = text.rpartition(": ")
-    if sep and name and " " not in name:
-        return f"parameter {name}: {msg}"
-    return text
+def _spin_until_done(executor, node) -> None:
+    """Spin until SIGINT, or until the run is over when ``exit_when_done`` is set."""
+    import rclpy
+
+    while rclpy.ok():
+        executor.spin_once(timeout_sec=0.1)
+        if node.done and node.exit_when_done:
+            # Let reliable deliveries of the last batch complete before leaving.
+            end = time.monotonic() + 0.5
+            while time.monotonic() < end and rclpy.ok():
+                executor.spin_once(timeout_sec=0.05)
+            return
 
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``ros2 run dov_align_ros imu_sim_node``; returns the exit status."""
-    import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-
-    rclpy.init(args=args)
-    node = None
-    try:
-        try:
-            node = _make_node_class()()
-        except _StartupError as exc:
-            print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
-            return 2
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-            if node.done and node.exit_when_done:
-                # Let reliable deliveries of the last batch complete before leaving.
-                end = time.monotonic() + 0.5
-                while time.monotonic() < end and rclpy.ok():
-                    executor.spin_once(timeout_sec=0.05)
-                break
-        return 0
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return 0
-    finally:
-        if node is not None:
-            try:
-                node.destroy_node()
-            except Exception:
-                pass
-        rclpy.try_shutdown()
+    return run_node(NODE_NAME, lambda: _make_node_class()(), args, spin=_spin_until_done)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -51,7 +51,7 @@ from typing import Any
 
 import numpy as np
 
-from ..config import PARAM_SPECS, AlignmentConfig
+from ..config import AlignmentConfig
 from ..input_guard import BACKJUMP_RESTART_S
 from ..rotations import ARCSEC
 from .conversions import (
@@ -77,6 +77,7 @@ from .params import (
     split_changes,
     validate_changes,
 )
+from .runtime import StartupError, param_error_text, run_node
 
 NODE_NAME = "alignment_node"
 ENU_FRAME = "enu"
@@ -85,19 +86,6 @@ PRE_SITE_MAX_SAMPLES = 200_000  # samples held while no site is known (then rele
 JOINT_FUTURE_MAX = 5000  # joint samples of a new epoch (looped stream) awaiting the IMU's loop
 TAKE_LIMIT = 5000  # messages taken per stream in one drain round (timers stay responsive)
 IMU_LOST_S = 1.0  # wall seconds without IMU data before the stream counts as lost
-
-
-class _StartupError(Exception):
-    """A bad parameter at start-up: one line on stderr, exit status 2."""
-
-
-def _param_error_text(exc: Exception) -> str:
-    """One line naming the parameter and the refused value (rclpy puts ``: <name>`` at the end)."""
-    text = " ".join(str(exc).split()) or type(exc).__name__
-    msg, sep, name = text.rpartition(": ")
-    if sep and name and " " not in name:
-        return f"parameter {name}: {msg}"
-    return text
 
 
 def _locked(method):
@@ -148,18 +136,18 @@ def _make_node_class():
                 for p in NODE_PARAMS:
                     self.declare_parameter(p.name, p.default, node_descriptor(p))
             except Exception as exc:
-                raise _StartupError(_param_error_text(exc)) from None
+                raise StartupError(param_error_text(exc)) from None
             try:
                 self.cfg = AlignmentConfig.from_params(
                     {n: self.get_parameter(n).value for n in ALIGNMENT_PARAM_NAMES})
             except ValueError as exc:
-                raise _StartupError(str(exc)) from None
+                raise StartupError(str(exc)) from None
             self.np: dict[str, Any] = {}
             for p in NODE_PARAMS:
                 value = self.get_parameter(p.name).value
                 why = check_node_param(p.name, value)
                 if why:
-                    raise _StartupError(why)
+                    raise StartupError(why)
                 self.np[p.name] = value
             self._warn_unknown_overrides()
 
@@ -789,33 +777,8 @@ def _make_node_class():
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``ros2 run dov_align_ros alignment_node``; returns the exit status."""
-    import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    return run_node(NODE_NAME, lambda: _make_node_class()(), args)
 
-    rclpy.init(args=args)
-    node = None
-    try:
-        try:
-            node = _make_node_class()()
-        except _StartupError as exc:
-            print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
-            return 2
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-        return 0
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return 0
-    finally:
-        if node is not None:
-            try:
-                node.destroy_node()
-            except Exception:
-                pass
-        rclpy.try_shutdown()
-
-
-__all__ = ["main", "NODE_NAME", "PARAM_SPECS"]
 
 
 if __name__ == "__main__":  # pragma: no cover

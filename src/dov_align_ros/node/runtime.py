@@ -1,0 +1,59 @@
+"""ROS process plumbing shared by both nodes (no physics): start-up errors and the main loop.
+
+``imu_sim_node`` uses this too; it is ROS plumbing only, so the simulator's truth model still imports
+nothing from the estimator.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from typing import Any
+
+
+class StartupError(Exception):
+    """A configuration the node refuses at start-up: one line on stderr, exit status 2."""
+
+
+def param_error_text(exc: Exception) -> str:
+    """One line naming the parameter and the refused value (rclpy puts ``: <name>`` at the end)."""
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    msg, sep, name = text.rpartition(": ")
+    if sep and name and " " not in name:
+        return f"parameter {name}: {msg}"
+    return text
+
+
+def run_node(name: str, make_node: Callable[[], Any], args: list[str] | None = None,
+             spin: Callable[[Any, Any], None] | None = None) -> int:
+    """``rclpy.init``, build the node, spin until SIGINT or shutdown, clean up; the exit status.
+
+    ``spin(executor, node)`` replaces ``executor.spin()`` when the node ends by itself.
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    rclpy.init(args=args)  # keyword-only in Jazzy
+    node = None
+    try:
+        try:
+            node = make_node()
+        except StartupError as exc:
+            print(f"{name}: error: {exc}", file=sys.stderr)
+            return 2
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        if spin is None:
+            executor.spin()
+        else:
+            spin(executor, node)
+        return 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    finally:
+        if node is not None:
+            try:
+                node.destroy_node()
+            except Exception:
+                pass
+        rclpy.try_shutdown()

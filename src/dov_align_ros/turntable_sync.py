@@ -10,6 +10,7 @@ their messages through this class in arrival order, so the same data gives the s
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -34,53 +35,57 @@ class TurntableSync:
 
     ``expect_turntable``: True (a turntable stream exists: wait for it), False (static: release
     at once with ``theta=None``), None (decide: if no joint sample arrives within ``timeout_s`` of
-    IMU time, the run is static).
+    IMU time, the run is static). Buffers are plain lists, so feeding one message at a time is cheap.
     """
 
     def __init__(self, expect_turntable: bool | None = None, timeout_s: float = 1.0):
         self.expect = expect_turntable
         self.timeout_ns = int(timeout_s * 1e9)
         self.held = 0
-        self._imu_t: list[np.ndarray] = []
-        self._imu_w: list[np.ndarray] = []
-        self._imu_f: list[np.ndarray] = []
-        self._jt = np.empty(0, dtype=np.int64)
-        self._jtheta = np.empty(0)
+        self._imu_t: list[int] = []
+        self._imu_w: list = []
+        self._imu_f: list = []
+        self._jt: list[int] = []
+        self._jtheta: list[float] = []
         self._j_last_theta_raw = math.nan
         self._j_offset = 0.0
 
     # -- input ---------------------------------------------------------------------------------
     def add_imu(self, stamp_ns, omega_p, f_p) -> None:
         """One sample (int, 3-vectors) or a block (arrays)."""
-        t = np.atleast_1d(np.asarray(stamp_ns, dtype=np.int64))
-        self._imu_t.append(t)
-        self._imu_w.append(np.asarray(omega_p, dtype=float).reshape(len(t), 3))
-        self._imu_f.append(np.asarray(f_p, dtype=float).reshape(len(t), 3))
+        if np.ndim(stamp_ns) == 0:
+            self._imu_t.append(int(stamp_ns))
+            self._imu_w.append(tuple(omega_p))
+            self._imu_f.append(tuple(f_p))
+            return
+        t = np.asarray(stamp_ns, dtype=np.int64)
+        self._imu_t.extend(t.tolist())
+        self._imu_w.extend(map(tuple, np.asarray(omega_p, dtype=float).reshape(len(t), 3).tolist()))
+        self._imu_f.extend(map(tuple, np.asarray(f_p, dtype=float).reshape(len(t), 3).tolist()))
 
     def add_joint(self, stamp_ns, theta) -> None:
         """Encoder samples (one or a block); angles are unwrapped, older stamps are ignored."""
-        t = np.atleast_1d(np.asarray(stamp_ns, dtype=np.int64))
-        th = np.atleast_1d(np.asarray(theta, dtype=float))
-        keep_t, keep_th = [], []
-        last_t = self._jt[-1] if len(self._jt) else None
-        for ti, raw in zip(t.tolist(), th.tolist()):
-            if not math.isfinite(raw) or (last_t is not None and ti <= last_t):
-                continue
-            if math.isfinite(self._j_last_theta_raw):
-                step = raw - self._j_last_theta_raw
-                if step > math.pi:
-                    self._j_offset -= 2.0 * math.pi
-                elif step < -math.pi:
-                    self._j_offset += 2.0 * math.pi
-            self._j_last_theta_raw = raw
-            keep_t.append(ti)
-            keep_th.append(raw + self._j_offset)
-            last_t = ti
-        if keep_t:
-            self._jt = np.concatenate([self._jt, np.array(keep_t, dtype=np.int64)])
-            self._jtheta = np.concatenate([self._jtheta, np.array(keep_th)])
-            if self.expect is None:
-                self.expect = True
+        if np.ndim(stamp_ns) == 0:
+            self._add_joint_one(int(stamp_ns), float(theta))
+        else:
+            for ti, raw in zip(np.asarray(stamp_ns, dtype=np.int64).tolist(),
+                               np.asarray(theta, dtype=float).tolist()):
+                self._add_joint_one(ti, raw)
+
+    def _add_joint_one(self, t: int, raw: float) -> None:
+        if not math.isfinite(raw) or (self._jt and t <= self._jt[-1]):
+            return
+        if math.isfinite(self._j_last_theta_raw):
+            step = raw - self._j_last_theta_raw
+            if step > math.pi:
+                self._j_offset -= 2.0 * math.pi
+            elif step < -math.pi:
+                self._j_offset += 2.0 * math.pi
+        self._j_last_theta_raw = raw
+        self._jt.append(t)
+        self._jtheta.append(raw + self._j_offset)
+        if self.expect is None:
+            self.expect = True
 
     def reset(self) -> None:
         """Forget everything (alignment restart)."""
@@ -96,68 +101,51 @@ class TurntableSync:
         return self._release(flush=True)
 
     def _release(self, flush: bool) -> SampleBatch | None:
-        if not self._imu_t:
+        t = self._imu_t
+        if not t:
             return None
-        if not flush and self.expect is not False and self._nothing_to_release():
-            return None
-        t = np.concatenate(self._imu_t) if len(self._imu_t) > 1 else self._imu_t[0]
-        w = np.concatenate(self._imu_w) if len(self._imu_w) > 1 else self._imu_w[0]
-        f = np.concatenate(self._imu_f) if len(self._imu_f) > 1 else self._imu_f[0]
         if self.expect is False:
-            return self._emit(t, w, f, None, len(t))
-        n_joint = len(self._jt)
-        newest_imu = int(t.max())
-        if n_joint == 0:
-            if not (flush or newest_imu - int(t[0]) >= self.timeout_ns):
-                return self._keep(t, w, f, 0)
+            return self._emit(len(t), None)
+        timed_out = t[-1] - t[0] >= self.timeout_ns
+        if not self._jt:
+            if not (flush or timed_out):
+                return None
             if self.expect is None:
                 self.expect = False
-                return self._emit(t, w, f, None, len(t))
+                return self._emit(len(t), None)
             self.held += len(t)
-            return self._emit(t, w, f, np.zeros(len(t)), len(t))
-        last_joint = int(self._jt[-1])
-        covered = t <= last_joint
+            return self._emit(len(t), np.zeros(len(t)))
+        last_joint = self._jt[-1]
         if flush:
             n = len(t)
         else:
-            # Release the leading run of covered samples; a stale stream releases by timeout.
-            n = len(t) if covered.all() else int(np.argmin(covered))
-            if n < len(t) and newest_imu - max(last_joint, int(t[n])) >= self.timeout_ns:
+            # The leading run of covered samples; a stale stream releases everything by timeout.
+            n = 0
+            while n < len(t) and t[n] <= last_joint:
+                n += 1
+            if n < len(t) and t[-1] - max(last_joint, t[n]) >= self.timeout_ns:
                 n = len(t)
         if n == 0:
-            return self._keep(t, w, f, 0)
-        ref = int(self._jt[0])  # interpolate in ns relative to a joint stamp: exact in float64
-        theta = np.interp((t[:n] - ref).astype(float), (self._jt - ref).astype(float), self._jtheta)
-        self.held += int(np.count_nonzero((t[:n] > last_joint) | (t[:n] < int(self._jt[0]))))
-        batch = self._emit(t, w, f, theta, n)
-        self._trim_joints(int(t[n - 1]))
-        return batch
-
-    def _nothing_to_release(self) -> bool:
-        """Cheap test before concatenating the buffer: the oldest pending sample is not covered by
-        the joint stream and has not timed out."""
-        oldest = int(self._imu_t[0][0])
-        newest = int(self._imu_t[-1][-1])
-        if len(self._jt):
-            last_joint = int(self._jt[-1])
-            return oldest > last_joint and newest - max(last_joint, oldest) < self.timeout_ns
-        return newest - oldest < self.timeout_ns
-
-    def _emit(self, t, w, f, theta, n) -> SampleBatch:
-        batch = SampleBatch(t[:n], w[:n], f[:n], theta)
-        self._keep(t, w, f, n)
-        return batch
-
-    def _keep(self, t, w, f, n) -> None:
-        if n >= len(t):
-            self._imu_t, self._imu_w, self._imu_f = [], [], []
-        else:
-            self._imu_t, self._imu_w, self._imu_f = [t[n:]], [w[n:]], [f[n:]]
-        return None
-
-    def _trim_joints(self, released_up_to_ns: int) -> None:
+            return None
+        tn = np.array(t[:n], dtype=np.int64)
+        j0 = max(0, bisect.bisect_right(self._jt, t[0]) - 1)
+        j1 = min(len(self._jt), bisect.bisect_left(self._jt, t[n - 1]) + 1)
+        jt = np.array(self._jt[j0:j1], dtype=np.int64)
+        ref = int(jt[0])  # interpolate in ns relative to a joint stamp: exact in float64
+        theta = np.interp((tn - ref).astype(float), (jt - ref).astype(float),
+                          np.array(self._jtheta[j0:j1]))
+        self.held += int(np.count_nonzero((tn > last_joint) | (tn < self._jt[0])))
+        batch = self._emit(n, theta)
         # Keep the last joint sample at or before the released stamp: the next bracket needs it.
-        idx = int(np.searchsorted(self._jt, released_up_to_ns, side="right")) - 1
-        if idx > 1000:
-            self._jt = self._jt[idx:]
-            self._jtheta = self._jtheta[idx:]
+        keep = bisect.bisect_right(self._jt, int(tn[-1])) - 1
+        if keep > 1000:
+            del self._jt[:keep]
+            del self._jtheta[:keep]
+        return batch
+
+    def _emit(self, n: int, theta: np.ndarray | None) -> SampleBatch:
+        batch = SampleBatch(np.array(self._imu_t[:n], dtype=np.int64),
+                            np.array(self._imu_w[:n], dtype=float).reshape(n, 3),
+                            np.array(self._imu_f[:n], dtype=float).reshape(n, 3), theta)
+        del self._imu_t[:n], self._imu_w[:n], self._imu_f[:n]
+        return batch

@@ -37,6 +37,8 @@ DEFAULT_TOPICS = {
 }
 # Parameters the node declares beside the AlignmentConfig fields that replay uses itself.
 REPLAY_NODE_PARAMS = {"turntable_joint": "turntable"}
+RELEASE_EVERY = 500
+"""Messages between two releases of paired samples from the TurntableSync."""
 # Parameters that mean nothing offline (the node's own, ROS's) and are dropped without a warning.
 SILENT_NODE_PARAMS = {"use_sim_time"} | (set(NODE_PARAM_NAMES) - set(REPLAY_NODE_PARAMS))
 
@@ -308,6 +310,7 @@ def replay_bag(path: str | Path, opts: ReplayOptions | None = None,
         bar = tqdm(total=imu.count or None, unit="msg", desc="replay", file=sys.stderr,
                    disable=not show, dynamic_ncols=True, mininterval=0.5)
         pending_bar = 0
+        since_release = 0
         try:
             streams = [imu] + ([table] if table is not None else [])
             for topic, t_bag, data in bag.messages(streams):
@@ -342,9 +345,12 @@ def replay_bag(path: str | Path, opts: ReplayOptions | None = None,
                             f"{topic.name} (set turntable_joint in --params-file or --turntable-joint)")
                     sync.add_joint(stamp, theta)
                     out.joint_messages += 1
-                batch = sync.ready()
-                if batch is not None and len(batch):
-                    feeder.add(batch)
+                since_release += 1
+                if since_release >= RELEASE_EVERY:  # releasing is deterministic: how often is speed only
+                    since_release = 0
+                    batch = sync.ready()
+                    if batch is not None and len(batch):
+                        feeder.add(batch)
             batch = sync.flush()
             if batch is not None and len(batch):
                 feeder.add(batch)

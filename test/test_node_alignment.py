@@ -159,6 +159,25 @@ def test_same_numbers_as_direct_pipeline(run, direct):
         assert abs(float(values[f"DOV {name} eta (arcsec)"]) - est.eta_rad / ARCSEC) < 1e-3
 
 
+def test_same_numbers_as_replay_of_a_bag(run, tmp_path):
+    """The node and ``dov-align replay`` of a bag of the same samples: one code path, one answer."""
+    from dov_align_ros.bag.replay import ReplayOptions, replay_bag
+    from dov_align_ros.bag.writer import write_simulation
+    from imu_sim_ros.config import load_sim_config
+    from imu_sim_ros.simulator import Simulator
+
+    bag = tmp_path / "same_samples"
+    write_simulation(Simulator(load_sim_config(SIM_FILE), seed=SEED), bag, "mcap", progress=False)
+    res = replay_bag(bag, ReplayOptions(params_file=PARAMS_FILE)).result
+    dov = _last(run.out["alignment/dov"], run.session.lock)
+    assert res.phase == "done"
+    assert abs(dov.vector.x - res.primary_dov.eta_rad) < 1e-6 * ARCSEC
+    assert abs(dov.vector.y - res.primary_dov.xi_rad) < 1e-6 * ARCSEC
+    mis = _last(run.out["alignment/misalignment"], run.session.lock)
+    assert np.allclose([mis.vector.x, mis.vector.y, mis.vector.z], res.misalignment_rad, rtol=0,
+                       atol=1e-6 * ARCSEC)
+
+
 def test_every_output_reaches_default_qos_subscriber(run, direct):
     _, res, blk = direct
     lock = run.session.lock

@@ -22,7 +22,7 @@
     phi_level_sigma_arcsec: 60.0
     phi_heading_sigma_arcsec: 1800.0
     velocity_sigma_mps: 0.01
-    gravity_disturbance_sigma_ugal: 0.0
+    gravity_disturbance_sigma_ugal: 0.0   # dg^n states (eqs. 71-74); e.g. 10000 (10 mGal ~ 2" of DOV)
     zero_velocity_sigma_mps: 0.0001
     # --- DOV compensation (known DOV and gravity anomaly)
     compensate_dov: false

@@ -46,8 +46,11 @@ def table3():
     return run_experiment("table3", seed=1)
 
 
-def test_table3_tilt_errors_follow_the_dov_term_of_eq60(table3):
+def test_table3_errors_follow_the_dov_term_of_eq60(table3):
     for name, c in table3["cases"].items():
+        # the heading's noise (~30") swamps its absolute value; the DOV's effect on it is the change
+        assert c["change_from_case5_arcsec"]["heading"] == pytest.approx(
+            c["predicted_dov_term_arcsec"]["heading"], abs=1.0), name
         for axis in ("pitch", "roll"):
             predicted = c["predicted_dov_term_arcsec"][axis]
             assert c["measured_arcsec"][axis] == pytest.approx(predicted, abs=1.0), (name, axis)
@@ -69,11 +72,14 @@ def test_compensation_heading_change_is_eta_tan_l(tmp_path):
         predicted = p["predicted_heading_change_arcsec"]
         # eq. 60 is the inertial-frame (coarse) alignment's error equation
         assert p["coarse"]["heading_change_arcsec"] == pytest.approx(predicted, abs=1.0), name
-        # the Kalman stage: within 2" (its drift states react to the DOV tilt, see the report)
+        # the full 15-state filter (dg^n states on) follows eq. 60 too
+        assert p["fine_dg"]["heading_change_arcsec"] == pytest.approx(predicted, abs=1.0), name
+        # without them its drift states take part of the DOV tilt: within 2" (see the report)
         assert p["fine"]["heading_change_arcsec"] == pytest.approx(predicted, abs=2.0), name
     for name in ("dual_position", "continuous_rotation"):
-        w = res["profiles"][name]["fine"]["with"]["attitude_errors_arcsec"]
-        assert abs(w["pitch"]) < 1.0 and abs(w["roll"]) < 1.0, name  # Figs. 16-17: "about zero"
+        for stage in ("fine", "fine_dg"):
+            w = res["profiles"][name][stage]["with"]["attitude_errors_arcsec"]
+            assert abs(w["pitch"]) < 1.0 and abs(w["roll"]) < 1.0, name  # Figs. 16-17: "about zero"
 
 
 def test_experiment_cli_rejects_bad_runs(capsys):

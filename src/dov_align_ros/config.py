@@ -165,7 +165,8 @@ PARAM_SPECS: dict[str, ParamSpec] = {
     "phi_heading_sigma_arcsec": ParamSpec("initial 1-sigma of heading misalignment, arcsec", 0.01, 1e6),
     "velocity_sigma_mps": ParamSpec("initial 1-sigma of velocity error, m/s", 1e-6, 100.0),
     "gravity_disturbance_sigma_ugal": ParamSpec(
-        "1-sigma of the gravity-disturbance states (0: not estimated, static base), uGal", 0.0, 1e9),
+        "1-sigma of the gravity-disturbance states dg^n (eqs. 71-74), uGal (0: not estimated, as the "
+        "paper does on a static base)", 0.0, 1e9),
     "zero_velocity_sigma_mps": ParamSpec("zero-velocity observation noise, m/s", 1e-7, 10.0),
     "compensate_dov": ParamSpec("use eta_arcsec, xi_arcsec, dg_mgal in the gravity model"),
     "eta_arcsec": ParamSpec("known east-west DOV for compensation, arcsec", -300.0, 300.0),

@@ -27,7 +27,7 @@ from .config import AlignmentConfig
 from .dov_lsq import EncoderLsq, dov_from_base_force
 from .earth import DPH, DPSH, MGAL, UG, EarthFrameRotation, normal_gravity, omega_ie_n, specific_force_n
 from .input_guard import InputGuard, InputStats
-from .kalman import EPS, NABLA, PHI, FilterNoise, FineAlignmentFilter
+from .kalman import DG, EPS, NABLA, PHI, FilterNoise, FineAlignmentFilter
 from .result import AlignmentResult, DovEstimate
 from .revolution import RevolutionAverage
 from .rotations import (
@@ -359,6 +359,7 @@ class AlignmentPipeline:
             # Under rotation the computed frame wobbles at the table period (modulated gyro drift and
             # bias-estimate errors, eqs. 67-69); over one whole revolution these average out.
             C_b_n = self._revolution.mean(C_b_n)
+            C_b_n = self._plumb_level(C_b_n)
         res.q_bn_xyzw = dcm_to_quat(C_b_n)
         res.q_pn_xyzw = dcm_to_quat(C_b_n @ rot_z(theta))
         pitch, roll, heading = dcm_to_euler(C_b_n)
@@ -369,7 +370,7 @@ class AlignmentPipeline:
             res.attitude_sigma_rad = np.array(noise.phi0_rad)
         else:
             res.fine_time_s = max(0.0, t_last - self._fine_t0)
-            res.attitude_sigma_rad = kf.sigma(PHI)
+            res.attitude_sigma_rad = self._level_sigma()
             res.gyro_bias_rps = kf.x[EPS].copy()
             res.gyro_bias_sigma_rps = kf.sigma(EPS)
             res.accel_bias_mps2 = kf.x[NABLA].copy()
@@ -381,13 +382,39 @@ class AlignmentPipeline:
             self._add_dov_estimates(res, phi, with_kalman=kf is not None)
         return res
 
+    def _level_shift(self) -> tuple[np.ndarray, np.ndarray]:
+        """The tilt the gravity-disturbance states hold, and its Jacobian on the state.
+
+        The filter's ``dg`` states model the specific-force error ``g_true - g_model`` in n
+        (``= -dg^n`` of eq. 1, i.e. ``g [eta, xi, 0]`` for a DOV). Whatever share of the DOV the filter
+        puts there instead of into ``phi`` is the extra tilt ``[-dg_N / g, dg_E / g, 0]`` of the plumb
+        line; folding it back makes the reported frame the one levelled on the plumb line, as eq. 60
+        describes (``phi_E = -xi``, ``phi_N = eta``).
+        """
+        kf = self._kf
+        g = float(self._f_n_model[2])
+        shift = np.array([-kf.x[DG.start + 1] / g, kf.x[DG.start] / g, 0.0])
+        J = np.zeros((3, kf.P.shape[0]))
+        J[0, PHI.start], J[0, DG.start + 1] = 1.0, -1.0 / g
+        J[1, PHI.start + 1], J[1, DG.start] = 1.0, 1.0 / g
+        J[2, PHI.start + 2] = 1.0
+        return shift, J
+
+    def _plumb_level(self, C_b_n: np.ndarray) -> np.ndarray:
+        shift, _ = self._level_shift()
+        return rotvec_to_dcm(-shift) @ C_b_n  # C' = (I - [shift x]) C
+
+    def _level_sigma(self) -> np.ndarray:
+        _, J = self._level_shift()
+        return np.sqrt(np.diag(J @ self._kf.P @ J.T))
+
     def _add_dov_estimates(self, res: AlignmentResult, phi: np.ndarray, with_kalman: bool) -> None:
         cfg = self.cfg
         eta_c = cfg.eta_arcsec * ARCSEC if cfg.compensate_dov else 0.0
         xi_c = cfg.xi_arcsec * ARCSEC if cfg.compensate_dov else 0.0
-        sig = res.attitude_sigma_rad
         if with_kalman:
             # Eq. 60 with the horizontal biases modulated out: eta = phi_N, xi = -phi_E.
+            sig = res.attitude_sigma_rad
             res.dov["kalman"] = DovEstimate(float(phi[1]) + eta_c, float(-phi[0]) + xi_c,
                                             float(sig[1]), float(sig[0]))
         dt_nom = self.nominal_dt or 0.01

@@ -16,7 +16,7 @@ from imu_sim_ros.simulator import Simulator
 
 from ..rotations import ARCSEC
 from ..theory import heading_change_from_dov
-from .runner import load_scenario, run_alignment
+from .runner import FULL_MODEL_DG_UGAL, load_scenario, run_alignment
 
 NAME = "compensation"
 ETA_ARCSEC, XI_ARCSEC = -9.81, 25.64
@@ -30,8 +30,10 @@ PROFILES = {
 }
 
 
-STAGES = {"coarse": {"fine_s": 0.0, "reuse_s": 0.0}, "fine": {}}
-"""The coarse stage is the inertial-frame alignment eq. 60 is derived for; fine adds the Kalman filter."""
+STAGES = {"coarse": {"fine_s": 0.0, "reuse_s": 0.0}, "fine": {},
+          "fine_dg": {"gravity_disturbance_sigma_ugal": FULL_MODEL_DG_UGAL}}
+"""coarse: the inertial-frame alignment eq. 60 is derived for; fine: plus the Kalman filter (default,
+no gravity-disturbance states); fine_dg: the full 15-state filter with the dg^n states."""
 
 
 def run(runs: int, seed: int, progress) -> dict[str, Any]:
@@ -83,12 +85,12 @@ def report(res: dict[str, Any]) -> str:
             st = p[stage]
             a, b = st["without"]["attitude_errors_arcsec"], st["with"]["attitude_errors_arcsec"]
             lines.append(
-                f"  {name:<20} {stage:<6} | {a['pitch']:14.2f} {a['roll']:6.2f} {a['heading']:8.2f} | "
+                f"  {name:<20} {stage:<7}| {a['pitch']:14.2f} {a['roll']:6.2f} {a['heading']:8.2f} | "
                 f"{b['pitch']:11.2f} {b['roll']:6.2f} {b['heading']:8.2f} | "
                 f"{st['heading_change_arcsec']:8.2f} ({p['predicted_heading_change_arcsec']:.2f})")
     lines += ["", "  Paper (Figs. 16-17): without compensation the single-position errors carry DOV and "
               "accelerometer errors together;", "  with it the dual-position and continuous-rotation errors "
               "fall to about zero. eq. 60 is derived for the inertial-frame (coarse) stage;",
-              "  in the Kalman stage the gyro-drift states also react to the DOV tilt "
-              "(about 1.5\" of heading here)."]
+              "  in the Kalman stage without dg^n states the gyro-drift states also react to the DOV tilt "
+              "(fine); with them (fine_dg) the heading follows eq. 60."]
     return "\n".join(lines)

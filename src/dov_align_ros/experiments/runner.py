@@ -18,6 +18,12 @@ from ..result import AlignmentResult
 from ..rotations import ARCSEC, dcm_to_euler, quat_to_dcm
 
 BLOCK = 6000
+FULL_MODEL_DG_UGAL = 10000.0
+"""Prior of the gravity-disturbance states when an experiment runs the full 15-state model of eq. 75
+(10 mGal, about 2" of DOV). With them the filter's heading responds to a DOV as eq. 60 says (eta tan L);
+without them (the default, as the paper does on a static base) the drift states absorb part of the
+DOV tilt and the heading moves by about 0.25" per arcsecond of xi more, but its 1-sigma is several
+times smaller."""
 
 
 def config_path(name: str) -> Path:

@@ -30,7 +30,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from dov_align_ros.node.runtime import StartupError, param_error_text, run_node
+from dov_align_ros.node.runtime import StartupError, param_error_text, run_node, widen_int_overrides
 
 NODE_NAME = "imu_sim_node"
 DEFAULT_CONFIG = "sim_table1.yaml"
@@ -105,19 +105,6 @@ def check_sim_param(name: str, value: Any) -> str | None:
     return None
 
 
-def _widen_int_overrides(node, names: list[str]) -> None:
-    """``speed_factor:=8`` (an integer) for a double parameter: use it as 8.0 instead of refusing it."""
-    from rclpy.parameter import Parameter
-
-    overrides = getattr(node, "_parameter_overrides", None)
-    if not isinstance(overrides, dict):
-        return
-    for name in names:
-        p = overrides.get(name)
-        if p is not None and p.type_ == Parameter.Type.INTEGER:
-            overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(p.value))
-
-
 def _make_node_class():
     from geometry_msgs.msg import QuaternionStamped
     from rcl_interfaces.msg import SetParametersResult
@@ -135,7 +122,7 @@ def _make_node_class():
 
         def __init__(self, **kwargs):
             super().__init__(NODE_NAME, **kwargs)
-            _widen_int_overrides(self, [p[0] for p in PARAMS if isinstance(p[1], float)])
+            widen_int_overrides(self, [p[0] for p in PARAMS if isinstance(p[1], float)])
             try:
                 for name, default, desc, rng, ro in PARAMS:
                     if name == "config_file":

@@ -77,7 +77,7 @@ from .params import (
     split_changes,
     validate_changes,
 )
-from .runtime import StartupError, param_error_text, run_node
+from .runtime import StartupError, param_error_text, run_node, widen_int_overrides
 
 NODE_NAME = "alignment_node"
 ENU_FRAME = "enu"
@@ -97,21 +97,6 @@ def _locked(method):
     return wrapper
 
 
-def _widen_int_overrides(node, names: list[str]) -> None:
-    """``coarse_s:=60`` (an integer) for a double parameter: take it as 60.0 instead of refusing it."""
-    from rclpy.parameter import Parameter
-
-    overrides = getattr(node, "_parameter_overrides", None)
-    if not isinstance(overrides, dict):
-        return
-    for name in names:
-        p = overrides.get(name)
-        if p is not None and p.type_ == Parameter.Type.INTEGER:
-            overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(p.value))
-        elif p is not None and p.type_ == Parameter.Type.INTEGER_ARRAY:
-            overrides[name] = Parameter(name, Parameter.Type.DOUBLE_ARRAY, [float(v) for v in p.value])
-
-
 def _make_node_class():
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
@@ -128,7 +113,7 @@ def _make_node_class():
     class AlignmentNode(Node):
         def __init__(self, **kwargs):
             super().__init__(NODE_NAME, **kwargs)
-            _widen_int_overrides(self, double_param_names())
+            widen_int_overrides(self, double_param_names())
             defaults = AlignmentConfig().to_params()
             try:
                 for name in ALIGNMENT_PARAM_NAMES:

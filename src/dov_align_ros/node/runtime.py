@@ -24,6 +24,24 @@ def param_error_text(exc: Exception) -> str:
     return text
 
 
+def widen_int_overrides(node: Any, names: list[str]) -> None:
+    """``coarse_s:=60`` (an integer) for a double parameter: take it as 60.0 instead of refusing it.
+
+    Works on the node's parameter overrides before the parameters are declared.
+    """
+    from rclpy.parameter import Parameter
+
+    overrides = getattr(node, "_parameter_overrides", None)
+    if not isinstance(overrides, dict):
+        return
+    for name in names:
+        p = overrides.get(name)
+        if p is not None and p.type_ == Parameter.Type.INTEGER:
+            overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(p.value))
+        elif p is not None and p.type_ == Parameter.Type.INTEGER_ARRAY:
+            overrides[name] = Parameter(name, Parameter.Type.DOUBLE_ARRAY, [float(v) for v in p.value])
+
+
 def run_node(name: str, make_node: Callable[[], Any], args: list[str] | None = None,
              spin: Callable[[Any, Any], None] | None = None) -> int:
     """``rclpy.init``, build the node, spin until SIGINT or shutdown, clean up; the exit status.

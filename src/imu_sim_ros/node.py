@@ -30,7 +30,14 @@ import time
 from pathlib import Path
 from typing import Any
 
-from dov_align_ros.node.runtime import StartupError, param_error_text, run_node, widen_int_overrides
+from dov_align_ros.node.runtime import (
+    StartupError,
+    latched_qos,
+    param_error_text,
+    reliable_qos,
+    run_node,
+    widen_int_overrides,
+)
 
 NODE_NAME = "imu_sim_node"
 DEFAULT_CONFIG = "sim_table1.yaml"
@@ -110,7 +117,7 @@ def _make_node_class():
     from rcl_interfaces.msg import SetParametersResult
     from rclpy.clock import Clock, ClockType
     from rclpy.node import Node
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock as ClockMsg
     from sensor_msgs.msg import Imu, JointState, NavSatFix, NavSatStatus
 
@@ -162,12 +169,8 @@ def _make_node_class():
             if values["wall_clock_stamps"]:
                 self.stamp_offset_ns = time.time_ns() - self.sim.start_ns
 
-            reliable = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                                  reliability=ReliabilityPolicy.RELIABLE,
-                                  durability=DurabilityPolicy.VOLATILE)
-            latched = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                                 reliability=ReliabilityPolicy.RELIABLE,
-                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
+            reliable = reliable_qos(1000)
+            latched = latched_qos()
             self.pub_imu = self.create_publisher(Imu, "imu/data_raw", reliable)
             self.pub_joint = self.create_publisher(JointState, "turntable/joint_states", reliable)
             self.pub_ref = self.create_publisher(QuaternionStamped, "reference/attitude", latched)

@@ -77,7 +77,15 @@ from .params import (
     split_changes,
     validate_changes,
 )
-from .runtime import StartupError, param_error_text, run_node, widen_int_overrides
+from .runtime import (
+    StartupError,
+    latched_qos,
+    param_error_text,
+    reliable_qos,
+    run_node,
+    sensor_qos,
+    widen_int_overrides,
+)
 
 NODE_NAME = "alignment_node"
 ENU_FRAME = "enu"
@@ -103,7 +111,6 @@ def _make_node_class():
     from rcl_interfaces.msg import SetParametersResult
     from rclpy.clock import Clock, ClockType
     from rclpy.node import Node
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Imu, JointState, NavSatFix
     from std_srvs.srv import Trigger
 
@@ -171,21 +178,10 @@ def _make_node_class():
             self._result = None
 
             depth = int(self.np["imu_qos_depth"])
-            sensor = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                                reliability=ReliabilityPolicy.BEST_EFFORT,
-                                durability=DurabilityPolicy.VOLATILE)
-            latched_in = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                                    reliability=ReliabilityPolicy.RELIABLE,
-                                    durability=DurabilityPolicy.TRANSIENT_LOCAL)
-            latched_out = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                                     reliability=ReliabilityPolicy.RELIABLE,
-                                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
-            live_out = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                                  reliability=ReliabilityPolicy.RELIABLE,
-                                  durability=DurabilityPolicy.VOLATILE)
+            sensor = sensor_qos(depth)
+            latched_in = latched_out = latched_qos()
+            live_out = reliable_qos(1000)
             from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-            self._input_node = None
-            self.pump = None
             self._setup_input(Imu, JointState, sensor,
                               SubscriptionEventCallbacks(use_default_callbacks=False))
             # Outputs: no QoS-event handlers (each one is one more entity in every executor wait).

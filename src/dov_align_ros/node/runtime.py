@@ -24,6 +24,30 @@ def param_error_text(exc: Exception) -> str:
     return text
 
 
+def reliable_qos(depth: int = 1000):
+    """Reliable, volatile, keep-last ``depth``: live streams (REP-2003 publishers)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def latched_qos():
+    """Reliable, transient-local, depth 1: values a late subscriber must still get."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def sensor_qos(depth: int):
+    """Best effort, volatile, keep-last ``depth``: hears reliable and best-effort publishers alike."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
 def widen_int_overrides(node: Any, names: list[str]) -> None:
     """``coarse_s:=60`` (an integer) for a double parameter: take it as 60.0 instead of refusing it.
 

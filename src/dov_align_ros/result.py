@@ -56,10 +56,6 @@ class AlignmentResult:
     coarse_time_s: float = 0.0
 
     @property
-    def attitude_known(self) -> bool:
-        return self.q_bn_xyzw is not None
-
-    @property
     def primary_dov(self) -> DovEstimate | None:
         return self.dov.get(self.dov_primary) if self.dov_primary else None
 

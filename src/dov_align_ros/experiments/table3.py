@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from .prediction import attitude_errors_from_phi, predicted_misalignment
+from .prediction import attitude_errors_from_phi, dov_misalignment
 from .runner import FULL_MODEL_DG_UGAL, load_scenario, run_alignment
 
 NAME = "table3"
@@ -40,8 +40,7 @@ def run(runs: int, seed: int, progress) -> dict[str, Any]:
                           gravity_disturbance_sigma_ugal=FULL_MODEL_DG_UGAL)
         measured = r.attitude_errors_arcsec()
         # eq. 60 with the horizontal sensor errors modulated out (the filter estimates them): the DOV term
-        predicted = attitude_errors_from_phi(r.sim.truth.C_b_n, predicted_misalignment(
-            r.sim, 0.0, sc.time.duration_s, with_sensors=False))
+        predicted = attitude_errors_from_phi(r.sim.truth.C_b_n, dov_misalignment(r.sim))
         out["cases"][name] = {
             "eta_arcsec": eta, "xi_arcsec": xi, "dg_mgal": dg,
             "measured_arcsec": dict(zip(("pitch", "roll", "heading"), measured.tolist())),

@@ -51,9 +51,9 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "imu_sim_node = imu_sim_ros.node:main",
-            "alignment_node = dov_align_ros.node.alignment_node:main",
-            "dov-align = dov_align_ros.cli:main",
+            "imu_sim_node = dov_align_ros.ros.sim_node:main",
+            "alignment_node = dov_align_ros.ros.alignment_node:main",
+            "dov-align = dov_align_ros.offline.cli:main",
         ],
     },
 )

@@ -26,7 +26,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "src"))
 
-from dov_align_ros.node.harness import (  # noqa: E402
+from dov_align_ros.ros.harness import (  # noqa: E402
     FastStampCollector,
     NodeProcess,
     RosSession,
@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Imu, JointState, NavSatFix, NavSatStatus
 
-    from dov_align_ros.node.diagnostics import STATUS_NAME, status_values
+    from dov_align_ros.ros.diagnostics import STATUS_NAME, status_values
     from imu_sim_ros.config import load_sim_config
     from imu_sim_ros.simulator import Simulator
 
@@ -72,10 +72,10 @@ def main(argv: list[str] | None = None) -> int:
     session = RosSession(domain, "node_latency_bench")
     log = Path(os.environ.get("TMPDIR", "/tmp")) / f"node_latency_{os.getpid()}.log"
     ros_args = ["--params-file", str(REPO / "config" / "alignment.yaml")]
-    cmd = module_command("dov_align_ros.node.alignment_node:main", ros_args)
+    cmd = module_command("dov_align_ros.ros.alignment_node:main", ros_args)
     if args.profile:
         cmd = [sys.executable, "-m", "cProfile", "-o", args.profile, "-m",
-               "dov_align_ros.node.alignment_node", "--ros-args", *ros_args]
+               "dov_align_ros.ros.alignment_node", "--ros-args", *ros_args]
     node = NodeProcess(cmd, ros_env(domain), log, "alignment_node")
     try:
         node_ = session.node

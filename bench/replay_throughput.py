@@ -17,9 +17,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-from dov_align_ros.bag.replay import ReplayOptions, replay_bag  # noqa: E402
-from dov_align_ros.bag.writer import write_simulation  # noqa: E402
-from dov_align_ros.jsonio import write_json_atomic  # noqa: E402
+from dov_align_ros.offline.jsonio import write_json_atomic  # noqa: E402
+from dov_align_ros.offline.replay import ReplayOptions, replay_bag  # noqa: E402
+from dov_align_ros.offline.writer import write_simulation  # noqa: E402
 from imu_sim_ros.config import load_sim_config  # noqa: E402
 from imu_sim_ros.simulator import Simulator  # noqa: E402
 

@@ -90,7 +90,7 @@ trap cleanup EXIT
 trap 'failed=1; exit' INT TERM
 
 # 1. the monitor (third process), so that it sees the run from its start
-"$VENV/bin/python" -m dov_align_ros.node.monitor --sim-config "$SIM_CONFIG" --timeout "$TIMEOUT" \
+"$VENV/bin/python" -m dov_align_ros.ros.monitor --sim-config "$SIM_CONFIG" --timeout "$TIMEOUT" \
   --check-arcsec "$CHECK_ARCSEC" &
 MON_PID=$!
 # 2. the alignment node

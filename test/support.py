@@ -43,7 +43,7 @@ def cli_env() -> dict[str, str]:
 
 
 def run_cli(*args: str, timeout: float = 900) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "dov_align_ros.cli", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "dov_align_ros.offline.cli", *map(str, args)],
                           capture_output=True, text=True, env=cli_env(), timeout=timeout)
 
 

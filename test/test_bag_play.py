@@ -13,9 +13,9 @@ import time
 
 import pytest
 
-from dov_align_ros.bag import messages as m
-from dov_align_ros.bag.reader import BagReader
-from dov_align_ros.bag.writer import write_simulation
+from dov_align_ros.offline import messages as m
+from dov_align_ros.offline.reader import BagReader
+from dov_align_ros.offline.writer import write_simulation
 from support import SRC, short_sim
 
 pytestmark = pytest.mark.ros
@@ -112,7 +112,7 @@ def _play_into_subscriber(short_bag, rate: float, clock: bool):
         if clock:
             args.append("--clock")
         t0 = time.monotonic()
-        play = subprocess.run([sys.executable, "-m", "dov_align_ros.cli", *args], capture_output=True,
+        play = subprocess.run([sys.executable, "-m", "dov_align_ros.offline.cli", *args], capture_output=True,
                               text=True, env=env, timeout=120)
         wall = time.monotonic() - t0
         assert play.returncode == 0, play.stderr
@@ -144,7 +144,7 @@ def test_play_delivers_every_message_in_order(short_bag, rate):
 @pytest.mark.skipif(not HAVE_RCLPY, reason="rclpy is not importable")
 def test_sigint_stops_a_looping_play_cleanly(short_bag):
     bag, _, _ = short_bag
-    cmd = [sys.executable, "-m", "dov_align_ros.cli", "play", str(bag), "--loop", "--rate", "2"]
+    cmd = [sys.executable, "-m", "dov_align_ros.offline.cli", "play", str(bag), "--loop", "--rate", "2"]
     play = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ros_env())
     time.sleep(4.0)
     assert play.poll() is None, play.communicate()
@@ -156,7 +156,7 @@ def test_sigint_stops_a_looping_play_cleanly(short_bag):
 
 
 def test_play_missing_bag_is_one_line(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "dov_align_ros.cli", "play", str(tmp_path / "none")],
+    proc = subprocess.run([sys.executable, "-m", "dov_align_ros.offline.cli", "play", str(tmp_path / "none")],
                           capture_output=True, text=True, env=ros_env(), timeout=60)
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1 and proc.stderr.startswith("dov-align: error:")

@@ -10,12 +10,12 @@ import math
 import pytest
 import yaml
 
-from dov_align_ros.bag.errors import BagError
-from dov_align_ros.bag.reader import BagReader, TopicInfo, find_topic
-from dov_align_ros.bag.replay import ReplayOptions, replay_bag
-from dov_align_ros.bag.synth import RecorderLayout, downgrade_metadata, write_recorder_bag
-from dov_align_ros.bag.writer import write_simulation
-from dov_align_ros.config import AlignmentConfig
+from dov_align_ros.core.config import AlignmentConfig
+from dov_align_ros.offline.errors import BagError
+from dov_align_ros.offline.reader import BagReader, TopicInfo, find_topic
+from dov_align_ros.offline.replay import ReplayOptions, replay_bag
+from dov_align_ros.offline.synth import RecorderLayout, downgrade_metadata, write_recorder_bag
+from dov_align_ros.offline.writer import write_simulation
 from support import run_cli, short_sim
 
 ARCSEC = math.pi / 180.0 / 3600.0
@@ -168,7 +168,7 @@ def test_fast_decoders_agree_with_rosbags():
     frame_id length (alignment), several joint names, and refuse big-endian data."""
     import numpy as np
 
-    from dov_align_ros.bag import messages as m
+    from dov_align_ros.offline import messages as m
 
     rng = np.random.default_rng(3)
     for n in range(0, 12):

@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 import yaml
 
-from dov_align_ros.bag import messages as m
-from dov_align_ros.bag.reader import BagReader
-from dov_align_ros.bag.replay import ReplayOptions, replay_bag
-from dov_align_ros.config import AlignmentConfig
-from dov_align_ros.jsonio import to_jsonable
-from dov_align_ros.pipeline import AlignmentPipeline
+from dov_align_ros.core.config import AlignmentConfig
+from dov_align_ros.core.pipeline import AlignmentPipeline
+from dov_align_ros.offline import messages as m
+from dov_align_ros.offline.jsonio import to_jsonable
+from dov_align_ros.offline.reader import BagReader
+from dov_align_ros.offline.replay import ReplayOptions, replay_bag
 from imu_sim_ros.config import load_sim_config
 from imu_sim_ros.simulator import Simulator
 from support import ROOT, run_cli, short_sim_dict

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 import yaml
 
-from dov_align_ros.bag.replay import ReplayOptions, load_params_file, replay_bag
-from dov_align_ros.bag.synth import RecorderLayout, array_blocks, write_recorder_bag
-from dov_align_ros.bag.writer import write_simulation
-from dov_align_ros.config import AlignmentConfig
+from dov_align_ros.core.config import AlignmentConfig
+from dov_align_ros.offline.replay import ReplayOptions, load_params_file, replay_bag
+from dov_align_ros.offline.synth import RecorderLayout, array_blocks, write_recorder_bag
+from dov_align_ros.offline.writer import write_simulation
 from imu_sim_ros.config import load_sim_config
 from imu_sim_ros.simulator import Simulator
 from support import ROOT, run_cli

@@ -1,4 +1,4 @@
-"""Encoder least-squares DOV estimator (dov_align_ros.dov_lsq).
+"""Encoder least-squares DOV estimator (dov_align_ros.core.dov_lsq).
 
 Synthetic accelerometer data: ``f^p_k = Rz(theta_k)^T f^b + nabla^p (+ white noise)``.
 """
@@ -10,8 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from dov_align_ros.dov_lsq import EncoderLsq, dov_from_base_force
-from dov_align_ros.rotations import ARCSEC, euler_to_dcm, rot_z_many
+from dov_align_ros.core.dov_lsq import EncoderLsq, dov_from_base_force
+from dov_align_ros.core.rotations import ARCSEC, euler_to_dcm, rot_z_many
 
 DEG = math.pi / 180.0
 G = 9.7965

@@ -1,4 +1,4 @@
-"""Earth model of the alignment (dov_align_ros.earth): eq. 2, Somigliana, eq. 29 / eq. 5 and the
+"""Earth model of the alignment (dov_align_ros.core.earth): eq. 2, Somigliana, eq. 29 / eq. 5 and the
 integral used by the coarse alignment.
 
 Finding on eq. 5 (written down as the brief asks): eq. 5 *as printed* is not the transpose of eq. 29.
@@ -19,8 +19,8 @@ import pytest
 from scipy.integrate import quad_vec
 from scipy.linalg import expm
 
-from dov_align_ros import earth as E
-from dov_align_ros.rotations import skew
+from dov_align_ros.core import earth as E
+from dov_align_ros.core.rotations import skew
 
 DEG = math.pi / 180.0
 W = 7.292115e-5

@@ -1,4 +1,4 @@
-"""Input checks (dov_align_ros.input_guard) and IMU / turntable pairing (dov_align_ros.turntable_sync)."""
+"""Input checks (core.input_guard) and IMU / turntable pairing (core.turntable_sync)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from dov_align_ros.input_guard import InputGuard, InputStats
-from dov_align_ros.turntable_sync import TurntableSync
+from dov_align_ros.core.input_guard import InputGuard, InputStats
+from dov_align_ros.core.turntable_sync import TurntableSync
 
 NS = 1_000_000_000
 T0 = 1_700_000_000 * NS

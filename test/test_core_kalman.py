@@ -1,4 +1,4 @@
-"""Fine-alignment Kalman filter (dov_align_ros.kalman), eqs. 70-75.
+"""Fine-alignment Kalman filter (dov_align_ros.core.kalman), eqs. 70-75.
 
 The truth for the convergence test is propagated here with the continuous error model written out
 independently (eqs. 70-71) and discretised by scipy's matrix exponential, not by the filter's own
@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from dov_align_ros import kalman as K
-from dov_align_ros.earth import DPH, DPSH, UG, omega_ie_n
-from dov_align_ros.rotations import ARCSEC, euler_to_dcm, rot_z, skew
+from dov_align_ros.core import kalman as K
+from dov_align_ros.core.earth import DPH, DPSH, UG, omega_ie_n
+from dov_align_ros.core.rotations import ARCSEC, euler_to_dcm, rot_z, skew
 
 DEG = math.pi / 180.0
 LAT = 34.03 * DEG

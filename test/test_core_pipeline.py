@@ -1,7 +1,7 @@
-"""The streaming alignment pipeline (dov_align_ros.pipeline) against the simulator (imu_sim_ros).
+"""The streaming alignment pipeline (dov_align_ros.core.pipeline) against the simulator (imu_sim_ros).
 
 Expected values come from the simulator's truth and from the paper's theory written out here or in
-dov_align_ros.theory (itself checked by hand in test_core_theory.py), never from earlier runs.
+dov_align_ros.core.theory (itself checked by hand in test_core_theory.py), never from earlier runs.
 """
 
 from __future__ import annotations
@@ -12,11 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dov_align_ros import theory
-from dov_align_ros.config import AlignmentConfig
-from dov_align_ros.earth import DPH, UG
-from dov_align_ros.pipeline import AlignmentPipeline
-from dov_align_ros.rotations import ARCSEC, dcm_to_euler, misalignment, quat_to_dcm, rotvec_to_dcm
+from dov_align_ros.core import theory
+from dov_align_ros.core.config import AlignmentConfig
+from dov_align_ros.core.earth import DPH, UG
+from dov_align_ros.core.pipeline import AlignmentPipeline
+from dov_align_ros.core.rotations import ARCSEC, dcm_to_euler, misalignment, quat_to_dcm, rotvec_to_dcm
 from imu_sim_ros.config import load_sim_config
 from imu_sim_ros.simulator import Simulator
 

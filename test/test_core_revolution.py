@@ -1,4 +1,4 @@
-"""Average of the computed attitude over the last whole revolution (dov_align_ros.revolution).
+"""Average of the computed attitude over the last whole revolution (dov_align_ros.core.revolution).
 
 A computed ``C_b^n`` that wobbles at the table period, ``exp([w(theta) x]) C_true`` with
 ``w(theta) = A [cos(theta + b), sin(theta + b), 0.3 cos theta]``, averages back to ``C_true`` over one
@@ -12,8 +12,8 @@ import math
 
 import numpy as np
 
-from dov_align_ros.revolution import RevolutionAverage
-from dov_align_ros.rotations import ARCSEC, euler_to_dcm, misalignment, rotvec_to_dcm
+from dov_align_ros.core.revolution import RevolutionAverage
+from dov_align_ros.core.rotations import ARCSEC, euler_to_dcm, misalignment, rotvec_to_dcm
 
 DEG = math.pi / 180.0
 C_TRUE = euler_to_dcm(10 * DEG, 0.0, 30 * DEG)

@@ -1,4 +1,4 @@
-"""Rotation algebra of the alignment core (dov_align_ros.rotations).
+"""Rotation algebra of the alignment core (dov_align_ros.core.rotations).
 
 References are built here from first principles (axis geometry, scipy.spatial.transform, the paper's
 eq. 7 written out with an explicit matrix inverse), never from values printed by the module.
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from dov_align_ros import rotations as R
+from dov_align_ros.core import rotations as R
 
 DEG = math.pi / 180.0
 ARCSEC = DEG / 3600.0

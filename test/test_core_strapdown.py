@@ -1,4 +1,4 @@
-"""Strapdown attitude from instantaneous rates (dov_align_ros.strapdown), pitfall 1.
+"""Strapdown attitude from instantaneous rates (dov_align_ros.core.strapdown), pitfall 1.
 
 Reference motion with a closed-form attitude: ``C(t) = exp(t [a x]) exp(t [b x])`` (a horizontal
 "Earth-like" rate a, fixed in the outer frame, and a table rate b about z). Its body rate is
@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from dov_align_ros import strapdown as S
+from dov_align_ros.core import strapdown as S
 
 
 def test_rotation_increments_constant_rate_is_exact():

@@ -1,4 +1,4 @@
-"""Theoretical errors (dov_align_ros.theory): eq. 60, eqs. 62-69, pitfall 3 and 6 numbers, by hand.
+"""Theoretical errors (dov_align_ros.core.theory): eq. 60, eqs. 62-69, pitfall 3 and 6 numbers, by hand.
 
 Finding on eqs. 67-68 as printed: their closed forms carry the opposite sign of what eqs. 60, 64 and 65
 give. From eq. 65, ``nabla_N = -|nabla| / (w t) [cos(wt + a) - cos a]``, so eq. 60's ``phi_E = -nabla_N/g``
@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 from scipy.integrate import quad_vec
 
-from dov_align_ros import theory as T
-from dov_align_ros.earth import DPH, DPSH, G_STANDARD, OMEGA_IE, UG
-from dov_align_ros.rotations import ARCSEC, euler_to_dcm, rot_z
+from dov_align_ros.core import theory as T
+from dov_align_ros.core.earth import DPH, DPSH, G_STANDARD, OMEGA_IE, UG
+from dov_align_ros.core.rotations import ARCSEC, euler_to_dcm, rot_z
 
 DEG = math.pi / 180.0
 

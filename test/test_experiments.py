@@ -6,8 +6,8 @@ import json
 
 import pytest
 
-from dov_align_ros.cli import main
-from dov_align_ros.experiments.cli import run_experiment
+from dov_align_ros.offline.cli import main
+from dov_align_ros.offline.experiments.cli import run_experiment
 
 
 @pytest.fixture(scope="module")

@@ -16,7 +16,7 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from dov_align_ros.node.harness import (  # noqa: E402
+from dov_align_ros.ros.harness import (  # noqa: E402
     REPO_DIR,
     NodeProcess,
     RosSession,
@@ -39,7 +39,7 @@ OUTPUTS = ["alignment/attitude", "alignment/misalignment", "alignment/dov", "ali
 
 def _status(diags):
     """The latest dov_align status of a list of DiagnosticArray messages, as (level int, message, dict)."""
-    from dov_align_ros.node.diagnostics import STATUS_NAME, level_value, status_values
+    from dov_align_ros.ros.diagnostics import STATUS_NAME, level_value, status_values
 
     for arr in reversed(diags):
         for st in arr.status:
@@ -68,13 +68,13 @@ def run(tmp_path_factory):
              for t in OUTPUTS}
     r.diag = s.collect(DiagnosticArray, "/diagnostics", default)
     r.imu = s.collect(Imu, "imu/data", QoSProfile(depth=20000))
-    r.node = NodeProcess(module_command("dov_align_ros.node.alignment_node:main",
+    r.node = NodeProcess(module_command("dov_align_ros.ros.alignment_node:main",
                                         ["--params-file", str(PARAMS_FILE)]),
                          ros_env(DOMAIN), tmp / "alignment_node.log", "alignment_node")
     r.sim = None
     try:
         assert wait_until(lambda: _status(r.diag) is not None, 20.0), r.node.output()
-        r.sim = NodeProcess(module_command("imu_sim_ros.node:main", [
+        r.sim = NodeProcess(module_command("dov_align_ros.ros.sim_node:main", [
             "-p", f"config_file:={SIM_FILE}", "-p", f"speed_factor:={SPEED}", "-p", f"seed:={SEED}",
             "-p", "exit_when_done:=true", "-p", "wait_for_subscribers:=1"]),
             ros_env(DOMAIN), tmp / "imu_sim_node.log", "imu_sim_node")
@@ -94,10 +94,10 @@ def run(tmp_path_factory):
 @pytest.fixture(scope="module")
 def direct():
     """The pipeline fed directly with the simulator's samples, as dov-align replay feeds it."""
-    from dov_align_ros.bag.replay import load_params_file
-    from dov_align_ros.config import AlignmentConfig
-    from dov_align_ros.pipeline import AlignmentPipeline
-    from dov_align_ros.turntable_sync import TurntableSync
+    from dov_align_ros.core.config import AlignmentConfig
+    from dov_align_ros.core.pipeline import AlignmentPipeline
+    from dov_align_ros.core.turntable_sync import TurntableSync
+    from dov_align_ros.offline.replay import load_params_file
     from imu_sim_ros.config import load_sim_config
     from imu_sim_ros.simulator import Simulator
 
@@ -161,8 +161,8 @@ def test_same_numbers_as_direct_pipeline(run, direct):
 
 def test_same_numbers_as_replay_of_a_bag(run, tmp_path):
     """The node and ``dov-align replay`` of a bag of the same samples: one code path, one answer."""
-    from dov_align_ros.bag.replay import ReplayOptions, replay_bag
-    from dov_align_ros.bag.writer import write_simulation
+    from dov_align_ros.offline.replay import ReplayOptions, replay_bag
+    from dov_align_ros.offline.writer import write_simulation
     from imu_sim_ros.config import load_sim_config
     from imu_sim_ros.simulator import Simulator
 
@@ -197,7 +197,7 @@ def test_every_output_reaches_default_qos_subscriber(run, direct):
     assert imu[100].orientation_covariance[0] == -1.0
     assert imu[17000].orientation_covariance[0] == -1.0
     assert imu[17000].orientation.w != 1.0 or imu[17000].orientation.z != 0.0
-    from dov_align_ros.node.conversions import quat_times_rz
+    from dov_align_ros.ros.conversions import quat_times_rz
     k = len(imu) - 10
     m = imu[k]
     assert m.orientation_covariance[0] > 0.0 and m.orientation_covariance[4] > 0.0

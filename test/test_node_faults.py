@@ -17,7 +17,7 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from dov_align_ros.node.harness import (  # noqa: E402
+from dov_align_ros.ros.harness import (  # noqa: E402
     NodeProcess,
     RosSession,
     module_command,
@@ -40,7 +40,7 @@ def session():
 
 
 def _status(diags):
-    from dov_align_ros.node.diagnostics import STATUS_NAME, level_value, status_values
+    from dov_align_ros.ros.diagnostics import STATUS_NAME, level_value, status_values
 
     for arr in reversed(diags):
         for st in arr.status:
@@ -123,13 +123,13 @@ def _pace(k: int, t0: float) -> None:
 
 
 def _start_node(tmp_path, name: str, args: list[str]) -> NodeProcess:
-    return NodeProcess(module_command("dov_align_ros.node.alignment_node:main", args), ros_env(DOMAIN),
+    return NodeProcess(module_command("dov_align_ros.ros.alignment_node:main", args), ros_env(DOMAIN),
                        tmp_path / f"{name}.log", "alignment_node")
 
 
 def _sim(overrides=None, seed=5):
+    from dov_align_ros.ros.sim_node import default_config_file
     from imu_sim_ros.config import load_sim_config
-    from imu_sim_ros.node import default_config_file
     from imu_sim_ros.simulator import Simulator
 
     return Simulator(load_sim_config(default_config_file(), overrides or {}), seed=seed)
@@ -223,9 +223,9 @@ def test_loop_frame_change_missing_streams(session, tmp_path):
     from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
     from rclpy.qos import QoSProfile
 
-    from dov_align_ros.config import AlignmentConfig
-    from dov_align_ros.pipeline import AlignmentPipeline
-    from dov_align_ros.rotations import dcm_to_euler, quat_to_dcm
+    from dov_align_ros.core.config import AlignmentConfig
+    from dov_align_ros.core.pipeline import AlignmentPipeline
+    from dov_align_ros.core.rotations import dcm_to_euler, quat_to_dcm
 
     # The table turns from 5 s on, so wrong angles after the loop would wreck the attitude.
     sim = _sim({"turntable.sequence": [{"rest_s": 5.0}, {"move_deg": 3600.0, "duration_s": 300.0}]})

@@ -1,6 +1,6 @@
 """imu_sim_node in its own process, subscribers in this one: rates, no missing stamp, content, params.
 
-Real processes on a private domain with LOCALHOST discovery (see dov_align_ros.node.harness).
+Real processes on a private domain with LOCALHOST discovery (see dov_align_ros.ros.harness).
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from dov_align_ros.node.harness import (  # noqa: E402
+from dov_align_ros.ros.harness import (  # noqa: E402
     FastStampCollector,
     NodeProcess,
     RosSession,
@@ -24,7 +24,7 @@ from dov_align_ros.node.harness import (  # noqa: E402
 
 pytestmark = pytest.mark.ros
 DOMAIN = pick_domain(41)
-SIM = "imu_sim_ros.node:main"
+SIM = "dov_align_ros.ros.sim_node:main"
 
 
 @pytest.fixture(scope="module")
@@ -35,8 +35,8 @@ def session():
 
 
 def _sim_cfg():
+    from dov_align_ros.ros.sim_node import default_config_file
     from imu_sim_ros.config import load_sim_config
-    from imu_sim_ros.node import default_config_file
 
     return load_sim_config(default_config_file())
 

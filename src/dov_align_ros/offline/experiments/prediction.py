@@ -8,8 +8,8 @@ import numpy as np
 
 from imu_sim_ros.simulator import Simulator
 
-from ..rotations import orthonormalize, skew
-from ..theory import misalignment_eq60
+from ...core.rotations import orthonormalize, skew
+from ...core.theory import misalignment_eq60
 from .runner import attitude_errors_arcsec
 
 

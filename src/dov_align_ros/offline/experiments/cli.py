@@ -8,9 +8,9 @@ from importlib import import_module
 
 HELP = "run a paper experiment (table2, table3, compensation) on the simulator"
 EXPERIMENTS = {
-    "table2": "dov_align_ros.experiments.table2",
-    "table3": "dov_align_ros.experiments.table3",
-    "compensation": "dov_align_ros.experiments.compensation",
+    "table2": "dov_align_ros.offline.experiments.table2",
+    "table3": "dov_align_ros.offline.experiments.table3",
+    "compensation": "dov_align_ros.offline.experiments.compensation",
 }
 
 

@@ -2,7 +2,7 @@
 
 A thin layer over :class:`rosbags.rosbag2.Reader` that turns every failure (missing path, missing or
 broken metadata, truncated or garbled storage files, messages that do not decode) into one
-:class:`~dov_align_ros.bag.errors.BagError` with a one-line message, and checks that the number of
+:class:`~dov_align_ros.offline.errors.BagError` with a one-line message, and checks that the number of
 messages read agrees with the metadata (a truncated database otherwise just ends early).
 
 Topic discovery (:func:`find_topic`) follows how recorders name topics: absolute names

@@ -3,7 +3,7 @@
 Phases: ``waiting`` (no site yet, or ``wait_s`` not elapsed) -> ``coarse`` (inertial-frame
 alignment, eqs. 4-7, for ``coarse_s``) -> ``fine`` (Kalman filter, eqs. 70-75, for ``fine_s``,
 starting ``reuse_s`` before the end of the coarse data, which is replayed into it as in paper 6.1)
--> ``done``. Alongside, :class:`~dov_align_ros.dov_lsq.EncoderLsq` accumulates every sample of the
+-> ``done``. Alongside, :class:`~dov_align_ros.core.dov_lsq.EncoderLsq` accumulates every sample of the
 alignment for the near-limit DOV estimator.
 
 Samples are processed in chunks cut on a grid of stamps (``kf_interval_s`` from the first sample of

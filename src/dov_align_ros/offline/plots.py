@@ -69,8 +69,8 @@ def _no_data(ax: Any, text: str) -> None:
 
 
 def _euler_of_quat(q: Sequence[float]) -> tuple[float, float, float]:
-    """pitch, roll, heading (deg) of q_bn, in the convention of :mod:`dov_align_ros.rotations`."""
-    from ..rotations import dcm_to_euler, quat_to_dcm
+    """pitch, roll, heading (deg) of q_bn, in the convention of :mod:`dov_align_ros.core.rotations`."""
+    from ..core.rotations import dcm_to_euler, quat_to_dcm
 
     return tuple(math.degrees(v) for v in dcm_to_euler(quat_to_dcm(np.asarray(q, dtype=float))))  # type: ignore[return-value]
 

@@ -1,7 +1,7 @@
-"""Parameters of ``alignment_node``: every :class:`~dov_align_ros.config.AlignmentConfig` field plus the
+"""Parameters of ``alignment_node``: every :class:`~dov_align_ros.core.config.AlignmentConfig` field plus the
 node-only ones, declared with descriptors (description, range) and checked in one place.
 
-The alignment parameters take their descriptions and ranges from :data:`dov_align_ros.config.PARAM_SPECS`
+The alignment parameters take their descriptions and ranges from :data:`dov_align_ros.core.config.PARAM_SPECS`
 and are validated with :meth:`AlignmentConfig.replace` (so the node refuses exactly what ``dov-align
 replay`` refuses). ``latitude_deg`` / ``longitude_deg`` may be NaN (site from ``fix``): their range is
 checked by the callback, not by a ``FloatingPointRange`` (which would refuse NaN).
@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from ..config import PARAM_SPECS, AlignmentConfig
+from ..core.config import PARAM_SPECS, AlignmentConfig
 from .conversions import unit_quaternion
 
 STAMP_SOURCES = ("header", "receive")

@@ -1,6 +1,6 @@
 """Live monitor of a running ``alignment_node`` (the demo's third process).
 
-``python -m dov_align_ros.node.monitor [--sim-config FILE] [--timeout S] [--check-arcsec X]``
+``python -m dov_align_ros.ros.monitor [--sim-config FILE] [--timeout S] [--check-arcsec X]``
 
 Subscribes to ``/diagnostics`` (default QoS) and the ``alignment/*`` outputs (transient-local, so it
 may start before or after the node), prints the phase as it changes and a progress line every few
@@ -107,7 +107,7 @@ def final_report(values: dict, truth: dict | None, attitude=None, misalignment=N
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m dov_align_ros.node.monitor",
+    ap = argparse.ArgumentParser(prog="python -m dov_align_ros.ros.monitor",
                                  description=__doc__.split("\n")[0])
     ap.add_argument("--sim-config", help="simulator YAML whose truth is printed beside the estimates")
     ap.add_argument("--timeout", type=float, default=600.0, help="give up after this many wall seconds")

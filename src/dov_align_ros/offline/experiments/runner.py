@@ -12,10 +12,10 @@ import numpy as np
 from imu_sim_ros.config import SimConfig, load_sim_config
 from imu_sim_ros.simulator import Simulator
 
-from ..config import AlignmentConfig
-from ..pipeline import AlignmentPipeline
-from ..result import AlignmentResult
-from ..rotations import ARCSEC, dcm_to_euler, quat_to_dcm
+from ...core.config import AlignmentConfig
+from ...core.pipeline import AlignmentPipeline
+from ...core.result import AlignmentResult
+from ...core.rotations import ARCSEC, dcm_to_euler, quat_to_dcm
 
 BLOCK = 6000
 FULL_MODEL_DG_UGAL = 10000.0

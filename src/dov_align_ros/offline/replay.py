@@ -1,10 +1,10 @@
 """Run the alignment pipeline over a recorded bag, the same way the node runs it live.
 
-:func:`replay_bag` opens the bag, picks the topics (:func:`~dov_align_ros.bag.reader.find_topic`),
+:func:`replay_bag` opens the bag, picks the topics (:func:`~dov_align_ros.offline.reader.find_topic`),
 decides the site (options, else the parameters file, else the bag's ``fix``), takes the reference
 attitude from the bag, then feeds IMU and joint-state messages in bag order through
-:class:`~dov_align_ros.turntable_sync.TurntableSync` into
-:class:`~dov_align_ros.pipeline.AlignmentPipeline`, and returns the final result with a coarse time
+:class:`~dov_align_ros.core.turntable_sync.TurntableSync` into
+:class:`~dov_align_ros.core.pipeline.AlignmentPipeline`, and returns the final result with a coarse time
 history (one ``result()`` per second of data) for the plots.
 """
 
@@ -20,8 +20,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from ..config import AlignmentConfig
-from ..node.params import NODE_PARAM_NAMES
+from ..core.config import AlignmentConfig
+from ..ros.params import NODE_PARAM_NAMES
 from . import messages as m
 from .errors import BagError, UsageError
 from .reader import BagReader, TopicInfo, find_topic
@@ -228,8 +228,8 @@ def replay_bag(path: str | Path, opts: ReplayOptions | None = None,
     """Replay ``path`` through the alignment pipeline; raises :class:`BagError` on any bag problem."""
     from tqdm import tqdm
 
-    from ..pipeline import AlignmentPipeline
-    from ..turntable_sync import TurntableSync
+    from ..core.pipeline import AlignmentPipeline
+    from ..core.turntable_sync import TurntableSync
 
     opts = opts or ReplayOptions()
     warnings: list[str] = []

@@ -30,7 +30,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from dov_align_ros.node.runtime import (
+from .runtime import (
     StartupError,
     latched_qos,
     param_error_text,
@@ -121,8 +121,8 @@ def _make_node_class():
     from rosgraph_msgs.msg import Clock as ClockMsg
     from sensor_msgs.msg import Imu, JointState, NavSatFix, NavSatStatus
 
-    from .config import ConfigError, load_sim_config
-    from .simulator import Simulator
+    from imu_sim_ros.config import ConfigError, load_sim_config
+    from imu_sim_ros.simulator import Simulator
 
     class ImuSimNode(Node):
         """Publishes one simulated run (see the module docstring)."""

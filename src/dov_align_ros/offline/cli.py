@@ -24,8 +24,8 @@ PROG = "dov-align"
 
 # (subcommand, module): each module offers add_arguments(parser) and run(args) -> int.
 EXTENSIONS: tuple[tuple[str, str], ...] = (
-    ("experiment", "dov_align_ros.experiments.cli"),
-    ("bench", "dov_align_ros.bench"),
+    ("experiment", "dov_align_ros.offline.experiments.cli"),
+    ("bench", "dov_align_ros.offline.bench"),
 )
 
 
@@ -93,8 +93,8 @@ def _run_simulate(args: argparse.Namespace) -> int:
     from imu_sim_ros.config import ConfigError, load_sim_config
     from imu_sim_ros.simulator import Simulator
 
-    from .bag.errors import BagError
-    from .bag.writer import truth_path_of, write_simulation
+    from .errors import BagError
+    from .writer import truth_path_of, write_simulation
 
     out = Path(args.out)
     if out.exists() or out.is_symlink():
@@ -174,8 +174,8 @@ def _check_output_file(path: str, what: str) -> None:
 
 
 def _run_replay(args: argparse.Namespace) -> int:
-    from .bag.replay import ReplayOptions, replay_bag
-    from .bag.report import json_document, resolve_truth, summary_text
+    from .replay import ReplayOptions, replay_bag
+    from .report import json_document, resolve_truth, summary_text
 
     if args.json:
         _check_output_file(args.json, "--json file")
@@ -193,7 +193,7 @@ def _run_replay(args: argparse.Namespace) -> int:
         turntable_joint=args.turntable_joint, history=bool(args.plot))
     outcome = replay_bag(args.bag, opts)
     if args.plot:
-        from .bag.plots import write_plots
+        from .plots import write_plots
         write_plots(outcome.history, args.plot, truth=truth, reference_q_xyzw=outcome.reference_q_xyzw,
                     title=Path(args.bag).name)
     if args.json:
@@ -232,7 +232,7 @@ def _add_play(sub: Any) -> None:
 
 
 def _run_play(args: argparse.Namespace) -> int:
-    from .bag.play import play_bag
+    from .play import play_bag
 
     stats = play_bag(args.bag, rate=args.rate, loop=args.loop, clock=args.clock, topics=args.topics,
                      delay_s=max(0.0, args.delay), wait_for_subscribers_s=max(0.0, args.wait_for_subscribers),
@@ -288,7 +288,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``dov-align``; returns the exit status."""
-    from .bag.errors import BagError
+    from .errors import BagError
 
     parser = build_parser()
     args = parser.parse_args(list(argv) if argv is not None else None)

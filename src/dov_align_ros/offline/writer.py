@@ -140,7 +140,7 @@ def write_simulation(sim: Any, out: str | Path, storage: str = "sqlite3", progre
     """
     from tqdm import tqdm
 
-    from ..jsonio import write_json_atomic
+    from .jsonio import write_json_atomic
 
     out = Path(out)
     sidecar = truth_path_of(out)

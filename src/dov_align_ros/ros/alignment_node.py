@@ -1,6 +1,6 @@
 """``alignment_node``: the live alignment, the same code path as ``dov-align replay``.
 
-Every IMU sample goes through :class:`~dov_align_ros.turntable_sync.TurntableSync` (turntable angle
+Every IMU sample goes through :class:`~dov_align_ros.core.turntable_sync.TurntableSync` (turntable angle
 interpolated to the IMU stamp) into :meth:`AlignmentPipeline.push`, in arrival order, so the same data
 gives the same numbers as replay (the pipeline is independent of how samples are split into pushes).
 
@@ -51,9 +51,9 @@ from typing import Any
 
 import numpy as np
 
-from ..config import AlignmentConfig
-from ..input_guard import BACKJUMP_RESTART_S
-from ..rotations import ARCSEC
+from ..core.config import AlignmentConfig
+from ..core.input_guard import BACKJUMP_RESTART_S
+from ..core.rotations import ARCSEC
 from .conversions import (
     UNKNOWN_COVARIANCE,
     covariance_diag,
@@ -114,8 +114,8 @@ def _make_node_class():
     from sensor_msgs.msg import Imu, JointState, NavSatFix
     from std_srvs.srv import Trigger
 
-    from ..pipeline import AlignmentPipeline
-    from ..turntable_sync import TurntableSync
+    from ..core.pipeline import AlignmentPipeline
+    from ..core.turntable_sync import TurntableSync
 
     class AlignmentNode(Node):
         def __init__(self, **kwargs):

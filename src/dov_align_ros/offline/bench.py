@@ -25,8 +25,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def measure(repeat: int = 3, block: int = 1000) -> dict:
     from imu_sim_ros.simulator import Simulator
 
+    from ..core.pipeline import AlignmentPipeline
     from .experiments.runner import alignment_config_for, load_scenario
-    from .pipeline import AlignmentPipeline
 
     sim = Simulator(load_scenario("sim_table1.yaml"), seed=1)
     blk = sim.all_samples()

@@ -14,10 +14,10 @@ from typing import Any
 
 import numpy as np
 
-from .. import theory
-from ..earth import DPSH, UG
-from ..result import ESTIMATOR_NAMES
-from ..rotations import ARCSEC
+from ...core import theory
+from ...core.earth import DPSH, UG
+from ...core.result import ESTIMATOR_NAMES
+from ...core.rotations import ARCSEC
 from .runner import load_scenario, rms, run_alignment
 
 NAME = "table2"

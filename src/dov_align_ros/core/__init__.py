@@ -1,0 +1,1 @@
+"""The ROS-free core: samples in, attitude, misalignment and DOV out (no rclpy, rosbags or matplotlib)."""

@@ -35,6 +35,7 @@
     accel_saturation_mps2: 160.0
     gap_factor: 1.5
     max_gap_s: 5.0
+    turntable_timeout_s: 2.0          # IMU stamp time a sample waits for a covering turntable sample
     # --- node: alignment_node only (dov-align replay uses turntable_joint and ignores the rest)
     reference_from_topic: true        # reference attitude b->n from reference/attitude (transient-local)
     reference_q_xyzw: [0.0, 0.0, 0.0, 0.0]  # or a fixed reference (x, y, z, w); all zeros: none
@@ -42,6 +43,6 @@
     turntable_joint: turntable        # joint name in turntable/joint_states
     publish_rate_hz: 10.0             # alignment/* outputs (final values re-published once done)
     stamp_source: header              # header | receive
-    turntable_timeout_s: 1.0          # IMU time without turntable angle before the last one is held
-    finish_timeout_s: 2.0             # wall s without IMU data = end of data: finish (0: never)
+    finish_timeout_s: 0.0             # fallback: wall s without IMU data = end of data (0: off; the
+                                      # end of data is the IMU publishers leaving)
     imu_qos_depth: 2000               # sensor-data subscription depth (start-up only)

@@ -14,6 +14,7 @@ import yaml
 
 from dov_align_ros.core.config import AlignmentConfig
 from dov_align_ros.core.pipeline import AlignmentPipeline
+from dov_align_ros.core.stream import AlignmentStream
 from dov_align_ros.offline import messages as m
 from dov_align_ros.offline.jsonio import to_jsonable
 from dov_align_ros.offline.reader import BagReader
@@ -33,15 +34,19 @@ def write_params(path: Path, **params: float) -> Path:
 
 
 def direct_result(sim_source, cfg: AlignmentConfig):
-    """The pipeline fed the simulator's blocks directly, site and reference from the truth."""
+    """The stream fed the simulator's samples directly (no bag), site and reference from the truth."""
     sim = Simulator(load_sim_config(sim_source))
     truth = sim.truth
-    pipe = AlignmentPipeline(cfg)
-    pipe.set_site(truth.lat_deg, truth.lon_deg, truth.h_m)
-    pipe.set_reference(truth.q_bn_xyzw)
+    stream = AlignmentStream(cfg)
+    stream.set_site(truth.lat_deg, truth.lon_deg, truth.h_m)
+    stream.set_reference(truth.q_bn_xyzw)
     for block in sim.blocks(3000):
-        pipe.push(block.stamp_ns, block.omega_p, block.f_p, block.theta)
-    return pipe.finish(), sim
+        for k in range(len(block)):
+            t = int(block.stamp_ns[k])
+            stream.add_joint(t, ["turntable"], [float(block.theta[k])])
+            stream.add_imu(t, block.omega_p[k].tolist(), block.f_p[k].tolist(), "imu_link")
+        stream.process()
+    return stream.finish(), sim
 
 
 def test_pipeline_answer_does_not_depend_on_the_push_split():

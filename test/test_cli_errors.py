@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
@@ -122,13 +123,18 @@ def test_named_topic_missing(good, tmp_path):
 
 
 def test_wrong_joint_name(good, tmp_path):
-    # the simulator's JointState has one joint; a missing name with several joints is an error,
-    # with one joint the only joint is used: so name-only errors need a two-joint bag
+    # the simulator's JointState has one joint (used whatever its name); with two joints and neither
+    # named 'turntable' the table turns without an encoder angle: exit 3, JSON written with the reasons
     from dov_align_ros.offline.synth import RecorderLayout, write_recorder_bag
     sim = tiny_sim()
     write_recorder_bag(sim.blocks(), tmp_path / "two", sim.truth, "mcap",
                        RecorderLayout(joint_names=("a", "b"), extra_topics=False))
-    replay_fails(tmp_path / "two", tmp_path, needles=("joint 'turntable'",))
+    js = tmp_path / "two.json"
+    proc = run_cli("replay", tmp_path / "two", "--json", js, "--latitude", "34", "--longitude", "108")
+    assert proc.returncode == 3, proc.stderr
+    assert "joint 'turntable'" in proc.stderr
+    doc = json.loads(js.read_text())
+    assert doc["valid"] is False and any("gyro and encoder" in r for r in doc["invalid_reasons"])
 
 
 @pytest.mark.parametrize("content,needle", [

@@ -153,8 +153,11 @@ def test_joint_choice(tmp_path):
     write_recorder_bag(sim.blocks(), tmp_path / "joints", sim.truth, "mcap",
                        RecorderLayout(joint_names=("wheel", "yaw_axis"), turntable_joint="yaw_axis",
                                       turntable_every=1, extra_topics=False))
-    with pytest.raises(Exception, match="joint 'turntable'"):
-        replay_bag(tmp_path / "joints", ReplayOptions(config=CFG))
+    # no joint 'turntable' among two: no encoder angle while the table turns -> invalid, with the reason
+    wrong = replay_bag(tmp_path / "joints", ReplayOptions(config=CFG))
+    assert not wrong.result.valid
+    assert any("joint 'turntable'" in w for w in wrong.warnings)
+    assert any("gyro and encoder disagree" in r for r in wrong.result.invalid_reasons)
     good = replay_bag(tmp_path / "joints", ReplayOptions(config=CFG, turntable_joint="yaw_axis"))
     assert good.turntable_joint == "yaw_axis"
     write_recorder_bag(sim.blocks(), tmp_path / "one", sim.truth, "mcap",

@@ -93,28 +93,24 @@ def run(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def direct():
-    """The pipeline fed directly with the simulator's samples, as dov-align replay feeds it."""
+    """The stream fed directly with the simulator's samples, as dov-align replay feeds it."""
     from dov_align_ros.core.config import AlignmentConfig
-    from dov_align_ros.core.pipeline import AlignmentPipeline
-    from dov_align_ros.core.turntable_sync import TurntableSync
+    from dov_align_ros.core.stream import AlignmentStream
     from dov_align_ros.offline.replay import load_params_file
     from imu_sim_ros.config import load_sim_config
     from imu_sim_ros.simulator import Simulator
 
     sim = Simulator(load_sim_config(SIM_FILE), seed=SEED)
     cfg = AlignmentConfig.from_params(load_params_file(PARAMS_FILE).alignment)
-    pipe = AlignmentPipeline(cfg)
+    stream = AlignmentStream(cfg)
     tr = sim.truth
-    pipe.set_site(tr.lat_deg, tr.lon_deg, tr.h_m)
-    pipe.set_reference(tr.q_bn_xyzw)
-    sync = TurntableSync(expect_turntable=None, timeout_s=1.0)
+    stream.set_site(tr.lat_deg, tr.lon_deg, tr.h_m)
+    stream.set_reference(tr.q_bn_xyzw)
     blk = sim.all_samples()
-    sync.add_joint(blk.stamp_ns, blk.theta)
-    sync.add_imu(blk.stamp_ns, blk.omega_p, blk.f_p)
-    for batch in (sync.ready(), sync.flush()):
-        if batch is not None and len(batch):
-            pipe.push(batch.stamp_ns, batch.omega_p, batch.f_p, batch.theta)
-    return sim, pipe.finish(), blk
+    for k, t in enumerate(blk.stamp_ns.tolist()):
+        stream.add_joint(t, ["turntable"], [float(blk.theta[k])])
+        stream.add_imu(t, blk.omega_p[k].tolist(), blk.f_p[k].tolist(), "imu_link")
+    return sim, stream.finish(), blk
 
 
 def _last(box, lock):
@@ -257,7 +253,7 @@ def test_restart_service_and_parameter_change_restart(run):
         def pred():
             st = _status(run.diag[n0:]) if len(run.diag) > n0 else None
             return st is not None and st[2]["phase"] == "waiting" and int(st[2]["samples used"]) == 0 \
-                and int(st[2]["restarts"]) == restarts and int(st[2]["imu messages"]) == 0
+                and int(st[2]["restarts"]) == restarts
         return pred
 
     assert wait_until(fresh(restarts0 + 1), 5.0), _status(run.diag)

@@ -32,6 +32,7 @@ class LsqSolution:
     cov_xy: np.ndarray  # (2, 2) covariance of f^b_x, f^b_y, (m/s^2)^2
     nabla_xy: np.ndarray  # (2,) horizontal accelerometer bias, p frame, m/s^2
     n_samples: int
+    chi2_dof: float  # horizontal residuals against the sample sigma, per degree of freedom (1 expected)
 
 
 class EncoderLsq:
@@ -39,19 +40,22 @@ class EncoderLsq:
         self.N = np.zeros((4, 4))
         self.b = np.zeros(4)
         self.sum_fz = 0.0
+        self.sum_fxy2 = 0.0
         self.n = 0
 
     @staticmethod
     def terms(theta: np.ndarray, f_p: np.ndarray) -> np.ndarray:
-        """Per-sample terms of the normal equations, (N, 8): ``[1, cos, sin, c fx - s fy, s fx + c fy,
-        fx, fy, fz]``; sums of rows (any grouping) feed :meth:`add_sums`."""
+        """Per-sample terms of the normal equations, (N, 9): ``[1, cos, sin, c fx - s fy, s fx + c fy,
+        fx, fy, fz, fx^2 + fy^2]`` (the last for the residuals); sums of rows (any grouping) feed
+        :meth:`add_sums`."""
         c, s = np.cos(theta), np.sin(theta)
         fx, fy = f_p[:, 0], f_p[:, 1]
-        return np.column_stack([np.ones_like(c), c, s, c * fx - s * fy, s * fx + c * fy, fx, fy, f_p[:, 2]])
+        return np.column_stack([np.ones_like(c), c, s, c * fx - s * fy, s * fx + c * fy, fx, fy, f_p[:, 2],
+                                fx * fx + fy * fy])
 
     def add_sums(self, sums: np.ndarray) -> None:
         """Accumulate summed :meth:`terms` of some samples."""
-        n, sc, ss, b0, b1, b2, b3, fz = (float(v) for v in sums)
+        n, sc, ss, b0, b1, b2, b3, fz, fxy2 = (float(v) for v in sums)
         self.N += np.array([
             [n, 0.0, sc, -ss],
             [0.0, n, ss, sc],
@@ -60,6 +64,7 @@ class EncoderLsq:
         ])
         self.b += np.array([b0, b1, b2, b3])
         self.sum_fz += fz
+        self.sum_fxy2 += fxy2
         self.n += int(round(n))
 
     def add(self, theta: np.ndarray, f_p: np.ndarray) -> None:
@@ -76,7 +81,10 @@ class EncoderLsq:
         Ninv = np.linalg.inv(self.N)
         u = Ninv @ self.b
         f_b = np.array([u[0], u[1], self.sum_fz / self.n])
-        return LsqSolution(f_b, sample_sigma_mps2**2 * Ninv[:2, :2], u[2:4].copy(), self.n)
+        # Residual sum of squares of the horizontal model: sum |f_xy|^2 - 2 u.b + u^T N u.
+        rss = max(0.0, self.sum_fxy2 - 2.0 * float(u @ self.b) + float(u @ self.N @ u))
+        chi2_dof = rss / sample_sigma_mps2**2 / max(1, 2 * self.n - 4)
+        return LsqSolution(f_b, sample_sigma_mps2**2 * Ninv[:2, :2], u[2:4].copy(), self.n, chi2_dof)
 
 
 def dov_from_base_force(f_b: np.ndarray, cov_xy: np.ndarray, C_b_n: np.ndarray

@@ -58,6 +58,8 @@ class FineAlignmentFilter:
             noise.phi0_rad, [noise.dv0_mps] * 3, noise.eps0_rps, noise.nabla0_mps2, [noise.dg0_mps2] * 3,
         ])
         self.P = np.diag(sig**2)
+        self.nis_sum = 0.0
+        self.nis_count = 0
         self._W_ie = -skew(omega_ie_n)
         self._R = np.eye(2) * noise.zupt_sigma_mps**2
         self._dg_on = noise.dg0_mps2 > 0.0
@@ -99,7 +101,11 @@ class FineAlignmentFilter:
         PHt = self.P[:, 3:5]
         S = self.P[3:5, 3:5] + self._R
         K = np.linalg.solve(S, PHt.T).T
-        self.x = self.x + K @ (v_en - self.x[3:5])
+        innovation = v_en - self.x[3:5]
+        # Normalised innovation squared (2 degrees of freedom): the filter's consistency check.
+        self.nis_sum += float(innovation @ np.linalg.solve(S, innovation))
+        self.nis_count += 1
+        self.x = self.x + K @ innovation
         IKH = _I15 - K @ H
         P = IKH @ self.P @ IKH.T + K @ self._R @ K.T
         self.P = 0.5 * (P + P.T)

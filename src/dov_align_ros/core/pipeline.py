@@ -125,6 +125,30 @@ class AlignmentPipeline:
         self._final: AlignmentResult | None = None
 
     # ------------------------------------------------------------------ input
+    def push_limit(self, stamp_ns: np.ndarray) -> int:
+        """How many of these sorted stamps a push may hold without running past the filter step that
+        ends the current phase, plus one sample (the one that completes that step). A caller that cuts
+        its pushes there sees a phase change at the same sample for any split of the data, so whatever
+        it counts beside the pipeline stops at the same place too."""
+        n = len(stamp_ns)
+        if self.phase == "done":
+            return 0
+        if self._t0_ns is None or self.phase not in ("coarse", "fine"):
+            if self._start_ns is None or self._site is None:
+                return min(n, 1)
+            start = self._start_ns + int(self.cfg.wait_s * 1e9)
+            return min(n, int(np.searchsorted(stamp_ns, start)) + 1)
+        end_s = self.cfg.coarse_s if self.phase == "coarse" else self._fine_t0 + self.cfg.fine_s
+        t = (stamp_ns - self._t0_ns) * 1e-9
+        k = int(np.searchsorted(t >= end_s - 1e-9, True))  # first sample at or past the phase end
+        if k >= n:
+            return n
+        step = -((self._t0_ns - int(stamp_ns[k])) // self._interval_ns)
+        grid_end = self._t0_ns + step * self._interval_ns
+        m = int(np.searchsorted(stamp_ns, grid_end, side="right"))
+        # A sample exactly at the step's end completes it; else the first sample after it does.
+        return m if m and int(stamp_ns[m - 1]) == grid_end else min(n, m + 1)
+
     def push(self, stamp_ns, omega_p, f_p, theta=None) -> None:
         """One sample (int stamp, 3-vectors, float angle) or a block (arrays); ``theta`` None: static."""
         stamps = np.atleast_1d(np.asarray(stamp_ns, dtype=np.int64))
@@ -376,6 +400,8 @@ class AlignmentPipeline:
             res.accel_bias_mps2 = kf.x[NABLA].copy()
             res.accel_bias_sigma_mps2 = kf.sigma(NABLA)
             res.covariance = kf.P.copy()
+            if kf.nis_count:
+                res.kalman_nis = kf.nis_sum / kf.nis_count / 2.0
         if self._C_b_n_ref is not None:
             phi = misalignment(C_b_n, self._C_b_n_ref)
             res.misalignment_rad = phi
@@ -420,7 +446,10 @@ class AlignmentPipeline:
         dt_nom = self.nominal_dt or 0.01
         sol = self._lsq.solve(cfg.accel_vrw_ug_rthz * UG / math.sqrt(dt_nom))
         if sol is not None:
+            # Residuals larger than the configured noise widen the 1-sigma (never narrow it).
+            inflate = math.sqrt(max(1.0, sol.chi2_dof))
             eta, xi, s_eta, s_xi = dov_from_base_force(sol.f_b, sol.cov_xy, self._C_b_n_ref)
-            res.dov["lsq"] = DovEstimate(eta, xi, s_eta, s_xi)
+            res.dov["lsq"] = DovEstimate(eta, xi, s_eta * inflate, s_xi * inflate)
+            res.lsq_chi2_dof = sol.chi2_dof
         order = {"best": ("lsq", "kalman"), "kalman": ("kalman", "lsq"), "lsq": ("lsq", "kalman")}
         res.dov_primary = next((n for n in order[cfg.dov_estimator] if n in res.dov), None)

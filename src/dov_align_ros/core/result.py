@@ -54,6 +54,14 @@ class AlignmentResult:
     theta_rad: float = 0.0
     fine_time_s: float = 0.0
     coarse_time_s: float = 0.0
+    lsq_chi2_dof: float = math.nan  # horizontal residuals of the lsq model per dof (1 expected)
+    kalman_nis: float = math.nan  # mean normalised innovation squared per dof (1 expected)
+    # Validity (core.health): a result is right within its 1-sigma or marked invalid with reasons.
+    valid: bool = False
+    attitude_valid: bool = False  # attitude and misalignment (from the Kalman filter) sound
+    invalid_reasons: list[str] = field(default_factory=list)
+    estimator_reasons: dict[str, list[str]] = field(default_factory=dict)  # spoiled estimators only
+    checks: dict[str, float | int] = field(default_factory=dict)
 
     @property
     def primary_dov(self) -> DovEstimate | None:
@@ -80,12 +88,18 @@ class AlignmentResult:
         }
         s = self.stats
         return {
+            "valid": bool(self.valid),
+            "attitude_valid": bool(self.attitude_valid),
+            "invalid_reasons": list(self.invalid_reasons),
             "dov": dov,
             "misalignment_arcsec": mis,
             "attitude": att,
             "samples": {"used": s.used, "rejected": s.rejected, "gaps": s.gaps, "restarts": s.restarts,
                         "skipped": s.skipped, "rejected_by_reason": dict(s.rejected_by_reason)},
-            "estimators": {name: _clean(est.arcsec_dict()) for name, est in self.dov.items()},
+            "estimators": {name: {**_clean(est.arcsec_dict()), "valid": name not in self.estimator_reasons,
+                                  "invalid_reasons": list(self.estimator_reasons.get(name, []))}
+                           for name, est in self.dov.items()},
+            "checks": {k: _num(v) if isinstance(v, float) else v for k, v in self.checks.items()},
             "gyro_bias_dph": [float(v / DPH) for v in self.gyro_bias_rps],
             "gyro_bias_sigma_dph": [_num(v / DPH) for v in self.gyro_bias_sigma_rps],
             "accel_bias_ug": [float(v / UG) for v in self.accel_bias_mps2],

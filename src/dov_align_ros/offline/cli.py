@@ -21,6 +21,8 @@ from types import ModuleType
 from typing import Any
 
 PROG = "dov-align"
+EXIT_INVALID = 3
+"""``replay`` ran to the end but the result is invalid (the JSON is still written, with the reasons)."""
 
 # (subcommand, module): each module offers add_arguments(parser) and run(args) -> int.
 EXTENSIONS: tuple[tuple[str, str], ...] = (
@@ -133,7 +135,9 @@ def _add_replay(sub: Any) -> None:
                     "else by type. The site comes from --latitude/--longitude/--height, else the "
                     "parameters file, else the bag's fix (sensor_msgs/NavSatFix). Without a turntable "
                     "topic the alignment is static; without a reference attitude there is no "
-                    "misalignment and no DOV.")
+                    "misalignment and no DOV. Exit status: 0 valid result, 3 ran to the end but the "
+                    "result failed an integrity check (JSON still written, with valid and "
+                    "invalid_reasons), 2 bad usage or unreadable input, 1 internal error.")
     p.add_argument("bag", metavar="BAG", help="bag folder (or a single .db3/.mcap file)")
     p.add_argument("--params-file", metavar="FILE",
                    help="ROS 2 parameters YAML of alignment_node (/**: ros__parameters: ..., e.g. "
@@ -207,7 +211,7 @@ def _run_replay(args: argparse.Namespace) -> int:
             print(f"plots     {args.plot}")
         if args.json:
             print(f"json      {args.json}")
-    return 0
+    return 0 if outcome.result.valid else EXIT_INVALID
 
 
 # ------------------------------------------------------------------------------------------------

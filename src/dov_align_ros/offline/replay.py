@@ -3,7 +3,7 @@
 :func:`replay_bag` opens the bag, picks the topics (:func:`~dov_align_ros.offline.reader.find_topic`),
 decides the site (options, else the parameters file, else the bag's ``fix``), takes the reference
 attitude from the bag, then feeds IMU and joint-state messages in bag order through
-:class:`~dov_align_ros.core.turntable_sync.TurntableSync` into
+:class:`~dov_align_ros.core.stream.AlignmentStream` (ingest, checks, pipeline) into
 :class:`~dov_align_ros.core.pipeline.AlignmentPipeline`, and returns the final result with a coarse time
 history (one ``result()`` per second of data) for the plots.
 """
@@ -21,6 +21,8 @@ import numpy as np
 import yaml
 
 from ..core.config import AlignmentConfig
+from ..core.result import AlignmentResult
+from ..core.stream import AlignmentStream
 from ..ros.params import NODE_PARAM_NAMES
 from . import messages as m
 from .errors import BagError, UsageError
@@ -38,7 +40,7 @@ DEFAULT_TOPICS = {
 # Parameters the node declares beside the AlignmentConfig fields that replay uses itself.
 REPLAY_NODE_PARAMS = {"turntable_joint": "turntable"}
 RELEASE_EVERY = 500
-"""Messages between two releases of paired samples from the TurntableSync."""
+"""Messages between two rounds of pairing (how often is speed only: the result is the same)."""
 # Parameters that mean nothing offline (the node's own, ROS's) and are dropped without a warning.
 SILENT_NODE_PARAMS = {"use_sim_time"} | (set(NODE_PARAM_NAMES) - set(REPLAY_NODE_PARAMS))
 
@@ -228,8 +230,6 @@ def replay_bag(path: str | Path, opts: ReplayOptions | None = None,
     """Replay ``path`` through the alignment pipeline; raises :class:`BagError` on any bag problem."""
     from tqdm import tqdm
 
-    from ..core.pipeline import AlignmentPipeline
-    from ..core.turntable_sync import TurntableSync
 
     opts = opts or ReplayOptions()
     warnings: list[str] = []
@@ -291,11 +291,10 @@ def replay_bag(path: str | Path, opts: ReplayOptions | None = None,
         except ValueError as exc:
             raise UsageError(f"site from {site_source}: {exc}") from None
 
-        pipeline = AlignmentPipeline(cfg)
-        pipeline.set_site(*site)
+        stream = AlignmentStream(cfg, joint)
+        stream.set_site(*site)
         if q_ref is not None:
-            pipeline.set_reference(q_ref)
-        sync = TurntableSync(expect_turntable=table is not None)
+            stream.set_reference(q_ref)
 
         out = ReplayOutcome(
             bag=Path(path), storage=bag.storage_id, version=bag.version, duration_s=bag.duration_s,
@@ -306,7 +305,7 @@ def replay_bag(path: str | Path, opts: ReplayOptions | None = None,
             reference_q_xyzw=q_ref, config=cfg, result=None, warnings=warnings)
 
         show = sys.stderr.isatty() if opts.progress is None else opts.progress
-        feeder = _Feeder(pipeline, opts.history, out)
+        feeder = _Feeder(stream, opts.history, out)
         bar = tqdm(total=imu.count or None, unit="msg", desc="replay", file=sys.stderr,
                    disable=not show, dynamic_ncols=True, mininterval=0.5)
         pending_bar = 0
@@ -314,60 +313,58 @@ def replay_bag(path: str | Path, opts: ReplayOptions | None = None,
         try:
             streams = [imu] + ([table] if table is not None else [])
             for topic, t_bag, data in bag.messages(streams):
-                is_imu = topic is imu
-                fast = m.fast_imu(data) if is_imu else m.fast_joint_state(data)
-                if fast is None:  # big-endian or unusual: the general decoder
-                    msg = _decode(topic, t_bag, data)
-                    if is_imu:
+                if topic is imu:
+                    fast = m.fast_imu(data)
+                    if fast is None:  # big-endian or unusual: the general decoder
+                        msg = _decode(topic, t_bag, data)
                         _, w_arr, f_arr = m.imu_sample(msg)
                         fast = m.stamp_ns(msg.header), tuple(w_arr.tolist()), tuple(f_arr.tolist())
-                    else:
-                        fast = m.stamp_ns(msg.header), list(msg.name), msg.position
-                stamp = fast[0]
-                if stamp == 0:
-                    out.zero_stamps += 1
-                    stamp = t_bag
-                if is_imu:
                     wv, fv = fast[1], fast[2]
                     if not all(map(math.isfinite, wv + fv)):
                         out.nan_samples += 1
-                    sync.add_imu(stamp, wv, fv)
+                    stream.add_imu(fast[0], wv, fv, recv_ns=t_bag)
                     out.imu_messages += 1
                     pending_bar += 1
                     if pending_bar >= 2000:
                         bar.update(pending_bar)
                         pending_bar = 0
                 else:
-                    theta = m.pick_joint(fast[1], fast[2], joint)
-                    if theta is None:
-                        raise BagError(
-                            f"joint {joint!r} is not in the JointState names {fast[1]} on "
-                            f"{topic.name} (set turntable_joint in --params-file or --turntable-joint)")
-                    sync.add_joint(stamp, theta)
+                    fast = m.fast_joint_state(data)
+                    if fast is None:
+                        msg = _decode(topic, t_bag, data)
+                        fast = m.stamp_ns(msg.header), list(msg.name), msg.position
+                    stream.add_joint(fast[0], fast[1], fast[2], recv_ns=t_bag)
                     out.joint_messages += 1
                 since_release += 1
                 if since_release >= RELEASE_EVERY:  # releasing is deterministic: how often is speed only
                     since_release = 0
-                    batch = sync.ready()
-                    if batch is not None and len(batch):
-                        feeder.add(batch)
-            batch = sync.flush()
-            if batch is not None and len(batch):
-                feeder.add(batch)
-            feeder.drain()
+                    feeder.process()
+            feeder.process(flush=True)
             bar.update(pending_bar)
         finally:
             bar.close()
-        out.held = int(getattr(sync, "held", 0))
-        out.result = pipeline.finish()
-        feeder.snapshot(out.result, final=True)
+        out.result = stream.finish()
+        feeder.snapshot(out.result)
+        ing = stream.ingest.stats
+        out.zero_stamps, out.held = ing.zero_stamps, ing.held
 
     if out.zero_stamps:
         _warn(f"{out.zero_stamps} message(s) with a zero header stamp: used the bag time instead")
     if out.nan_samples:
         _warn(f"{out.nan_samples} IMU sample(s) with NaN/Inf values (rejected by the pipeline)")
     if out.held:
-        _warn(f"{out.held} IMU sample(s) past the last turntable sample: the last angle was held")
+        _warn(f"{out.held} IMU sample(s) without a turntable sample covering their stamp: the nearest "
+              "angle was held")
+    rej = stream.ingest.stats.imu_rejected
+    if rej:
+        _warn(f"{sum(rej.values())} IMU message(s) rejected by their stamps ("
+              + ", ".join(f"{k} {v}" for k, v in sorted(rej.items())) + ")")
+    bad_joints = stream.ingest.stats.joint_rejected
+    if bad_joints.get("joint_name") and table is not None:
+        _warn(f"{bad_joints['joint_name']} JointState message(s) without joint {joint!r} "
+              "(set turntable_joint in --params-file or --turntable-joint)")
+    if not out.result.valid:
+        _warn("result INVALID: " + "; ".join(out.result.invalid_reasons))
     return out
 
 
@@ -380,50 +377,29 @@ def _decode(topic: TopicInfo, t_bag: int, data: bytes) -> Any:
 
 
 class _Feeder:
-    """Pushes released samples to the pipeline in blocks of about one second of data.
+    """Runs the stream's pairing and, when asked, keeps one snapshot of the result per second of data
+    for the plots. The stream gives the same numbers however often it is processed."""
 
-    The pipeline gives the same numbers for any split, so block size is only a matter of speed; at
-    each block boundary a snapshot for the time history is taken when asked for.
-    """
-
-    def __init__(self, pipeline: Any, history: bool, out: ReplayOutcome) -> None:
-        self.pipeline = pipeline
+    def __init__(self, stream: AlignmentStream, history: bool, out: ReplayOutcome) -> None:
+        self.stream = stream
         self.history = history
         self.out = out
-        self.parts: list[Any] = []
-        self.span_start: int | None = None
         self.last_snapshot: int | None = None
 
-    def add(self, batch: Any) -> None:
-        if self.out.first_stamp_ns is None:
-            self.out.first_stamp_ns = int(batch.stamp_ns[0])
-        if self.span_start is None:
-            self.span_start = int(batch.stamp_ns[0])
-        self.parts.append(batch)
-        if int(batch.stamp_ns[-1]) - self.span_start >= HISTORY_PERIOD_NS:
-            self.drain()
-
-    def drain(self) -> None:
-        if not self.parts:
+    def process(self, flush: bool = False) -> None:
+        released = self.stream.process(flush)
+        if not released:
             return
-        parts, self.parts, self.span_start = self.parts, [], None
-        stamps = np.concatenate([p.stamp_ns for p in parts])
-        w = np.concatenate([p.omega_p for p in parts])
-        f = np.concatenate([p.f_p for p in parts])
-        thetas = [p.theta for p in parts]
-        theta = None if all(t is None for t in thetas) else np.concatenate(
-            [t if t is not None else np.zeros(len(p)) for p, t in zip(parts, thetas)])
-        self.pipeline.push(stamps, w, f, theta)
+        if self.out.first_stamp_ns is None:
+            self.out.first_stamp_ns = int(released[0].stamp_ns[0])
         if self.history:
-            last = int(stamps[-1])
+            last = int(released[-1].stamp_ns[-1])
             if self.last_snapshot is None or last - self.last_snapshot >= HISTORY_PERIOD_NS:
                 self.last_snapshot = last
-                self.snapshot(self.pipeline.result())
+                self.snapshot(self.stream.result())
 
-    def snapshot(self, result: Any, final: bool = False) -> None:
-        if not self.history or self.out.first_stamp_ns is None:
+    def snapshot(self, result: AlignmentResult) -> None:
+        if not self.history or self.out.first_stamp_ns is None or result.stamp_ns is None:
             return
-        stamp = getattr(result, "stamp_ns", None)
-        if stamp is None:
-            return
-        self.out.history.append(HistoryPoint((int(stamp) - self.out.first_stamp_ns) / NS_PER_S, result))
+        self.out.history.append(HistoryPoint((int(result.stamp_ns) - self.out.first_stamp_ns) / NS_PER_S,
+                                             result))

@@ -156,6 +156,12 @@ def summary_text(out: ReplayOutcome, truth: Truth | None = None) -> str:
     why = f" ({', '.join(f'{k}: {v}' for k, v in reasons.items())})" if reasons else ""
     lines.append(f"samples   used {st.get('used', 'n/a')}, rejected {st.get('rejected', 'n/a')}{why}, "
                  f"gaps {st.get('gaps', 'n/a')}, restarts {st.get('restarts', 'n/a')}")
+    if r.valid:
+        lines.append("valid     yes (every integrity check passed)")
+    else:
+        lines.append("valid     NO: " + "; ".join(r.invalid_reasons))
+    for name, why in r.estimator_reasons.items():
+        lines.append(f"          {name} spoiled: " + "; ".join(why))
     return "\n".join(lines)
 
 

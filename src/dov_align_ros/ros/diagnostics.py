@@ -1,28 +1,32 @@
-"""The node's ``/diagnostics`` status: one ``DiagnosticStatus`` named ``dov_align: alignment``.
+"""The node's ``/diagnostics`` status: one ``DiagnosticStatus`` named after the node's fully qualified
+name (``/alignment_node``, ``/robot1/alignment_node``: unique per node), hardware_id the same.
 
-Level: ERROR while an input stream is bad (rejected samples, restarts, IMU frame changes, turntable
-angles held, IMU stream lost in the last ``BAD_INPUT_WINDOW_S``); otherwise WARN while ``waiting`` or
-``coarse`` (and for gaps / a missing reference), OK in ``fine`` and ``done``. In rclpy the level is
-bytes (``DiagnosticStatus.OK`` is ``b'\\x00'``); :func:`level_name` turns it into text.
+Level (:func:`dov_align_ros.core.health.status_level`): ERROR while the result from the fine alignment
+on is invalid (it stays ERROR as long as the latched result is invalid), WARN while waiting or coarse and
+when one estimator is spoiled (the message says which one is published), OK otherwise. In rclpy the
+level is bytes (``DiagnosticStatus.OK`` is ``b'\\x00'``); :func:`level_name` turns it into text.
 
-Keys (values are text, numbers with the unit in the key): ``phase``, ``samples used``, ``samples
-rejected``, ``rejected <reason>``, ``samples skipped``, ``gaps``, ``restarts``, ``input rate (Hz)``,
-``sample rate (Hz)``, ``DOV eta (arcsec)``, ``DOV xi (arcsec)`` and their ``1-sigma``, the same per
-estimator (``DOV <name> eta (arcsec)`` ...), ``heading 1-sigma (arcsec)``, ``level E/N 1-sigma
-(arcsec)``, ``misalignment E/N/U (arcsec)``, ``heading (deg)``, ``pitch (deg)``, ``roll (deg)``,
-``frame changes``, ``turntable``, ``turntable held samples``, ``reference``, ``site``.
+Keys (values are text, numbers with the unit in the key): ``phase``, ``valid`` (``true``/``false``),
+``attitude valid``, ``samples used``, ``samples rejected``, ``rejected <reason>``, ``samples lost``,
+``turntable held samples``, ``samples without encoder``, ``frame changes``, ``DOV eta (arcsec)``,
+``DOV xi (arcsec)`` and their ``1-sigma`` (n/a while invalid), the same per estimator with ``DOV <name>
+valid``, ``heading 1-sigma (arcsec)``, ``level E/N 1-sigma (arcsec)``, ``misalignment E/N/U (arcsec)``,
+``heading/pitch/roll (deg)``, ``check <name>`` for every integrity check, ``site``, ``reference``.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
+from ..core.health import WARN, status_level
+from ..core.ingest import IngestStats
+from ..core.result import AlignmentResult
 from ..core.rotations import ARCSEC
 
-STATUS_NAME = "dov_align: alignment"
-BAD_INPUT_WINDOW_S = 5.0
 LEVEL_NAMES = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
+STATUS_NAME = "/alignment_node"
+"""The status name of a node started without namespace or renaming (its fully qualified name)."""
 
 
 def level_value(level) -> int:
@@ -37,28 +41,17 @@ def level_name(level) -> str:
 
 
 @dataclass
-class NodeHealth:
-    """What the node knows beyond the pipeline: stream states and its own counters."""
+class NodeFacts:
+    """What the node knows beyond the stream: its name, the site, the reference, the publishers."""
 
+    name: str = "/alignment_node"
     imu_frame: str = ""
-    frame_changes: int = 0
-    imu_messages: int = 0
-    joint_messages: int = 0
-    joint_rejected: int = 0
-    turntable_state: str = "waiting"  # waiting | ok | static | stale
-    turntable_held: int = 0
-    turntable_lost: int = 0
-    reference_state: str = "none"  # none | topic | parameter
+    site: str = "none"
+    reference: str = "none"  # none | topic | parameter
     reference_rejected: int = 0
-    site_text: str = "none"
-    imu_lost: int = 0
-    imu_idle_s: float | None = None  # wall seconds since the last IMU message (None: never)
-    stream_restarts: int = 0
-    pre_site_dropped: int = 0
-    input_rate_hz: float = 0.0
-    sample_rate_hz: float = math.nan
-    issues_error: list[str] = field(default_factory=list)
-    issues_warn: list[str] = field(default_factory=list)
+    imu_publishers: int = 0
+    dov_publishers: int = 0
+    input_mode: str = ""
 
 
 def _fmt(v, digits: int = 4) -> str:
@@ -69,67 +62,63 @@ def _fmt(v, digits: int = 4) -> str:
     return str(v)
 
 
-def build_status(result, stats, health: NodeHealth, hardware_id: str | None = None):
-    """A ``diagnostic_msgs/DiagnosticStatus`` for the current state."""
+def build_status(result: AlignmentResult, ing: IngestStats, facts: NodeFacts):
+    """A ``diagnostic_msgs/DiagnosticStatus`` for the current result (level: :func:`status_level`)."""
     from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
-    phase = result.phase if result is not None else "waiting"
-    kv: list[tuple[str, str]] = [("phase", phase)]
+    stats = result.stats
+    kv: list[tuple[str, str]] = [("phase", result.phase), ("valid", "true" if result.valid else "false"),
+                                 ("attitude valid", "true" if result.attitude_valid else "false")]
     kv += [("samples used", str(stats.used)), ("samples rejected", str(stats.rejected))]
     for reason, n in sorted(stats.rejected_by_reason.items()):
         kv.append((f"rejected {reason}", str(n)))
-    kv += [("samples skipped", str(getattr(stats, "skipped", 0))), ("gaps", str(stats.gaps)),
-           ("restarts", str(stats.restarts)),
-           ("input rate (Hz)", _fmt(health.input_rate_hz, 1)),
-           ("sample rate (Hz)", _fmt(health.sample_rate_hz, 2))]
-    if result is not None:
-        prim = result.primary_dov
-        kv += [("DOV estimator", str(result.dov_primary or "n/a")),
-               ("DOV eta (arcsec)", _fmt(prim.eta_rad / ARCSEC if prim else None, 3)),
-               ("DOV xi (arcsec)", _fmt(prim.xi_rad / ARCSEC if prim else None, 3)),
-               ("DOV eta 1-sigma (arcsec)", _fmt(prim.eta_sigma_rad / ARCSEC if prim else None, 3)),
-               ("DOV xi 1-sigma (arcsec)", _fmt(prim.xi_sigma_rad / ARCSEC if prim else None, 3))]
-        for name, est in sorted(result.dov.items()):
-            kv += [(f"DOV {name} eta (arcsec)", _fmt(est.eta_rad / ARCSEC, 3)),
-                   (f"DOV {name} xi (arcsec)", _fmt(est.xi_rad / ARCSEC, 3)),
-                   (f"DOV {name} eta 1-sigma (arcsec)", _fmt(est.eta_sigma_rad / ARCSEC, 3)),
-                   (f"DOV {name} xi 1-sigma (arcsec)", _fmt(est.xi_sigma_rad / ARCSEC, 3))]
-        sig = result.attitude_sigma_rad
-        kv += [("heading 1-sigma (arcsec)", _fmt(float(sig[2]) / ARCSEC, 2)),
-               ("level E 1-sigma (arcsec)", _fmt(float(sig[0]) / ARCSEC, 3)),
-               ("level N 1-sigma (arcsec)", _fmt(float(sig[1]) / ARCSEC, 3))]
-        if result.misalignment_rad is not None:
-            m = result.misalignment_rad / ARCSEC
-            kv += [("misalignment E (arcsec)", _fmt(float(m[0]), 3)),
-                   ("misalignment N (arcsec)", _fmt(float(m[1]), 3)),
-                   ("misalignment U (arcsec)", _fmt(float(m[2]), 3))]
-        kv += [("heading (deg)", _fmt(result.heading_deg, 6)), ("pitch (deg)", _fmt(result.pitch_deg, 6)),
-               ("roll (deg)", _fmt(result.roll_deg, 6)),
-               ("coarse time (s)", _fmt(float(getattr(result, "coarse_time_s", 0.0)), 1)),
-               ("fine time (s)", _fmt(float(getattr(result, "fine_time_s", 0.0)), 1))]
-    kv += [("imu frame", health.imu_frame or "n/a"), ("imu messages", str(health.imu_messages)),
-           ("frame changes", str(health.frame_changes)), ("imu stream lost", str(health.imu_lost)),
-           ("stream restarts", str(health.stream_restarts)),
-           ("turntable", health.turntable_state), ("turntable messages", str(health.joint_messages)),
-           ("turntable rejected", str(health.joint_rejected)),
-           ("turntable held samples", str(health.turntable_held)),
-           ("turntable lost", str(health.turntable_lost)),
-           ("reference", health.reference_state), ("reference rejected", str(health.reference_rejected)),
-           ("site", health.site_text), ("samples dropped before site", str(health.pre_site_dropped))]
-
-    if health.issues_error:
-        level, msg = DiagnosticStatus.ERROR, "bad input: " + "; ".join(health.issues_error)
-    elif phase in ("waiting", "coarse"):
-        level, msg = DiagnosticStatus.WARN, phase
-    elif health.issues_warn:
-        level, msg = DiagnosticStatus.WARN, phase
-    else:
-        level, msg = DiagnosticStatus.OK, phase
-    extra = [t for t in health.issues_warn if t not in msg]
-    if extra:
-        msg += " (" + "; ".join(extra) + ")"
-    st = DiagnosticStatus(level=level, name=STATUS_NAME, message=msg,
-                          hardware_id=hardware_id if hardware_id is not None else (health.imu_frame or ""))
+    kv += [("samples skipped", str(stats.skipped)), ("gaps", str(stats.gaps)),
+           ("restarts", str(stats.restarts)), ("samples lost", str(ing.lost)),
+           ("imu messages", str(ing.imu_messages)), ("turntable messages", str(ing.joint_messages)),
+           ("turntable rejected", str(sum(ing.joint_rejected.values()))),
+           ("turntable held samples", str(ing.held)), ("samples without encoder", str(ing.no_encoder)),
+           ("stream epochs", str(ing.epochs)), ("frame changes", str(ing.frame_changes)),
+           ("zero stamps", str(ing.zero_stamps))]
+    prim = result.primary_dov if result.valid else None
+    kv += [("DOV estimator", str(result.dov_primary or "n/a")),
+           ("DOV eta (arcsec)", _fmt(prim.eta_rad / ARCSEC if prim else None, 3)),
+           ("DOV xi (arcsec)", _fmt(prim.xi_rad / ARCSEC if prim else None, 3)),
+           ("DOV eta 1-sigma (arcsec)", _fmt(prim.eta_sigma_rad / ARCSEC if prim else None, 3)),
+           ("DOV xi 1-sigma (arcsec)", _fmt(prim.xi_sigma_rad / ARCSEC if prim else None, 3))]
+    for name, est in sorted(result.dov.items()):
+        kv += [(f"DOV {name} eta (arcsec)", _fmt(est.eta_rad / ARCSEC, 3)),
+               (f"DOV {name} xi (arcsec)", _fmt(est.xi_rad / ARCSEC, 3)),
+               (f"DOV {name} eta 1-sigma (arcsec)", _fmt(est.eta_sigma_rad / ARCSEC, 3)),
+               (f"DOV {name} xi 1-sigma (arcsec)", _fmt(est.xi_sigma_rad / ARCSEC, 3)),
+               (f"DOV {name} valid", "false" if name in result.estimator_reasons else "true")]
+    sig = result.attitude_sigma_rad
+    kv += [("heading 1-sigma (arcsec)", _fmt(float(sig[2]) / ARCSEC, 2)),
+           ("level E 1-sigma (arcsec)", _fmt(float(sig[0]) / ARCSEC, 3)),
+           ("level N 1-sigma (arcsec)", _fmt(float(sig[1]) / ARCSEC, 3))]
+    if result.misalignment_rad is not None:
+        m = result.misalignment_rad / ARCSEC
+        kv += [("misalignment E (arcsec)", _fmt(float(m[0]), 3)),
+               ("misalignment N (arcsec)", _fmt(float(m[1]), 3)),
+               ("misalignment U (arcsec)", _fmt(float(m[2]), 3))]
+    kv += [("heading (deg)", _fmt(result.heading_deg, 6)), ("pitch (deg)", _fmt(result.pitch_deg, 6)),
+           ("roll (deg)", _fmt(result.roll_deg, 6)), ("coarse time (s)", _fmt(result.coarse_time_s, 1)),
+           ("fine time (s)", _fmt(result.fine_time_s, 1))]
+    for k, v in result.checks.items():
+        kv.append((f"check {k}", _fmt(v, 4)))
+    kv += [("imu frame", facts.imu_frame or "n/a"), ("site", facts.site), ("reference", facts.reference),
+           ("reference rejected", str(facts.reference_rejected)),
+           ("imu publishers", str(facts.imu_publishers)), ("input", facts.input_mode)]
+    level, msg = status_level(result)
+    if result.stamp_ns is None and facts.imu_publishers == 0:
+        msg += " (waiting for imu/data_raw)"
+    if facts.site.startswith("none"):
+        msg += " (no site)"
+    if facts.reference == "none":
+        msg += " (no reference attitude: misalignment and DOV not computed)"
+    if facts.dov_publishers > 1:
+        level = max(level, WARN)
+        msg += f" ({facts.dov_publishers} publishers on alignment/dov: another alignment_node?)"
+    st = DiagnosticStatus(level=bytes([level]), name=facts.name, message=msg, hardware_id=facts.name)
     st.values = [KeyValue(key=k, value=v) for k, v in kv]
     return st
 

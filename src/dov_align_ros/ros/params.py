@@ -45,12 +45,10 @@ NODE_PARAMS: tuple[NodeParam, ...] = (
     NodeParam("stamp_source", "header",
               "time of a sample: header (header.stamp, works under use_sim_time and accelerated "
               "simulation) or receive (the node clock at reception)", choices=STAMP_SOURCES),
-    NodeParam("turntable_timeout_s", 1.0,
-              "IMU time without turntable coverage after which samples are released with the last "
-              "angle held (and an absent stream means a static table), s", 0.01, 60.0),
-    NodeParam("finish_timeout_s", 2.0,
-              "end of data: after this long (wall clock) without IMU samples a running alignment is "
-              "finished with what it has, as replay does at the end of a bag; 0: never", 0.0, 3600.0),
+    NodeParam("finish_timeout_s", 0.0,
+              "fallback end of data: after this long (wall clock) without IMU samples a running alignment "
+              "is finished as replay does at the end of a bag; 0: off (end of data is the IMU publishers "
+              "leaving, so a CPU stall never ends an alignment)", 0.0, 3600.0),
     NodeParam("imu_qos_depth", 2000,
               "history depth of the sensor-data (best effort) subscriptions; start-up only", 10, 100000,
               read_only=True),

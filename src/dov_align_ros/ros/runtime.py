@@ -75,7 +75,12 @@ def run_node(name: str, make_node: Callable[[], Any], args: list[str] | None = N
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-    rclpy.init(args=args)  # keyword-only in Jazzy
+    try:
+        rclpy.init(args=args)  # keyword-only in Jazzy
+    except Exception as exc:  # rclpy's RCLError: a bad --ros-args (e.g. a missing or malformed params file)
+        text = str(exc).split(", at /")[0]
+        print(f"{name}: error: cannot start: {text}", file=sys.stderr)
+        return 2
     node = None
     try:
         try:

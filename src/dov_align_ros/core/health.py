@@ -1,0 +1,143 @@
+"""Validity of a result: every integrity check, with its threshold and why (a pure function).
+
+A number the project reports is right within its 1-sigma or marked invalid. The checks:
+
+========================  ==========================================================  =====================
+check                     fails when                                                  spoils
+========================  ==========================================================  =====================
+coverage: lost            IMU samples missing from the stamp period > 50 %            everything
+coverage: rejected        rejected samples (outliers, non-finite, ...) > 5 %         everything
+IMU frame                 ``frame_id`` changed during the alignment (two sensors?)    everything
+gyro vs encoder           a turning window fails :mod:`.checks` (held, stale, absent  lsq (any window);
+                          or wrong encoder, a turning table reported static)          kalman (last 60 s)
+lsq residuals             chi-square per dof > 9 (residuals 3x the configured noise)  lsq
+Kalman innovations        mean NIS per dof > :data:`NIS_LIMIT`                         kalman
+agreement                 kalman differs from a sound lsq by > 4 combined sigma       kalman
+finite                    a non-finite attitude or DOV                                that estimate
+========================  ==========================================================  =====================
+
+The agreement check blames the Kalman estimate: the lsq estimate's model is tested sample by sample by
+its residuals and the gyro/encoder check, the Kalman filter's only through its innovations. Measured:
+after 20 s of fine alignment over less than a revolution the filter reported xi 31.6" +- 1.1" for a
+truth of 18" (the x/y accelerometer biases not yet modulated out, the covariance over-confident), lsq
+18.6" +- 0.4".
+
+Residuals between 1 and 9 times the configured variance do not invalidate the lsq DOV; they widen
+its 1-sigma by ``sqrt(chi2/dof)`` (done in the pipeline). The attitude (and misalignment) comes from the
+Kalman filter (or the coarse alignment before it): it is valid when the Kalman estimator is sound.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from .checks import GyroEncoderSummary
+from .result import AlignmentResult
+
+LOST_LIMIT = 0.5
+REJECTED_LIMIT = 0.05
+LSQ_CHI2_LIMIT = 9.0
+NIS_LIMIT = 25.0
+AGREE_SIGMAS = 4.0
+KALMAN_ENCODER_SPAN_S = 60.0
+PREFERENCE = {"best": ("lsq", "kalman"), "kalman": ("kalman", "lsq"), "lsq": ("lsq", "kalman")}
+
+
+@dataclass
+class Evidence:
+    """What the checks saw, beside the result itself."""
+
+    lost: int
+    gyro_encoder: GyroEncoderSummary
+    used: int
+    rejected: int
+    window_end_s: float  # end of the last gyro/encoder window, s
+    frame_changes: int = 0
+    global_extra: list[str] = field(default_factory=list)
+
+
+def assess(res: AlignmentResult, ev: Evidence, dov_estimator: str = "best") -> None:
+    """Fill ``res.valid``, ``res.attitude_valid``, ``res.invalid_reasons``, ``res.estimator_reasons``
+    and choose ``res.dov_primary`` among the sound estimators."""
+    glob: list[str] = list(ev.global_extra)
+    total = ev.used + ev.lost
+    if total and ev.lost / total > LOST_LIMIT:
+        glob.append(f"{ev.lost} of {total} samples lost (limit {LOST_LIMIT:.0%})")
+    seen = ev.used + ev.rejected
+    if seen and ev.rejected / seen > REJECTED_LIMIT:
+        glob.append(f"{ev.rejected} of {seen} samples rejected (limit {REJECTED_LIMIT:.0%})")
+    if ev.frame_changes:
+        glob.append(f"IMU frame_id changed {ev.frame_changes} time(s): samples of more than one sensor?")
+
+    spoiled: dict[str, list[str]] = {}
+
+    def spoil(name: str, why: str) -> None:
+        spoiled.setdefault(name, []).append(why)
+
+    ge = ev.gyro_encoder
+    if ge.bad_turning:
+        why = (f"gyro and encoder disagree in {ge.bad_turning} turning window(s) (worst "
+               f"{math.degrees(ge.worst_residual_rps):.4g} deg/s): encoder angle missing, held, stale "
+               "or wrong")
+        spoil("lsq", why)
+        if ge.last_bad_s is not None and ge.last_bad_s >= ev.window_end_s - KALMAN_ENCODER_SPAN_S:
+            spoil("kalman", why + " in the last minute")
+    if math.isfinite(res.lsq_chi2_dof) and res.lsq_chi2_dof > LSQ_CHI2_LIMIT:
+        spoil("lsq", f"lsq residuals {math.sqrt(res.lsq_chi2_dof):.1f}x the accelerometer noise "
+                     f"(limit {math.sqrt(LSQ_CHI2_LIMIT):.0f}x)")
+    if math.isfinite(res.kalman_nis) and res.kalman_nis > NIS_LIMIT:
+        spoil("kalman", f"Kalman innovations inconsistent (NIS per dof {res.kalman_nis:.1f}, "
+                        f"limit {NIS_LIMIT:g})")
+    for name, est in res.dov.items():
+        if not all(map(math.isfinite, (est.eta_rad, est.xi_rad, est.eta_sigma_rad, est.xi_sigma_rad))):
+            spoil(name, "non-finite estimate")
+    k, q = res.dov.get("kalman"), res.dov.get("lsq")
+    if k is not None and q is not None and "kalman" not in spoiled and "lsq" not in spoiled:
+        for comp, a, b, sa, sb in (("eta", k.eta_rad, q.eta_rad, k.eta_sigma_rad, q.eta_sigma_rad),
+                                   ("xi", k.xi_rad, q.xi_rad, k.xi_sigma_rad, q.xi_sigma_rad)):
+            lim = AGREE_SIGMAS * math.hypot(sa, sb)
+            if abs(a - b) > lim:
+                spoil("kalman", f"{comp} differs from the lsq estimate by "
+                                f"{math.degrees(abs(a - b)) * 3600:.2f}\" (> {AGREE_SIGMAS:g} combined "
+                                f"sigma, {math.degrees(lim) * 3600:.2f}\")")
+
+    res.estimator_reasons = spoiled
+    res.dov_primary = next((n for n in PREFERENCE[dov_estimator] if n in res.dov and n not in spoiled),
+                           None)
+    attitude_ok = res.q_bn_xyzw is not None and all(map(math.isfinite, res.q_bn_xyzw)) \
+        and "kalman" not in spoiled
+    reasons = list(glob)
+    if res.q_bn_xyzw is None:
+        reasons.append("no attitude yet")
+    blamed = PREFERENCE[dov_estimator] if res.dov else ("kalman",)
+    if (res.dov and res.dov_primary is None) or (not res.dov and "kalman" in spoiled):
+        for name in blamed:
+            for why in spoiled.get(name, []):
+                text = f"{name}: {why}"
+                if text not in reasons:
+                    reasons.append(text)
+    res.attitude_valid = attitude_ok and not glob
+    res.valid = not reasons
+    res.invalid_reasons = reasons
+
+
+OK, WARN, ERROR = 0, 1, 2
+
+
+def status_level(res: AlignmentResult) -> tuple[int, str]:
+    """The diagnostics policy: (level, message) for a result.
+
+    ERROR whenever the result from the fine alignment on is invalid (and for as long as the latched
+    result stays invalid); WARN while waiting or in the coarse alignment, and when one estimator is
+    spoiled while the published one is sound (the message names both); OK otherwise.
+    """
+    phase = res.phase
+    if not res.valid and phase in ("fine", "done"):
+        return ERROR, f"{phase}: INVALID: " + "; ".join(res.invalid_reasons)
+    spoiled = "; ".join(f"{n} spoiled: {'; '.join(w)}" for n, w in res.estimator_reasons.items())
+    if phase in ("waiting", "coarse"):
+        return WARN, phase + (f" ({spoiled})" if spoiled else "")
+    if spoiled:
+        return WARN, f"{phase}: published {res.dov_primary}; {spoiled}"
+    return OK, phase

@@ -1,0 +1,93 @@
+"""Single-sample outliers, rejected against a robust model of the static base.
+
+On a static base the specific force in the base frame, ``f^b = Rz(theta) f^p``, is constant (plus the
+rotated bias and noise), and so are the horizontal components of ``Rz(theta) omega^p``; the z rate
+follows the encoder: ``omega_z`` equals the encoder's last angle step over its length, up to the Earth
+rate, the z drift and half the rate change within the step (each sample's own rate against the
+encoder, so a neighbour's spike never rejects it). The six features (``f^b``, ``omega^b_x``,
+``omega^b_y``, and the z-rate residual against the encoder) are compared with the median of the
+previous :data:`WINDOW` samples; a sample is rejected (``outlier_accel`` / ``outlier_gyro``) when one
+feature is further from it than ``K_MAD`` robust sigmas (1.4826 MAD of the window), and never for less
+than the floor:
+
+* accelerometer: ``K_MAD`` per-sample noise sigmas of the configured VRW (``VRW / sqrt(dt)``);
+* gyro x/y: ``K_MAD`` per-sample ARW sigmas (``ARW / sqrt(dt)``);
+* gyro z: also the rate change a turntable ramp of :data:`MAX_TABLE_ACCEL_RPS2` makes within one
+  sample.
+
+Effect bound: one accepted sample just under the accelerometer threshold moves a 36,000-sample
+average by ``threshold / N``, i.e. 0.006" for Table 1 sensors; far larger spikes are what this removes.
+The decision for a sample uses the previous samples whatever their verdict (the median does not care
+about a few outliers), so it does not depend on how the stream is cut into blocks.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+
+WINDOW = 31
+K_MAD = 10.0
+MAD_TO_SIGMA = 1.4826
+MAX_TABLE_ACCEL_RPS2 = 1.0
+
+
+class SampleScreen:
+    """Feed :meth:`check` with consecutive released samples; it returns the mask of the sound ones."""
+
+    def __init__(self, vrw_mps_rts: float, arw_rad_rts: float):
+        self.vrw = vrw_mps_rts
+        self.arw = arw_rad_rts
+        self.reset()
+
+    def reset(self) -> None:
+        self._hist = np.empty((0, 6))
+        self._prev: tuple[int, float] | None = None  # stamp and theta of the last sample
+
+    def check(self, stamp_ns: np.ndarray, omega_p: np.ndarray, f_p: np.ndarray, theta: np.ndarray,
+              nominal_dt: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(sound, outlier_accel, outlier_gyro) masks over the block. Non-finite samples are let through
+        (the pipeline's input guard rejects and counts them) and are left out of the history."""
+        n = len(stamp_ns)
+        finite = np.isfinite(omega_p).all(axis=1) & np.isfinite(f_p).all(axis=1) & np.isfinite(theta)
+        bad_a = np.zeros(n, dtype=bool)
+        bad_g = np.zeros(n, dtype=bool)
+        idx = np.flatnonzero(finite)
+        if len(idx) == 0:
+            return ~bad_a, bad_a, bad_g
+        feats = self._features(stamp_ns[idx], omega_p[idx], f_p[idx], theta[idx])
+        hist = np.vstack([self._hist, feats])
+        m = len(self._hist)
+        if len(hist) > WINDOW and nominal_dt:
+            win = sliding_window_view(hist[:-1], WINDOW, axis=0)  # (rows, 6, WINDOW)
+            first = max(0, WINDOW - m)  # block rows with a full window behind them
+            w = win[m + first - WINDOW:]
+            med = np.median(w, axis=2)
+            mad = np.median(np.abs(w - med[:, :, None]), axis=2)
+            dev = np.abs(feats[first:] - med)
+            sig_a = self.vrw / np.sqrt(nominal_dt)
+            sig_g = self.arw / np.sqrt(nominal_dt)
+            floor = np.array([K_MAD * sig_a] * 3 + [K_MAD * sig_g] * 2
+                             + [max(K_MAD * sig_g, MAX_TABLE_ACCEL_RPS2 * nominal_dt)])
+            out = dev > np.maximum(K_MAD * MAD_TO_SIGMA * mad, floor)
+            bad_a[idx[first:]] = out[:, :3].any(axis=1)
+            bad_g[idx[first:]] = out[:, 3:].any(axis=1) & ~bad_a[idx[first:]]
+        self._hist = hist[-WINDOW:]
+        return ~(bad_a | bad_g), bad_a, bad_g
+
+    def _features(self, t: np.ndarray, w: np.ndarray, f: np.ndarray, th: np.ndarray) -> np.ndarray:
+        c, s = np.cos(th), np.sin(th)
+        out = np.empty((len(t), 6))
+        out[:, 0] = c * f[:, 0] - s * f[:, 1]
+        out[:, 1] = s * f[:, 0] + c * f[:, 1]
+        out[:, 2] = f[:, 2]
+        out[:, 3] = c * w[:, 0] - s * w[:, 1]
+        out[:, 4] = s * w[:, 0] + c * w[:, 1]
+        pt, pth = (t[0], th[0]) if self._prev is None else self._prev
+        t_prev = np.concatenate([[pt], t[:-1]])
+        th_prev = np.concatenate([[pth], th[:-1]])
+        dt = (t - t_prev) * 1e-9
+        safe = np.where(dt > 0, dt, 1.0)
+        out[:, 5] = np.where(dt > 0, w[:, 2] - (th - th_prev) / safe, 0.0)
+        self._prev = (int(t[-1]), float(th[-1]))
+        return out

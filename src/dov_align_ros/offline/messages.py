@@ -8,11 +8,12 @@ Stamps are int64 nanoseconds (``sec * 1e9 + nanosec``) everywhere outside the me
 
 from __future__ import annotations
 
-import struct
 from typing import Any
 
 import numpy as np
 from rosbags.typesys import Stores, get_typestore
+
+from ..core import cdr
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
@@ -146,64 +147,24 @@ def pick_joint(names: list[str], position: Any, joint: str) -> float | None:
 
 
 # ------------------------------------------------------------------------------------------------
-# fast paths: the two high-rate messages decoded straight from little-endian CDR
-_U32 = struct.Struct("<I")
-_STAMP = struct.Struct("<iI")
-_VEC3 = struct.Struct("<3d")
-
-
-def _header_end(data: bytes | memoryview) -> tuple[int, int]:
-    """(stamp_ns, offset after frame_id) of a CDR header; offsets count from the encapsulation end."""
-    sec, nanosec = _STAMP.unpack_from(data, 4)
-    (n,) = _U32.unpack_from(data, 12)
-    return sec * 1_000_000_000 + nanosec, 12 + n  # relative to byte 4: 8 (stamp) + 4 (len) + n
-
-
-Vec3 = tuple[float, float, float]
+# fast paths: the two high-rate messages decoded straight from little-endian CDR (core/cdr.py)
+Vec3 = cdr.Vec3
 
 
 def fast_imu(data: bytes | memoryview) -> tuple[int, Vec3, Vec3] | None:
-    """(stamp_ns, omega, f) of a CDR ``sensor_msgs/msg/Imu``; None when not little-endian CDR or short."""
-    if len(data) < 16 or data[1] != 1:
-        return None
+    """(stamp_ns, omega, f) of a CDR ``sensor_msgs/msg/Imu``; None when not little-endian CDR or not a
+    whole message (the general decoder then decides)."""
     try:
-        stamp, rel = _header_end(data)
-        rel = (rel + 7) & ~7  # Quaternion (float64) alignment
-        base = 4 + rel
-        # orientation 32, orientation_covariance 72, angular_velocity 24, its covariance 72
-        if len(data) < base + 296:  # ... linear_acceleration 24, its covariance 72
-            return None
-        w = _VEC3.unpack_from(data, base + 104)
-        f = _VEC3.unpack_from(data, base + 200)
-    except struct.error:
+        got = cdr.decode_imu(data)
+    except cdr.CdrError:
         return None
-    return stamp, w, f
+    return None if got is None else (got[0], got[2], got[3])
 
 
 def fast_joint_state(data: bytes | memoryview) -> tuple[int, list[str], tuple[float, ...]] | None:
     """(stamp_ns, names, positions) of a CDR ``sensor_msgs/msg/JointState``; None when not handled."""
-    if len(data) < 16 or data[1] != 1:
-        return None
     try:
-        stamp, rel = _header_end(data)
-        rel = (rel + 3) & ~3
-        (count,) = _U32.unpack_from(data, 4 + rel)
-        rel += 4
-        names = []
-        for _ in range(count):
-            rel = (rel + 3) & ~3
-            (n,) = _U32.unpack_from(data, 4 + rel)
-            raw = bytes(data[4 + rel + 4: 4 + rel + 4 + n])
-            if len(raw) != n or n == 0:
-                return None
-            names.append(raw[:-1].decode("utf-8"))
-            rel += 4 + n
-        rel = (rel + 3) & ~3
-        (npos,) = _U32.unpack_from(data, 4 + rel)
-        rel += 4
-        if npos:
-            rel = (rel + 7) & ~7
-        pos = struct.unpack_from(f"<{npos}d", data, 4 + rel)
-    except (struct.error, UnicodeDecodeError):
+        got = cdr.decode_joint_state(data)
+    except cdr.CdrError:
         return None
-    return stamp, names, pos
+    return None if got is None else got[:3]

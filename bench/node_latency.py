@@ -1,6 +1,7 @@
 """Benchmark (not a test): alignment_node fed 1 kHz in real time from another process.
 
-    PYTHONPATH=src .venv/bin/python bench/node_latency.py [--rate 1000] [--duration 60] [--json FILE]
+    PYTHONPATH=src .venv/bin/python bench/node_latency.py [--rate 1000] [--duration 60] [--busy N]
+        [--input auto|waitset|executor|callbacks] [--json FILE]
 
 This process starts alignment_node (its own process, LOCALHOST discovery, a private domain), then
 publishes simulator samples (config/sim_table1.yaml at --rate) on imu/data_raw and
@@ -9,6 +10,8 @@ imu/data. It prints:
 * samples lost: the publisher's count against what the node received and used (from /diagnostics) and
   against the imu/data messages that came back;
 * node CPU: utime + stime from /proc/<pid>/stat over the run, as a fraction of one core;
+* the node's input transport (``DOV_ALIGN_INPUT``, see ros/input_pump.py) and, with ``--busy N``, the
+  N ``python3 -c 'while True: pass'`` processes competing for the cores during the run;
 * latency from the IMU stamp (wall clock at send) to the reception of its imu/data in this process
   (which includes the node -> subscriber hop): p50, p99, max.
 """
@@ -19,6 +22,8 @@ import argparse
 import json
 import math
 import os
+import re
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -44,10 +49,19 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def _input_line(log: str) -> str:
+    """The node's own line on its input transport ("input: ..."), from its log."""
+    found = re.search(r"input: ([^\n]*)", log)
+    return found.group(1).strip() if found else "input transport not logged"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--rate", type=float, default=1000.0, help="IMU rate, Hz (default 1000)")
     ap.add_argument("--duration", type=float, default=60.0, help="seconds of real-time feeding (default 60)")
+    ap.add_argument("--busy", type=int, default=0, help="busy-loop processes competing during the run")
+    ap.add_argument("--input", default="auto", choices=["auto", "waitset", "executor", "callbacks"],
+                    help="the node's input transport (DOV_ALIGN_INPUT; default auto)")
     ap.add_argument("--json", help="also write the figures to this file")
     ap.add_argument("--profile", metavar="FILE", help="run the node under cProfile, writing FILE")
     args = ap.parse_args(argv)
@@ -76,7 +90,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.profile:
         cmd = [sys.executable, "-m", "cProfile", "-o", args.profile, "-m",
                "dov_align_ros.ros.alignment_node", "--ros-args", *ros_args]
-    node = NodeProcess(cmd, ros_env(domain), log, "alignment_node")
+    node = NodeProcess(cmd, ros_env(domain, {"DOV_ALIGN_INPUT": args.input}), log, "alignment_node")
+    busy: list[subprocess.Popen] = []
     try:
         node_ = session.node
         rel = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -101,6 +116,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"alignment_node did not connect:\n{node.output()}", file=sys.stderr)
             return 1
         time.sleep(1.0)
+        busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(args.busy)]
 
         imu, joint = Imu(), JointState()
         imu.header.frame_id = "imu_link"
@@ -138,6 +154,9 @@ def main(argv: list[str] | None = None) -> int:
                     break
         back.close()
     finally:
+        for p in busy:  # only the processes started here, by their own handle
+            p.kill()
+            p.wait()
         rc = node.stop()
         session.close()
 
@@ -156,9 +175,10 @@ def main(argv: list[str] | None = None) -> int:
         "latency_ms": {"p50": float(np.percentile(lat_ms, 50)) if len(lat_ms) else math.nan,
                        "p99": float(np.percentile(lat_ms, 99)) if len(lat_ms) else math.nan,
                        "max": float(lat_ms.max()) if len(lat_ms) else math.nan},
-        "node_exit": rc,
+        "node_exit": rc, "busy": args.busy, "input": _input_line(node.output()),
     }
-    print(f"alignment_node fed {n} samples at {args.rate:g} Hz over {wall:.1f} s (real time)")
+    print(f"alignment_node fed {n} samples at {args.rate:g} Hz over {wall:.1f} s (real time), "
+          f"{args.busy} busy process(es); {out['input']}")
     print(f"  samples lost: {out['lost_in_node']} in the node (received {received}, used {used}, "
           f"rejected {out['node_rejected']}, gaps {out['gaps']}); {out['lost_end_to_end']} end to end "
           f"(imu/data back: {len(stamps)})")

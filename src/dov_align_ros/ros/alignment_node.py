@@ -51,6 +51,7 @@ from typing import Any
 
 import numpy as np
 
+from ..core import cdr
 from ..core.config import AlignmentConfig
 from ..core.input_guard import BACKJUMP_RESTART_S
 from ..core.rotations import ARCSEC
@@ -65,7 +66,7 @@ from .conversions import (
     unit_quaternion,
 )
 from .diagnostics import BAD_INPUT_WINDOW_S, NodeHealth, build_status
-from .input_pump import make_pump, take_all
+from .input_pump import make_pump
 from .params import (
     ALIGNMENT_PARAM_NAMES,
     NODE_PARAMS,
@@ -92,7 +93,6 @@ ENU_FRAME = "enu"
 BACKJUMP_NS = int(BACKJUMP_RESTART_S * 1e9)
 PRE_SITE_MAX_SAMPLES = 200_000  # samples held while no site is known (then released and skipped)
 JOINT_FUTURE_MAX = 5000  # joint samples of a new epoch (looped stream) awaiting the IMU's loop
-TAKE_LIMIT = 5000  # messages taken per stream in one drain round (timers stay responsive)
 IMU_LOST_S = 1.0  # wall seconds without IMU data before the stream counts as lost
 
 
@@ -177,13 +177,10 @@ def _make_node_class():
             self._cov = UNKNOWN_COVARIANCE.copy()
             self._result = None
 
-            depth = int(self.np["imu_qos_depth"])
-            sensor = sensor_qos(depth)
             latched_in = latched_out = latched_qos()
             live_out = reliable_qos(1000)
-            from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-            self._setup_input(Imu, JointState, sensor,
-                              SubscriptionEventCallbacks(use_default_callbacks=False))
+            from rclpy.event_handler import PublisherEventCallbacks
+            self._setup_input(Imu, JointState, int(self.np["imu_qos_depth"]))
             # Outputs: no QoS-event handlers (each one is one more entity in every executor wait).
             quiet = PublisherEventCallbacks(use_default_callbacks=False)
             self.sub_ref = self.create_subscription(QuaternionStamped, "reference/attitude",
@@ -274,33 +271,31 @@ def _make_node_class():
                 return self.get_clock().now().nanoseconds
             return s
 
-        def _setup_input(self, Imu, JointState, qos, events) -> None:
-            """IMU and joint subscriptions on the companion node, pumped by their own thread; or, if
-            this rclpy lacks what the pump needs, on this node with one executor callback per message."""
-            import rclpy
+        def _setup_input(self, Imu, JointState, depth: int) -> None:
+            """IMU and joint subscriptions (serialized bytes) read by the input thread (:mod:`.input_pump`);
+            with ``DOV_ALIGN_INPUT=callbacks`` (or no thread), on this node with executor callbacks."""
+            from rclpy.event_handler import SubscriptionEventCallbacks
 
+            self.pump = None
+            self._types = (Imu, JointState)
+            self.malformed_messages = 0
             try:
-                inode = rclpy.create_node(
-                    f"{self.get_name()}_input", context=self.context,
-                    cli_args=["--ros-args", "-r", f"__node:={self.get_name()}_input"],
-                    start_parameter_services=False, enable_rosout=False)
-                sub_j = inode.create_subscription(JointState, "turntable/joint_states", lambda m: None, qos,
-                                                  event_callbacks=events)
-                sub_i = inode.create_subscription(Imu, "imu/data_raw", lambda m: None, qos,
-                                                  event_callbacks=events)
-                pump = make_pump(self.context, [sub_j, sub_i], self._on_input, self._lock,
-                                 self._on_pump_error)
-            except Exception as exc:  # pragma: no cover - depends on the rclpy build
+                self.pump = make_pump(self, Imu, JointState, depth, self._on_input, self._lock,
+                                      on_error=self._on_pump_error, on_info=self.get_logger().info)
+            except Exception as exc:
                 self.get_logger().warning(f"input thread unavailable ({exc}); using executor callbacks")
-                pump = None
-            if pump is None:
-                self.sub_imu = self.create_subscription(Imu, "imu/data_raw", self._on_imu, qos,
-                                                        event_callbacks=events)
+            if self.pump is not None:
+                self.get_logger().info(f"input: serialized messages, {self.pump.mode} thread")
+            else:
+                self.get_logger().info("input: serialized messages, executor callbacks")
+                qos = sensor_qos(depth)
+                events = SubscriptionEventCallbacks(use_default_callbacks=False)
+                self.sub_imu = self.create_subscription(Imu, "imu/data_raw",
+                                                        lambda raw: self._drain([raw], []), qos,
+                                                        event_callbacks=events, raw=True)
                 self.sub_joint = self.create_subscription(JointState, "turntable/joint_states",
-                                                          self._on_joint, qos, event_callbacks=events)
-                return
-            self._input_node, self.pump = inode, pump
-            self.sub_joint, self.sub_imu = sub_j, sub_i
+                                                          lambda raw: self._drain([], [raw]), qos,
+                                                          event_callbacks=events, raw=True)
 
         def _on_pump_error(self, exc: BaseException) -> None:
             import traceback
@@ -310,47 +305,33 @@ def _make_node_class():
 
         def destroy_node(self):
             if self.pump is not None:
-                self.pump.stop()
+                self.pump.destroy()  # stops the input thread first
                 self.pump = None
-            if self._input_node is not None:
-                self._input_node.destroy_node()
-                self._input_node = None
             return super().destroy_node()
 
-        def _on_input(self, batches) -> None:
-            """From the input thread (under the lock): joint states first, then IMU samples."""
-            joints, imus = batches
-            for m in joints:
-                self._add_joint(m)
-            for m in imus:
-                self._add_imu(m)
+        def _on_input(self, imu_raws: list, joint_raws: list) -> None:
+            """Serialized messages from the input thread (under the lock): joint states first, then IMU
+            samples, decoded by core/cdr.py; a message that is not whole is counted and dropped."""
+            from .raw_views import imu_view, joint_state_view
+
+            Imu, JointState = self._types
+            for add, raws, view, typ in ((self._add_joint, joint_raws, joint_state_view, JointState),
+                                           (self._add_imu, imu_raws, imu_view, Imu)):
+                for raw in raws:
+                    try:
+                        msg = view(raw, typ)
+                    except cdr.CdrError as exc:
+                        self.malformed_messages += 1
+                        self._warn_once("malformed", f"malformed {typ.__name__} message dropped ({exc})")
+                        continue
+                    add(msg)
             self._commit()
             self._release()
 
-        @_locked
-        def _on_imu(self, msg) -> None:
-            self._add_imu(msg)
-            self._drain()
-
-        @_locked
-        def _on_joint(self, msg) -> None:
-            self._add_joint(msg)
-            self._drain()
-
-        def _drain(self) -> None:
-            """Executor-callback fallback: take the backlog of both streams (joints first, so that the
-            IMU samples taken find their angles), then pair and push."""
-            for _ in range(20):
-                joints = take_all(self.sub_joint, TAKE_LIMIT)
-                for m in joints:
-                    self._add_joint(m)
-                imus = take_all(self.sub_imu, TAKE_LIMIT)
-                for m in imus:
-                    self._add_imu(m)
-                if len(joints) < TAKE_LIMIT and len(imus) < TAKE_LIMIT:
-                    break
-            self._commit()
-            self._release()
+        def _drain(self, imu_raws: list, joint_raws: list) -> None:
+            """Executor-callback input (no input thread): one message per callback."""
+            with self._lock:
+                self._on_input(imu_raws, joint_raws)
 
         def _add_imu(self, msg) -> None:
             now = time.monotonic()
@@ -471,6 +452,8 @@ def _make_node_class():
             self._check_phase()
 
         def _publish_imu(self, msgs: list, batch) -> None:
+            """``imu/data``: each finite sample's bytes with the orientation of p written in
+            (:func:`~..core.cdr.imu_with_orientation`); a deserialized message (big-endian input) as is."""
             q_bn = self._q_bn
             ok = np.isfinite(batch.omega_p).all(axis=1) & np.isfinite(batch.f_p).all(axis=1)
             if q_bn is not None:
@@ -481,10 +464,16 @@ def _make_node_class():
                 cov = self._cov
             else:
                 q, cov = None, UNKNOWN_COVARIANCE
+            cov_l = [float(v) for v in cov]
             publish = self.pub_imu.publish
+            with_q = cdr.imu_with_orientation
             okl = ok.tolist()
             for k, m in enumerate(msgs):
                 if not okl[k]:
+                    continue
+                raw = getattr(m, "raw", None)
+                if raw is not None:
+                    publish(with_q(raw, None if q is None else q[k], cov_l))
                     continue
                 if q is not None:
                     o = m.orientation

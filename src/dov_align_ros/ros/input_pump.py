@@ -1,122 +1,276 @@
-"""The input path of ``alignment_node``: the IMU and turntable subscriptions, waited on in their own thread.
+"""The input path of ``alignment_node``: ``imu/data_raw`` and ``turntable/joint_states`` as serialized
+bytes, read by a thread of their own and handed over in batches.
 
-rclpy's Python executor rebuilds its wait set from every entity of the node (parameter services,
-timers, publishers' event handlers...) on every cycle: about 0.2-0.4 ms per cycle here, i.e. most of a
-core at 1 kHz with one cycle per message. :class:`InputPump` instead waits on a wait set holding only
-the input subscriptions (and a guard condition to stop it), takes everything that is waiting, and hands
-it to the node in one call, so a 1 kHz stream costs one short wake-up per message and a burst costs one
-wake-up in all. The subscriptions live on a companion node ``<name>_input`` that is never added to an
-executor (so nothing else takes their messages); it has the node's namespace and the global remappings.
+The subscriptions (``raw=True``: no deserialization in rclpy, the node decodes with :mod:`..core.cdr`)
+live on a companion node ``<name>_input`` (the node's namespace, the global remappings) that the node's
+executor never sees. The thread takes everything waiting and calls ``on_batch(imu_raws, joint_raws)``
+under the node's lock, so a 1 kHz stream costs one short wake-up per message and a burst one in all.
+About once a second it also matches the subscriptions' reliability to the publishers (:mod:`.qos_match`)
+and counts the publishers (:meth:`InputPump.publishers`: the streams' presence, for end of data).
 
-It uses the same calls as ``rclpy.executors.Executor`` (``_rclpy.WaitSet``, ``take_message``). Where
-they are not available :func:`make_pump` returns None and the node falls back to one executor callback
-per message.
+Two ways to wait, the same deliveries:
+
+* ``waitset`` (the fast path, rclpy 7.1.x only: :data:`WAITSET_RCLPY`): rclpy's private wait-set calls
+  (``_rclpy.WaitSet``, ``take_message``) on the two subscriptions and a guard condition, as
+  ``rclpy.executors.Executor`` uses them; the Python executor instead rebuilds its wait set from every
+  entity on each cycle (0.2-0.4 ms here, most of a core at 1 kHz);
+* ``executor`` (public API only, any rclpy): a ``SingleThreadedExecutor`` spinning only the companion
+  node in the thread, its callbacks collecting the bytes.
+
+``DOV_ALIGN_INPUT`` (``auto`` by default, ``waitset``, ``executor``, or ``callbacks``, which makes
+:func:`make_pump` give None: the node's own executor callbacks) chooses; ``auto`` takes ``waitset``
+where the version check passes.
 """
 
 from __future__ import annotations
 
+import os
 import threading
+import time
 from collections.abc import Callable
 from contextlib import ExitStack
+from importlib import metadata
 
-WAIT_TIMEOUT_NS = 100_000_000  # wake up at least every 100 ms to notice shutdown
-TAKE_LIMIT = 10_000
+from .qos_match import RELIABLE, QosMatcher, sensor_profile
+
+MODE_ENV = "DOV_ALIGN_INPUT"
+MODES = ("auto", "waitset", "executor", "callbacks")
+WAITSET_RCLPY = ("7.1.",)  # rclpy versions whose private wait-set calls the fast path was written for
+WAIT_TIMEOUT_S = 0.1  # the thread looks at its stop flag at least this often
+QOS_CHECK_S = 1.0
+TAKE_LIMIT = 10_000  # messages taken from one subscription per wake-up
+IMU_TOPIC, JOINT_TOPIC = "imu/data_raw", "turntable/joint_states"
 
 
-def take_all(sub, limit: int = TAKE_LIMIT) -> list:
-    """Messages waiting in ``sub`` (up to ``limit``), taken as the executor takes them."""
-    out: list = []
-    handle = sub.handle
-    take = handle.take_message
-    msg_type, raw = sub.msg_type, sub.raw
+def rclpy_version() -> str | None:
+    """The installed rclpy's version (its distribution has several names), or None."""
+    for dist in ("rclpy", "ros-jazzy-rclpy", "ros-rclpy"):
+        try:
+            return metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            continue
+    return None
+
+
+def waitset_supported() -> tuple[bool, str]:
+    """(usable, why) for the fast path: a known rclpy version that has the calls it uses."""
+    version = rclpy_version()
+    if version is None or not version.startswith(WAITSET_RCLPY):
+        return False, f"rclpy {version} is not one of {', '.join(v + 'x' for v in WAITSET_RCLPY)}"
     try:
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    except ImportError as exc:
+        return False, str(exc)
+    if not hasattr(_rclpy, "WaitSet"):
+        return False, "rclpy has no _rclpy.WaitSet"
+    return True, f"rclpy {version}"
+
+
+def requested_mode(mode: str | None = None) -> str:
+    """``mode``, else ``$DOV_ALIGN_INPUT``, else ``auto``; ValueError for an unknown one."""
+    mode = (mode or os.environ.get(MODE_ENV) or "auto").strip().lower()
+    if mode not in MODES:
+        raise ValueError(f"{MODE_ENV}={mode!r}: expected one of {', '.join(MODES)}")
+    return mode
+
+
+class _Stream:
+    """One input topic: its subscription on the companion node and the matcher of its QoS."""
+
+    def __init__(self, pump: InputPump, msg_type, topic: str):
+        self.pump, self.msg_type, self.topic = pump, msg_type, topic
+        self.pending: list[bytes] = []  # executor mode: what the callback got
+        self.sub = None
+        self.matcher: QosMatcher | None = None
+        self.subscribe(RELIABLE)
+
+    def subscribe(self, reliability: str) -> None:
+        node, old = self.pump.node, self.sub
+        self.sub = node.create_subscription(self.msg_type, self.topic, self.pending.append,
+                                            sensor_profile(reliability, self.pump.depth),
+                                            raw=True, event_callbacks=self.pump.events)
+        if old is not None:
+            node.destroy_subscription(old)
+        if self.matcher is None:
+            self.matcher = QosMatcher(node, self.sub.topic_name, reliability)
+
+    def take(self) -> list[bytes]:
+        """Waitset mode: the messages waiting (up to :data:`TAKE_LIMIT`), as the executor takes them."""
+        out: list[bytes] = []
+        handle = self.sub.handle
+        take = handle.take_message
         with handle:
-            while len(out) < limit:
-                got = take(msg_type, raw)
+            while len(out) < TAKE_LIMIT:
+                got = take(self.msg_type, True)
                 if got is None:
                     break
                 out.append(got[0])
-    except Exception:  # destroyed during shutdown
-        pass
-    return out
+        return out
+
+    def collected(self) -> list[bytes]:
+        out, self.pending[:] = list(self.pending), []
+        return out
 
 
 class InputPump:
-    """A thread waiting on ``subs`` that calls ``handler(list_of_message_lists)`` under ``lock``."""
+    """The thread that reads both streams and calls ``on_batch(imu_raws, joint_raws)`` under ``lock``."""
 
-    def __init__(self, context, subs: list, handler: Callable[[list[list]], None], lock,
-                 on_error: Callable[[BaseException], None] | None = None):
-        from rclpy.guard_condition import GuardCondition
-        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    def __init__(self, parent, imu_type, joint_type, depth: int,
+                 on_batch: Callable[[list[bytes], list[bytes]], None], lock, mode: str = "waitset",
+                 on_error: Callable[[BaseException], None] | None = None,
+                 on_info: Callable[[str], None] | None = None):
+        import rclpy
+        from rclpy.event_handler import SubscriptionEventCallbacks
 
-        self._rclpy = _rclpy
-        self.context = context
-        self.subs = list(subs)
-        self.handler = handler
-        self.lock = lock
-        self.on_error = on_error
+        self.mode, self.depth, self.lock = mode, int(depth), lock
+        self.on_batch, self.on_error, self.on_info = on_batch, on_error, on_info
+        self.context = parent.context
+        self.events = SubscriptionEventCallbacks(use_default_callbacks=False)
+        name = f"{parent.get_name()}_input"
+        self.node = rclpy.create_node(name, namespace=parent.get_namespace(), context=self.context,
+                                      cli_args=["--ros-args", "-r", f"__node:={name}"],
+                                      start_parameter_services=False, enable_rosout=False)
+        self.imu = _Stream(self, imu_type, IMU_TOPIC)
+        self.joint = _Stream(self, joint_type, JOINT_TOPIC)
         self._stop = threading.Event()
-        self._gc = GuardCondition(None, None, context=context)
+        self._wake = self.node.create_guard_condition(lambda: None)
         self._thread = threading.Thread(target=self._run, name="alignment_input", daemon=True)
         self.wakeups = 0
+        self.qos_changes = 0
+        self.error: BaseException | None = None
 
+    # ------------------------------------------------------------------ control
     def start(self) -> None:
         self._thread.start()
 
     def stop(self, timeout: float = 5.0) -> None:
+        """Stop the thread (before the context shuts down, so it never reads a dead context)."""
         self._stop.set()
         try:
-            self._gc.trigger()
-        except Exception:
+            self._wake.trigger()
+        except Exception:  # the context is already gone: the thread notices by itself
             pass
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout=timeout)
+
+    def destroy(self) -> None:
+        self.stop()
         try:
-            self._gc.destroy()
-        except Exception:
+            self.node.destroy_node()
+        except Exception:  # already destroyed with the context
             pass
 
+    def publishers(self, topic: str) -> int:
+        """Publishers of ``imu/data_raw`` or ``turntable/joint_states`` at the last check (about 1 s old)."""
+        return (self.imu if topic == IMU_TOPIC else self.joint).matcher.publishers
+
+    def reliability(self, topic: str) -> str:
+        return (self.imu if topic == IMU_TOPIC else self.joint).matcher.reliability
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop.is_set() or not self.context.ok()
+
+    # ------------------------------------------------------------------ the thread
     def _run(self) -> None:
-        _rclpy = self._rclpy
         try:
-            ws = _rclpy.WaitSet(len(self.subs), 1, 0, 0, 0, 0, self.context.handle)
-        except Exception as exc:  # pragma: no cover - depends on the rclpy build
-            if self.on_error:
-                self.on_error(exc)
+            if self.mode == "waitset":
+                self._run_waitset()
+            else:
+                self._run_executor()
+        except BaseException as exc:
+            if not self.stopping:  # a real failure, not the context shutting down under us
+                self.error = exc
+                self._report(exc)
+
+    def _report(self, exc: BaseException) -> None:
+        if self.on_error is not None:
+            self.on_error(exc)
+        else:
+            raise exc
+
+    def _deliver(self, imus: list[bytes], joints: list[bytes]) -> None:
+        if not (imus or joints):
             return
-        while not self._stop.is_set() and self.context.ok():
-            try:
-                with ExitStack() as stack:
-                    for s in self.subs:
-                        stack.enter_context(s.handle)
-                    stack.enter_context(self._gc.handle)
-                    ws.clear_entities()
-                    for s in self.subs:
-                        ws.add_subscription(s.handle)
-                    ws.add_guard_condition(self._gc.handle)
-                    ws.wait(WAIT_TIMEOUT_NS)
-            except Exception:
-                if self._stop.is_set() or not self.context.ok():
-                    return
-                raise
-            if self._stop.is_set():
+        try:
+            with self.lock:
+                self.on_batch(imus, joints)
+        except Exception as exc:  # a bug must not silently stop the input path
+            if self.stopping:
+                return
+            self._report(exc)
+
+    def _check_qos(self, now: float) -> None:
+        if now < self._next_check:
+            return
+        self._next_check = now + QOS_CHECK_S
+        for s in (self.imu, self.joint):
+            if s.matcher.check():
+                self.qos_changes += 1
+                s.subscribe(s.matcher.reliability)
+                if self.on_info is not None:
+                    self.on_info(f"{s.matcher.topic}: publishers offer {', '.join(s.matcher.offered)}; "
+                                 f"subscription re-created {s.matcher.reliability}")
+
+    def _run_waitset(self) -> None:
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+        ws = _rclpy.WaitSet(2, 1, 0, 0, 0, 0, self.context.handle)
+        streams = (self.imu, self.joint)
+        self._next_check = 0.0
+        timeout_ns = int(WAIT_TIMEOUT_S * 1e9)
+        while not self.stopping:
+            self._check_qos(time.monotonic())
+            with ExitStack() as stack:
+                for s in streams:
+                    stack.enter_context(s.sub.handle)
+                stack.enter_context(self._wake.handle)
+                ws.clear_entities()
+                for s in streams:
+                    ws.add_subscription(s.sub.handle)
+                ws.add_guard_condition(self._wake.handle)
+                ws.wait(timeout_ns)
+            if self.stopping:
                 return
             self.wakeups += 1
-            batches = [take_all(s) for s in self.subs]
-            if any(batches):
-                try:
-                    with self.lock:
-                        self.handler(batches)
-                except Exception as exc:  # a bug must not silently stop the input path
-                    if self.on_error:
-                        self.on_error(exc)
-                    else:
-                        raise
+            joints = self.joint.take()
+            self._deliver(self.imu.take(), joints)
+
+    def _run_executor(self) -> None:
+        from rclpy.executors import SingleThreadedExecutor
+
+        executor = SingleThreadedExecutor(context=self.context)
+        executor.add_node(self.node)
+        self._next_check = 0.0
+        try:
+            while not self.stopping:
+                self._check_qos(time.monotonic())
+                executor.spin_once(timeout_sec=WAIT_TIMEOUT_S)
+                self.wakeups += 1
+                for _ in range(TAKE_LIMIT):  # the backlog, without waiting
+                    n = len(self.imu.pending) + len(self.joint.pending)
+                    executor.spin_once(timeout_sec=0.0)
+                    if len(self.imu.pending) + len(self.joint.pending) == n:
+                        break
+                if self.stopping:
+                    return
+                joints = self.joint.collected()
+                self._deliver(self.imu.collected(), joints)
+        finally:
+            executor.remove_node(self.node)
+            executor.shutdown(timeout_sec=0.0)
 
 
-def make_pump(context, subs: list, handler, lock, on_error=None) -> InputPump | None:
-    """An :class:`InputPump`, or None when this rclpy lacks the calls it needs."""
-    try:
-        return InputPump(context, subs, handler, lock, on_error)
-    except Exception:
+def make_pump(parent, imu_type, joint_type, depth: int, on_batch, lock, mode: str | None = None,
+              on_error=None, on_info=None) -> InputPump | None:
+    """The :class:`InputPump` of ``parent`` in the requested mode (:func:`requested_mode`); ``auto`` is
+    ``waitset`` when :func:`waitset_supported`, else ``executor``. None for ``callbacks``."""
+    mode = requested_mode(mode)
+    if mode == "callbacks":
         return None
+    if mode == "auto":
+        ok, why = waitset_supported()
+        mode = "waitset" if ok else "executor"
+        if not ok and on_info is not None:
+            on_info(f"input thread: public executor ({why})")
+    return InputPump(parent, imu_type, joint_type, depth, on_batch, lock, mode, on_error, on_info)

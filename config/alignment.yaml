@@ -44,4 +44,4 @@
     stamp_source: header              # header | receive
     turntable_timeout_s: 1.0          # IMU time without turntable angle before the last one is held
     finish_timeout_s: 2.0             # wall s without IMU data = end of data: finish (0: never)
-    imu_qos_depth: 2000               # sensor-data subscription depth (start-up only)
+    imu_qos_depth: 2000               # input subscription depth, 2 s at 1 kHz (start-up only)

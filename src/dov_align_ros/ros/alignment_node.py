@@ -6,10 +6,11 @@ gives the same numbers as replay (the pipeline is independent of how samples are
 
 Topics (relative names):
 
-* subscribes ``imu/data_raw`` and ``turntable/joint_states`` with sensor-data QoS (best effort,
-  depth ``imu_qos_depth``), ``reference/attitude`` and ``fix`` with transient-local reliable QoS. The
-  two sensor streams are waited on by an input thread of their own (:mod:`.input_pump`), through a
-  companion node ``<name>_input`` (same namespace, global remappings) that no executor spins;
+* subscribes ``imu/data_raw`` and ``turntable/joint_states`` as serialized messages with the
+  reliability their publishers offer (:mod:`.qos_match`), depth ``imu_qos_depth``, read by an input
+  thread of their own (:mod:`.input_pump`) through a companion node ``<name>_input`` (same namespace,
+  global remappings) and decoded by :mod:`..core.cdr`; ``reference/attitude`` and ``fix`` with
+  transient-local reliable QoS;
 * publishes ``imu/data`` (each finite input sample with the orientation of p in ENU,
   ``C_b^n Rz(theta)``, and the attitude variances; ``orientation_covariance[0] = -1`` until the coarse
   alignment is done, the orientation being the provisional coarse one from 10 s on) right when the

@@ -4,7 +4,10 @@ bytes, read by a thread of their own and handed over in batches.
 The subscriptions (``raw=True``: no deserialization in rclpy, the node decodes with :mod:`..core.cdr`)
 live on a companion node ``<name>_input`` (the node's namespace, the global remappings) that the node's
 executor never sees. The thread takes everything waiting and calls ``on_batch(imu_raws, joint_raws)``
-under the node's lock, so a 1 kHz stream costs one short wake-up per message and a burst one in all.
+under the node's lock. Deliveries are at least :data:`BATCH_PERIOD_S` apart (the messages wait in the
+subscription's history meanwhile): at 1 kHz that is ~5 samples per call instead of one, which cuts the
+node's per-sample Python cost by about 3 (measured: 141 -> 42 us), for at most 5 ms more latency on
+``imu/data``; a burst is one call.
 About once a second it also matches the subscriptions' reliability to the publishers (:mod:`.qos_match`)
 and counts the publishers (:meth:`InputPump.publishers`: the streams' presence, for end of data).
 
@@ -37,6 +40,7 @@ MODE_ENV = "DOV_ALIGN_INPUT"
 MODES = ("auto", "waitset", "executor", "callbacks")
 WAITSET_RCLPY = ("7.1.",)  # rclpy versions whose private wait-set calls the fast path was written for
 WAIT_TIMEOUT_S = 0.1  # the thread looks at its stop flag at least this often
+BATCH_PERIOD_S = 0.005  # shortest time between two deliveries
 QOS_CHECK_S = 1.0
 TAKE_LIMIT = 10_000  # messages taken from one subscription per wake-up
 IMU_TOPIC, JOINT_TOPIC = "imu/data_raw", "turntable/joint_states"
@@ -118,11 +122,12 @@ class InputPump:
     def __init__(self, parent, imu_type, joint_type, depth: int,
                  on_batch: Callable[[list[bytes], list[bytes]], None], lock, mode: str = "waitset",
                  on_error: Callable[[BaseException], None] | None = None,
-                 on_info: Callable[[str], None] | None = None):
+                 on_info: Callable[[str], None] | None = None, batch_period_s: float = BATCH_PERIOD_S):
         import rclpy
         from rclpy.event_handler import SubscriptionEventCallbacks
 
         self.mode, self.depth, self.lock = mode, int(depth), lock
+        self.batch_period_s = float(batch_period_s)
         self.on_batch, self.on_error, self.on_info = on_batch, on_error, on_info
         self.context = parent.context
         self.events = SubscriptionEventCallbacks(use_default_callbacks=False)
@@ -192,6 +197,7 @@ class InputPump:
     def _deliver(self, imus: list[bytes], joints: list[bytes]) -> None:
         if not (imus or joints):
             return
+        t0 = time.monotonic()
         try:
             with self.lock:
                 self.on_batch(imus, joints)
@@ -199,6 +205,9 @@ class InputPump:
             if self.stopping:
                 return
             self._report(exc)
+        rest = self.batch_period_s - (time.monotonic() - t0)
+        if rest > 0.0:
+            self._stop.wait(rest)  # let the next messages gather (stop still wakes it at once)
 
     def _check_qos(self, now: float) -> None:
         if now < self._next_check:
@@ -262,7 +271,7 @@ class InputPump:
 
 
 def make_pump(parent, imu_type, joint_type, depth: int, on_batch, lock, mode: str | None = None,
-              on_error=None, on_info=None) -> InputPump | None:
+              on_error=None, on_info=None, batch_period_s: float = BATCH_PERIOD_S) -> InputPump | None:
     """The :class:`InputPump` of ``parent`` in the requested mode (:func:`requested_mode`); ``auto`` is
     ``waitset`` when :func:`waitset_supported`, else ``executor``. None for ``callbacks``."""
     mode = requested_mode(mode)
@@ -273,4 +282,5 @@ def make_pump(parent, imu_type, joint_type, depth: int, on_batch, lock, mode: st
         mode = "waitset" if ok else "executor"
         if not ok and on_info is not None:
             on_info(f"input thread: public executor ({why})")
-    return InputPump(parent, imu_type, joint_type, depth, on_batch, lock, mode, on_error, on_info)
+    return InputPump(parent, imu_type, joint_type, depth, on_batch, lock, mode, on_error, on_info,
+                     batch_period_s)

@@ -52,7 +52,9 @@ NODE_PARAMS: tuple[NodeParam, ...] = (
               "end of data: after this long (wall clock) without IMU samples a running alignment is "
               "finished with what it has, as replay does at the end of a bag; 0: never", 0.0, 3600.0),
     NodeParam("imu_qos_depth", 2000,
-              "history depth of the sensor-data (best effort) subscriptions; start-up only", 10, 100000,
+              "history depth of the imu/data_raw and turntable/joint_states subscriptions "
+              "(2000: 2 s at 1 kHz); "
+              "start-up only", 10, 100000,
               read_only=True),
 )
 NODE_PARAM_NAMES = frozenset(p.name for p in NODE_PARAMS)

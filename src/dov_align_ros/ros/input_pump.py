@@ -4,10 +4,10 @@ bytes, read by a thread of their own and handed over in batches.
 The subscriptions (``raw=True``: no deserialization in rclpy, the node decodes with :mod:`..core.cdr`)
 live on a companion node ``<name>_input`` (the node's namespace, the global remappings) that the node's
 executor never sees. The thread takes everything waiting and calls ``on_batch(imu_raws, joint_raws)``
-under the node's lock. Deliveries are at least :data:`BATCH_PERIOD_S` apart (the messages wait in the
-subscription's history meanwhile): at 1 kHz that is ~5 samples per call instead of one, which cuts the
-node's per-sample Python cost by about 3 (measured: 141 -> 42 us), for at most 5 ms more latency on
-``imu/data``; a burst is one call.
+under the node's lock. In ``waitset`` mode deliveries are at least :data:`BATCH_PERIOD_S` apart (the
+messages wait in the subscription's history meanwhile): at 1 kHz that is ~5 samples per call instead of
+one, which cuts the node's per-sample Python cost by about 3 (measured: 141 -> 42 us), for at most 5 ms
+more latency on ``imu/data``; a burst is one call.
 About once a second it also matches the subscriptions' reliability to the publishers (:mod:`.qos_match`)
 and counts the publishers (:meth:`InputPump.publishers`: the streams' presence, for end of data).
 
@@ -194,7 +194,7 @@ class InputPump:
         else:
             raise exc
 
-    def _deliver(self, imus: list[bytes], joints: list[bytes]) -> None:
+    def _deliver(self, imus: list[bytes], joints: list[bytes], pause: bool = True) -> None:
         if not (imus or joints):
             return
         t0 = time.monotonic()
@@ -206,7 +206,7 @@ class InputPump:
                 return
             self._report(exc)
         rest = self.batch_period_s - (time.monotonic() - t0)
-        if rest > 0.0:
+        if pause and rest > 0.0:
             self._stop.wait(rest)  # let the next messages gather (stop still wakes it at once)
 
     def _check_qos(self, now: float) -> None:
@@ -256,15 +256,19 @@ class InputPump:
                 self._check_qos(time.monotonic())
                 executor.spin_once(timeout_sec=WAIT_TIMEOUT_S)
                 self.wakeups += 1
-                for _ in range(TAKE_LIMIT):  # the backlog, without waiting
+                # The backlog, one callback per spin, without waiting; for one batch period at most
+                # (at 1 kHz a spin may take as long as the next message takes to come).
+                until = time.monotonic() + self.batch_period_s
+                for _ in range(TAKE_LIMIT):
                     n = len(self.imu.pending) + len(self.joint.pending)
                     executor.spin_once(timeout_sec=0.0)
-                    if len(self.imu.pending) + len(self.joint.pending) == n:
+                    if len(self.imu.pending) + len(self.joint.pending) == n or time.monotonic() > until:
                         break
                 if self.stopping:
                     return
                 joints = self.joint.collected()
-                self._deliver(self.imu.collected(), joints)
+                # No pause here: each spin takes one message, so waiting would only slow the reading.
+                self._deliver(self.imu.collected(), joints, pause=False)
         finally:
             executor.remove_node(self.node)
             executor.shutdown(timeout_sec=0.0)

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..core.config import PARAM_SPECS, AlignmentConfig
 from .conversions import unit_quaternion
+from .qos_match import DEFAULT_DEPTH
 
 STAMP_SOURCES = ("header", "receive")
 
@@ -51,7 +52,7 @@ NODE_PARAMS: tuple[NodeParam, ...] = (
     NodeParam("finish_timeout_s", 2.0,
               "end of data: after this long (wall clock) without IMU samples a running alignment is "
               "finished with what it has, as replay does at the end of a bag; 0: never", 0.0, 3600.0),
-    NodeParam("imu_qos_depth", 2000,
+    NodeParam("imu_qos_depth", DEFAULT_DEPTH,
               "history depth of the imu/data_raw and turntable/joint_states subscriptions "
               "(2000: 2 s at 1 kHz); "
               "start-up only", 10, 100000,

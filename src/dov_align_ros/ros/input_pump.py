@@ -94,18 +94,25 @@ class _Stream:
                                             sensor_profile(reliability, self.pump.depth),
                                             raw=True, event_callbacks=self.pump.events)
         if old is not None:
+            if self.pump.mode == "waitset":  # what the old one still holds goes out with the next take
+                self.pending.extend(self._take_from(old))
             node.destroy_subscription(old)
         if self.matcher is None:
             self.matcher = QosMatcher(node, self.sub.topic_name, reliability)
 
     def take(self) -> list[bytes]:
         """Waitset mode: the messages waiting (up to :data:`TAKE_LIMIT`), as the executor takes them."""
+        if self.pending:
+            return self.collected() + self._take_from(self.sub)
+        return self._take_from(self.sub)
+
+    def _take_from(self, sub) -> list[bytes]:
         out: list[bytes] = []
-        handle = self.sub.handle
+        handle = sub.handle
         take = handle.take_message
         with handle:
             while len(out) < TAKE_LIMIT:
-                got = take(self.msg_type, True)
+                got = take(sub.msg_type, True)
                 if got is None:
                     break
                 out.append(got[0])

@@ -82,8 +82,13 @@ def test_pump_delivers_every_message_and_follows_publisher_qos(session, mode, mo
 
     from dov_align_ros.core import cdr
 
-    if mode == "auto":  # an unknown rclpy version: auto takes the public executor
+    if mode == "auto":  # an unknown rclpy version: the public executor, even when waitset is asked for
         monkeypatch.setattr(input_pump, "rclpy_version", lambda: "99.0.0")
+        other = rclpy.create_node("pump_forced", context=session.context)
+        forced = input_pump.make_pump(other, Imu, JointState, 10, None, threading.Lock(), mode="waitset")
+        assert forced.mode == "executor"
+        forced.destroy()
+        other.destroy_node()
     parent = rclpy.create_node(f"pump_{mode}", context=session.context)
     got_imu, got_joint, lock = [], [], threading.Lock()
 

@@ -22,7 +22,7 @@ Two ways to wait, the same deliveries:
 
 ``DOV_ALIGN_INPUT`` (``auto`` by default, ``waitset``, ``executor``, or ``callbacks``, which makes
 :func:`make_pump` give None: the node's own executor callbacks) chooses; ``auto`` takes ``waitset``
-where the version check passes.
+where the version check passes (``waitset`` too: the private calls are never used on another rclpy).
 """
 
 from __future__ import annotations
@@ -283,15 +283,16 @@ class InputPump:
 
 def make_pump(parent, imu_type, joint_type, depth: int, on_batch, lock, mode: str | None = None,
               on_error=None, on_info=None, batch_period_s: float = BATCH_PERIOD_S) -> InputPump | None:
-    """The :class:`InputPump` of ``parent`` in the requested mode (:func:`requested_mode`); ``auto`` is
-    ``waitset`` when :func:`waitset_supported`, else ``executor``. None for ``callbacks``."""
+    """The :class:`InputPump` of ``parent`` in the requested mode (:func:`requested_mode`): ``auto`` and
+    ``waitset`` give ``waitset`` only where :func:`waitset_supported`, else ``executor``; None for
+    ``callbacks``."""
     mode = requested_mode(mode)
     if mode == "callbacks":
         return None
-    if mode == "auto":
+    if mode in ("auto", "waitset"):
         ok, why = waitset_supported()
-        mode = "waitset" if ok else "executor"
         if not ok and on_info is not None:
-            on_info(f"input thread: public executor ({why})")
+            on_info(f"input thread: public executor, not the wait-set fast path ({why})")
+        mode = "waitset" if ok else "executor"
     return InputPump(parent, imu_type, joint_type, depth, on_batch, lock, mode, on_error, on_info,
                      batch_period_s)

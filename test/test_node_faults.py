@@ -180,9 +180,9 @@ def run_node_on(session, tmp_path, name, events, sim, pause_at=None, pause_s=0.0
         node.stop()
 
 
-def check_same_as_replay(vec, level, values, want, sim):
+def check_same_as_replay(vec, level, values, want, sim, message=""):
     """The node published what the replay of its messages gives, or NaN and ERROR when invalid."""
-    assert values["valid"] == ("true" if want.valid else "false"), (values["valid"], want.invalid_reasons)
+    assert values["valid"] == ("true" if want.valid else "false"), (message, want.invalid_reasons, values)
     if want.valid:
         prim = want.primary_dov
         assert values["DOV estimator"] == want.dov_primary
@@ -216,7 +216,7 @@ def test_single_sample_faults_right_and_equal_to_replay(session, tmp_path, sim, 
     want = replay_of(out, sim)
     assert want.valid, want.invalid_reasons
     vec, level, message, values, log = run_node_on(session, tmp_path, "single", out, sim)
-    check_same_as_replay(vec, level, values, want, sim)
+    check_same_as_replay(vec, level, values, want, sim, message)
     assert int(values["rejected duplicate"]) == 1 and int(values["rejected stamp_outlier"]) == 1
     assert int(values["rejected outlier_accel"]) == 1 and int(values["samples lost"]) > 300
     assert int(values["restarts"]) == 0
@@ -227,7 +227,7 @@ def test_turntable_stream_stopping_spoils_lsq_only(session, tmp_path, sim, blk):
     want = replay_of(ev, sim)
     assert "lsq" in want.estimator_reasons
     vec, level, message, values, log = run_node_on(session, tmp_path, "stop", ev, sim)
-    check_same_as_replay(vec, level, values, want, sim)
+    check_same_as_replay(vec, level, values, want, sim, message)
     assert values["DOV lsq valid"] == "false" and int(values["turntable held samples"]) > 0
 
 
@@ -236,7 +236,7 @@ def test_turning_table_without_encoder_is_invalid(session, tmp_path, sim, blk):
     want = replay_of(ev, sim)
     assert not want.valid
     vec, level, message, values, log = run_node_on(session, tmp_path, "noenc", ev, sim)
-    check_same_as_replay(vec, level, values, want, sim)
+    check_same_as_replay(vec, level, values, want, sim, message)
     assert "gyro and encoder" in message and "INVALID" in message
 
 
@@ -245,7 +245,7 @@ def test_wrong_joint_name_is_invalid(session, tmp_path, sim, blk):
     ev = [(e[0], e[1], e[2], e[3] * 2) if e[0] == "j" else e for e in ev]
     want = replay_of(ev, sim)
     vec, level, message, values, log = run_node_on(session, tmp_path, "joint", ev, sim)
-    check_same_as_replay(vec, level, values, want, sim)
+    check_same_as_replay(vec, level, values, want, sim, message)
     assert not want.valid and int(values["turntable rejected"]) > 0
 
 
@@ -254,7 +254,7 @@ def test_alternating_frame_id_is_invalid_and_logged_once(session, tmp_path, sim,
           for e in clean_events(blk)]
     want = replay_of(ev, sim)
     vec, level, message, values, log = run_node_on(session, tmp_path, "frames", ev, sim)
-    check_same_as_replay(vec, level, values, want, sim)
+    check_same_as_replay(vec, level, values, want, sim, message)
     assert not want.valid and int(values["frame changes"]) > 1000
     assert log.count("frame_id") <= 2, log
 
@@ -268,5 +268,5 @@ def test_bag_loop_restarts_and_cpu_stall_does_not_end_the_run(session, tmp_path,
     # a 3 s pause of the feed mid-run (a stalled CPU or network) must not finish the alignment early
     vec, level, message, values, log = run_node_on(session, tmp_path, "loop", looped, sim,
                                                    pause_at=len(looped) // 2, pause_s=3.0)
-    check_same_as_replay(vec, level, values, want, sim)
+    check_same_as_replay(vec, level, values, want, sim, message)
     assert int(values["restarts"]) == 1 and int(values["stream epochs"]) == 1

@@ -115,6 +115,9 @@ class AlignmentNode(Node):
         self.inputs = InputStreams(self, int(self.np["imu_qos_depth"]), self._on_input, self._lock,
                                    self._on_input_error)
         self.inputs.start()
+        mode = self.inputs.mode
+        self.get_logger().info("input: serialized messages, "
+                               + ("executor callbacks" if mode == "callbacks" else f"{mode} thread"))
         self.get_logger().info(
             f"alignment_node ready ({self.inputs.mode} input); timeline coarse {cfg.coarse_s:g} s, fine "
             f"{cfg.fine_s:g} s (reuse {cfg.reuse_s:g} s); stamps from {self.np['stamp_source']}")

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..core.config import PARAM_SPECS, AlignmentConfig
 from .conversions import unit_quaternion
+from .qos_match import DEFAULT_DEPTH
 
 STAMP_SOURCES = ("header", "receive")
 
@@ -49,8 +50,9 @@ NODE_PARAMS: tuple[NodeParam, ...] = (
               "fallback end of data: after this long (wall clock) without IMU samples a running alignment "
               "is finished as replay does at the end of a bag; 0: off (end of data is the IMU publishers "
               "leaving, so a CPU stall never ends an alignment)", 0.0, 3600.0),
-    NodeParam("imu_qos_depth", 2000,
-              "history depth of the sensor-data (best effort) subscriptions; start-up only", 10, 100000,
+    NodeParam("imu_qos_depth", DEFAULT_DEPTH,
+              "history depth of the imu/data_raw and turntable/joint_states subscriptions "
+              "(2000: 2 s at 1 kHz); start-up only", 10, 100000,
               read_only=True),
 )
 NODE_PARAM_NAMES = frozenset(p.name for p in NODE_PARAMS)

@@ -21,7 +21,7 @@ import numpy as np
 import yaml
 
 from ..core.config import AlignmentConfig
-from ..ros.params import NODE_PARAM_NAMES
+from ..core.node_params import NODE_PARAM_NAMES
 from . import messages as m
 from .errors import BagError, UsageError
 from .reader import BagReader, TopicInfo, find_topic

@@ -1,0 +1,53 @@
+"""The node-only parameters of ``alignment_node`` (beside the :class:`~.config.AlignmentConfig` fields),
+as plain data: names, defaults, descriptions and ranges.
+
+ROS-free, so that ``dov-align replay --params-file`` can tell the node's own parameters from unknown
+keys without importing the ROS adapter; :mod:`dov_align_ros.ros.params` builds the descriptors and
+checks values from this table.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["NODE_PARAMS", "NODE_PARAM_NAMES", "STAMP_SOURCES", "NodeParam"]
+
+STAMP_SOURCES = ("header", "receive")
+
+
+@dataclass(frozen=True)
+class NodeParam:
+    name: str
+    default: Any
+    description: str
+    low: float | None = None
+    high: float | None = None
+    choices: tuple[str, ...] | None = None
+    read_only: bool = False
+
+
+NODE_PARAMS: tuple[NodeParam, ...] = (
+    NodeParam("reference_from_topic", True,
+              "take the reference attitude b->n from reference/attitude (transient-local); "
+              "reference_q_xyzw is used until a message arrives"),
+    NodeParam("reference_q_xyzw", [0.0, 0.0, 0.0, 0.0],
+              "reference attitude b->n (x, y, z, w) for misalignment and DOV; all zeros: none"),
+    NodeParam("site_from_fix", True,
+              "take the site from the fix topic when latitude_deg / longitude_deg are NaN"),
+    NodeParam("turntable_joint", "turntable", "name of the turntable joint in turntable/joint_states"),
+    NodeParam("publish_rate_hz", 10.0, "rate of the alignment/* outputs, Hz (wall clock)", 0.1, 100.0),
+    NodeParam("stamp_source", "header",
+              "time of a sample: header (header.stamp, works under use_sim_time and accelerated "
+              "simulation) or receive (the node clock at reception)", choices=STAMP_SOURCES),
+    NodeParam("turntable_timeout_s", 1.0,
+              "IMU time without turntable coverage after which samples are released with the last "
+              "angle held (and an absent stream means a static table), s", 0.01, 60.0),
+    NodeParam("finish_timeout_s", 2.0,
+              "end of data: after this long (wall clock) without IMU samples a running alignment is "
+              "finished with what it has, as replay does at the end of a bag; 0: never", 0.0, 3600.0),
+    NodeParam("imu_qos_depth", 2000,
+              "history depth of the sensor-data (best effort) subscriptions; start-up only", 10, 100000,
+              read_only=True),
+)
+NODE_PARAM_NAMES = frozenset(p.name for p in NODE_PARAMS)

@@ -1,0 +1,197 @@
+"""The layout's import rules, checked on the import graph of the files under ``src/``.
+
+Every ``import`` and ``from ... import`` is read with :mod:`ast` (module level and inside functions, as
+lazy imports are still dependencies), relative imports are resolved, and a string constant that names
+one of the project's modules (``"dov_align_ros.offline.experiments.table2"``, as handed to
+``importlib.import_module``) counts as an import too. The rules (issue 9):
+
+- ``dov_align_ros.core`` is ROS-free: the standard library and numpy only (no rclpy or ROS messages,
+  no rosbags, matplotlib, yaml, tqdm), nothing of ``ros``/``offline``/the package facade above it, and
+  nothing of the simulator (its physics is the estimator's independent twin);
+- ``imu_sim_ros`` imports nothing of ``dov_align_ros`` and no ROS, rosbags or matplotlib;
+- ``dov_align_ros.ros`` and ``dov_align_ros.offline`` never import each other (they meet in ``core``);
+- no module inside ``dov_align_ros`` imports the facade ``dov_align_ros/__init__.py``;
+- no two layers import each other (the layer graph is acyclic).
+
+``test_rules_catch_violations`` runs the same checker on a small tree with one violation of each rule.
+"""
+
+from __future__ import annotations
+
+import ast
+import re
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+OWN = ("dov_align_ros", "imu_sim_ros")
+ROS = {"rclpy", "rcl_interfaces", "rosidl_runtime_py", "builtin_interfaces", "std_msgs", "std_srvs",
+       "sensor_msgs", "geometry_msgs", "diagnostic_msgs", "rosgraph_msgs", "ament_index_python"}
+CORE_THIRD_PARTY = {"numpy"}
+SIM_THIRD_PARTY = {"numpy", "scipy", "yaml"}
+_MODULE_NAME = re.compile(r"(dov_align_ros|imu_sim_ros)(\.[A-Za-z_]\w*)+")
+
+
+def module_name(path: Path, src: Path) -> tuple[str, bool]:
+    """Dotted name of a source file and whether it is a package ``__init__``."""
+    parts = list(path.relative_to(src).with_suffix("").parts)
+    is_pkg = parts[-1] == "__init__"
+    if is_pkg:
+        parts.pop()
+    return ".".join(parts), is_pkg
+
+
+def imports_of(path: Path, src: Path) -> Iterator[tuple[str, int]]:
+    """(imported module, line) for every import in the file, relative ones resolved."""
+    name, is_pkg = module_name(path, src)
+    package = name if is_pkg else name.rpartition(".")[0]
+    tree = ast.parse(path.read_text(), filename=str(path))
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                yield alias.name, node.lineno
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[:len(base) - (node.level - 1)]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module or ""
+            yield target, node.lineno
+            for alias in node.names:  # `from . import messages` imports the submodule
+                yield f"{target}.{alias.name}", node.lineno
+        elif (isinstance(node, ast.Constant) and isinstance(node.value, str)
+              and _MODULE_NAME.fullmatch(node.value)):
+            yield node.value, node.lineno
+
+
+def layer_of(module: str) -> str | None:
+    """The layer of one of the project's modules (``core``, ``ros``, ``offline``, ``sim``, ``facade``)."""
+    parts = module.split(".")
+    if parts[0] == "imu_sim_ros":
+        return "sim"
+    if parts[0] != "dov_align_ros":
+        return None
+    if len(parts) == 1 or parts[1] == "__version__":
+        return "facade"
+    return parts[1] if parts[1] in ("core", "ros", "offline") else "facade"
+
+
+def _third_party(target: str) -> str | None:
+    root = target.split(".")[0]
+    if root in OWN or root in sys.stdlib_module_names or root == "__future__":
+        return None
+    return root
+
+
+def violations(src: Path) -> list[str]:
+    """Every broken rule, as ``file:line: rule``; empty when the layout holds."""
+    out: list[str] = []
+    edges: dict[tuple[str, str], str] = {}
+    for path in sorted(src.rglob("*.py")):
+        name, _ = module_name(path, src)
+        here = layer_of(name)
+        if here is None:
+            continue
+        where = f"{path.relative_to(src)}"
+        seen: set[tuple[str, int]] = set()
+        for target, line in imports_of(path, src):
+            if (target, line) in seen:
+                continue
+            seen.add((target, line))
+            there = layer_of(target)
+            root = _third_party(target)
+            at = f"{where}:{line}: {name} imports {target}"
+            if here == "core":
+                if root in ROS:
+                    out.append(f"{at}: core imports ROS")
+                elif root is not None and root not in CORE_THIRD_PARTY:
+                    out.append(f"{at}: core imports {root} (core is numpy only)")
+                if there in ("ros", "offline", "facade", "sim"):
+                    out.append(f"{at}: core imports a layer above it ({there})")
+            if here == "sim":
+                if there not in (None, "sim"):
+                    out.append(f"{at}: the simulator imports the alignment")
+                if root is not None and root not in SIM_THIRD_PARTY:
+                    out.append(f"{at}: the simulator imports {root}")
+            if {here, there} == {"ros", "offline"}:
+                out.append(f"{at}: ros and offline import each other's modules")
+            if there == "facade" and here != "facade" and target.split(".")[0] == "dov_align_ros" \
+                    and name != "dov_align_ros":
+                out.append(f"{at}: a module imports the package facade")
+            if there is not None and there != here:
+                edges.setdefault((here, there), at)
+    for (a, b), at in sorted(edges.items()):
+        if a < b and (b, a) in edges:
+            out.append(f"layers {a} and {b} import each other: {at} / {edges[(b, a)]}")
+    return _once_per_line(out)
+
+
+def _once_per_line(found: list[str]) -> list[str]:
+    """``from m import name`` yields both ``m`` and ``m.name``: report a broken rule once per line."""
+    seen: set[tuple[str, str]] = set()
+    out = []
+    for v in found:
+        key = (v.split(" ", 1)[0], v.rsplit(": ", 1)[-1])
+        if key not in seen:
+            seen.add(key)
+            out.append(v)
+    return out
+
+
+def test_layout_rules_hold_on_src():
+    found = violations(SRC)
+    assert found == [], "\n".join(found)
+
+
+def test_checker_sees_the_whole_tree():
+    """The rules look at every source file, including imports inside functions."""
+    files = {module_name(p, SRC)[0] for p in SRC.rglob("*.py")}
+    assert {"dov_align_ros.core.pipeline", "dov_align_ros.ros.alignment_node",
+            "dov_align_ros.offline.replay", "imu_sim_ros.simulator"} <= files
+    lazy = set(imports_of(SRC / "dov_align_ros" / "offline" / "play.py", SRC))
+    assert any(t == "rclpy" for t, _ in lazy)  # imported inside a function there
+
+
+def _tree(tmp_path: Path, files: dict[str, str]) -> Path:
+    for rel, text in files.items():
+        p = tmp_path / rel
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(text)
+    for pkg in ("dov_align_ros", "dov_align_ros/core", "dov_align_ros/ros", "dov_align_ros/offline",
+                "imu_sim_ros"):
+        (tmp_path / pkg).mkdir(parents=True, exist_ok=True)
+        (tmp_path / pkg / "__init__.py").touch()
+    return tmp_path
+
+
+def test_rules_catch_violations(tmp_path):
+    src = _tree(tmp_path, {
+        "dov_align_ros/core/good.py": "import math\nimport numpy as np\nfrom .other import x\n",
+        "dov_align_ros/core/other.py": "x = 1\n",
+        "dov_align_ros/core/bad_ros.py": "def f():\n    import rclpy\n    return rclpy\n",
+        "dov_align_ros/core/bad_plot.py": "from matplotlib import pyplot\n",
+        "dov_align_ros/core/bad_up.py": "from ..offline import replay\n",
+        "dov_align_ros/core/bad_sim.py": "from imu_sim_ros.truth import Truth\n",
+        "dov_align_ros/ros/bad_cross.py": "from ..offline.reader import BagReader\n",
+        "dov_align_ros/offline/bad_name.py":
+            "import importlib\nM = importlib.import_module('dov_align_ros.ros.params')\n",
+        "dov_align_ros/offline/bad_facade.py": "from dov_align_ros import AlignmentPipeline\n",
+        "imu_sim_ros/bad.py": "from dov_align_ros.core.rotations import skew\n",
+    })
+    found = violations(src)
+    text = "\n".join(found)
+    for file, rule in [
+        ("core/bad_ros.py:2", "core imports ROS"),
+        ("core/bad_plot.py:1", "core imports matplotlib"),
+        ("core/bad_up.py:1", "core imports a layer above it (offline)"),
+        ("core/bad_sim.py:1", "core imports a layer above it (sim)"),
+        ("ros/bad_cross.py:1", "ros and offline import each other's modules"),
+        ("offline/bad_name.py:2", "ros and offline import each other's modules"),
+        ("offline/bad_facade.py:1", "a module imports the package facade"),
+        ("imu_sim_ros/bad.py:1", "the simulator imports the alignment"),
+    ]:
+        assert any(file in v and rule in v for v in found), f"{file}: {rule} not reported in\n{text}"
+    assert any(v.startswith("layers offline and ros import each other") for v in found), text
+    assert not any("good.py" in v or "other.py" in v for v in found), text

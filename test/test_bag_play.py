@@ -13,6 +13,7 @@ import time
 
 import pytest
 
+from dov_align_ros.core.units import stamp_ns
 from dov_align_ros.offline import messages as m
 from dov_align_ros.offline.reader import BagReader
 from dov_align_ros.offline.writer import write_simulation
@@ -94,7 +95,7 @@ def short_bag(tmp_path_factory):
     stamps: dict[str, list[int]] = {}
     with BagReader(bag) as reader:
         for topic, _, raw in reader.messages(reader.topics()):
-            stamps.setdefault(topic.name, []).append(m.stamp_ns(m.deserialize(raw, topic.msgtype).header))
+            stamps.setdefault(topic.name, []).append(stamp_ns(m.deserialize(raw, topic.msgtype).header.stamp))
     script = tmp / "subscriber.py"
     script.write_text(SUBSCRIBER)
     return bag, stamps, script

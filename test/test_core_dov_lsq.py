@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from dov_align_ros.core.dov_lsq import EncoderLsq, dov_from_base_force
-from dov_align_ros.core.rotations import ARCSEC, euler_to_dcm, rot_z_many
+from dov_align_ros.core.rotations import euler_to_dcm, rot_z_many
+from dov_align_ros.core.units import ARCSEC
 
 DEG = math.pi / 180.0
 G = 9.7965

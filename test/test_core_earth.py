@@ -28,10 +28,6 @@ W = 7.292115e-5
 
 def test_constants():
     assert E.OMEGA_IE == 7.292115e-5
-    assert E.UG == pytest.approx(9.80665e-6, rel=1e-15)
-    assert E.DPH == pytest.approx(math.pi / 180 / 3600, rel=1e-15)
-    assert E.DPSH == pytest.approx(math.pi / 180 / 60, rel=1e-15)
-    assert E.MGAL == 1e-5
 
 
 def test_eq2_hand_computed_at_30_deg_1000_m():

@@ -14,8 +14,9 @@ import pytest
 from scipy.linalg import expm
 
 from dov_align_ros.core import kalman as K
-from dov_align_ros.core.earth import DPH, DPSH, UG, omega_ie_n
-from dov_align_ros.core.rotations import ARCSEC, euler_to_dcm, rot_z, skew
+from dov_align_ros.core.earth import omega_ie_n
+from dov_align_ros.core.rotations import euler_to_dcm, rot_z, skew
+from dov_align_ros.core.units import ARCSEC, DPH, DPSH, UG
 
 DEG = math.pi / 180.0
 LAT = 34.03 * DEG

@@ -14,9 +14,9 @@ import pytest
 
 from dov_align_ros.core import theory
 from dov_align_ros.core.config import AlignmentConfig
-from dov_align_ros.core.earth import DPH, UG
 from dov_align_ros.core.pipeline import AlignmentPipeline
-from dov_align_ros.core.rotations import ARCSEC, dcm_to_euler, misalignment, quat_to_dcm, rotvec_to_dcm
+from dov_align_ros.core.rotations import dcm_to_euler, misalignment, quat_to_dcm, rotvec_to_dcm
+from dov_align_ros.core.units import ARCSEC, DPH, UG
 from imu_sim_ros.config import load_sim_config
 from imu_sim_ros.simulator import Simulator
 

@@ -13,7 +13,8 @@ import math
 import numpy as np
 
 from dov_align_ros.core.revolution import RevolutionAverage
-from dov_align_ros.core.rotations import ARCSEC, euler_to_dcm, misalignment, rotvec_to_dcm
+from dov_align_ros.core.rotations import euler_to_dcm, misalignment, rotvec_to_dcm
+from dov_align_ros.core.units import ARCSEC
 
 DEG = math.pi / 180.0
 C_TRUE = euler_to_dcm(10 * DEG, 0.0, 30 * DEG)

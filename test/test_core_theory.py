@@ -18,8 +18,9 @@ import pytest
 from scipy.integrate import quad_vec
 
 from dov_align_ros.core import theory as T
-from dov_align_ros.core.earth import DPH, DPSH, G_STANDARD, OMEGA_IE, UG
-from dov_align_ros.core.rotations import ARCSEC, euler_to_dcm, rot_z
+from dov_align_ros.core.earth import OMEGA_IE
+from dov_align_ros.core.rotations import euler_to_dcm, rot_z
+from dov_align_ros.core.units import ARCSEC, DPH, DPSH, G_STANDARD, UG
 
 DEG = math.pi / 180.0
 

@@ -10,20 +10,10 @@ import math
 
 import numpy as np
 
-from .rotations import ARCSEC, skew
+from .rotations import skew
 
 OMEGA_IE = 7.292115e-5
 """Earth rotation rate, rad/s (WGS-84)."""
-G_STANDARD = 9.80665
-"""Standard gravity, m/s^2: the g of micro-g units."""
-UG = 1e-6 * G_STANDARD
-"""One micro-g in m/s^2."""
-MGAL = 1e-5
-"""One milligal in m/s^2."""
-DPH = math.pi / 180.0 / 3600.0
-"""One degree per hour in rad/s."""
-DPSH = math.pi / 180.0 / 60.0
-"""One deg/sqrt(h) (angle random walk) in rad/sqrt(s)."""
 
 
 def normal_gravity_eq2(lat_rad: float, h_m: float) -> float:
@@ -95,7 +85,7 @@ class EarthFrameRotation:
 
 
 __all__ = [
-    "ARCSEC", "DPH", "DPSH", "G_STANDARD", "MGAL", "OMEGA_IE", "UG", "EarthFrameRotation",
+    "OMEGA_IE", "EarthFrameRotation",
     "normal_gravity", "normal_gravity_eq2", "normal_gravity_somigliana", "omega_ie_n",
     "specific_force_n",
 ]

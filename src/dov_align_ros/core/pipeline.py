@@ -25,13 +25,12 @@ import numpy as np
 from .coarse import CoarseAligner
 from .config import AlignmentConfig
 from .dov_lsq import EncoderLsq, dov_from_base_force
-from .earth import DPH, DPSH, MGAL, UG, EarthFrameRotation, normal_gravity, omega_ie_n, specific_force_n
+from .earth import EarthFrameRotation, normal_gravity, omega_ie_n, specific_force_n
 from .input_guard import InputGuard, InputStats
 from .kalman import DG, EPS, NABLA, PHI, FilterNoise, FineAlignmentFilter
 from .result import AlignmentResult, DovEstimate
 from .revolution import RevolutionAverage
 from .rotations import (
-    ARCSEC,
     dcm_to_euler,
     dcm_to_quat,
     misalignment,
@@ -40,6 +39,8 @@ from .rotations import (
     rotvec_to_dcm,
 )
 from .strapdown import InertialAttitude
+from .theory import dov_from_misalignment
+from .units import ARCSEC, DPH, DPSH, MGAL, UG, UGAL
 
 MIN_COARSE_S = 10.0
 """At end of data, a coarse alignment shorter than this gives no attitude."""
@@ -318,7 +319,7 @@ class AlignmentPipeline:
             dv0_mps=c.velocity_sigma_mps,
             eps0_rps=(eps, eps, eps),
             nabla0_mps2=(nab, nab, nab_z),
-            dg0_mps2=c.gravity_disturbance_sigma_ugal * 1e-8,
+            dg0_mps2=c.gravity_disturbance_sigma_ugal * UGAL,
             dg_corr_time_s=DG_CORRELATION_TIME_S,
             zupt_sigma_mps=c.zero_velocity_sigma_mps,
         )
@@ -415,8 +416,8 @@ class AlignmentPipeline:
         if with_kalman:
             # Eq. 60 with the horizontal biases modulated out: eta = phi_N, xi = -phi_E.
             sig = res.attitude_sigma_rad
-            res.dov["kalman"] = DovEstimate(float(phi[1]) + eta_c, float(-phi[0]) + xi_c,
-                                            float(sig[1]), float(sig[0]))
+            eta, xi = dov_from_misalignment(phi)
+            res.dov["kalman"] = DovEstimate(eta + eta_c, xi + xi_c, float(sig[1]), float(sig[0]))
         dt_nom = self.nominal_dt or 0.01
         sol = self._lsq.solve(cfg.accel_vrw_ug_rthz * UG / math.sqrt(dt_nom))
         if sol is not None:

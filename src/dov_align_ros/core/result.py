@@ -7,9 +7,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .earth import DPH, UG
 from .input_guard import InputStats
-from .rotations import ARCSEC
+from .units import ARCSEC, DPH, UG
 
 ESTIMATOR_NAMES = ("kalman", "lsq")
 

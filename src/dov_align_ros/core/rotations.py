@@ -8,6 +8,11 @@ Conventions (``../shared/spec/interfaces.md``):
 - Euler angles of the base b (right-front-up, paper Sec. 2) in ENU:
   ``C_b^n = Rz(-heading) Rx(pitch) Ry(roll)``; heading clockwise from north (the b y axis, "front",
   points to azimuth ``heading``), pitch positive nose up, roll positive right wing down.
+
+Intentional twins: the simulator's ``imu_sim_ros.attitude`` has its own ``dcm_from_quat``,
+``quat_from_dcm`` and ``rot_z_batch`` (and ``imu_sim_ros.earth`` its own gravity and Earth rate). They
+are written independently of these on purpose, so that a convention error cannot cancel between the
+truth and the estimator; the tests check both against ``scipy.spatial.transform.Rotation``.
 """
 
 from __future__ import annotations
@@ -15,9 +20,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
-ARCSEC = math.pi / 180.0 / 3600.0
-"""One arcsecond in radians."""
 
 
 def skew(v: np.ndarray) -> np.ndarray:

@@ -14,6 +14,9 @@ from typing import Any
 import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
+from ..core import units
+from ..core.units import sec_nanosec
+
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
 IMU = "sensor_msgs/msg/Imu"
@@ -40,13 +43,8 @@ _ORIENTATION_UNKNOWN = np.array([-1.0, 0, 0, 0, 0, 0, 0, 0, 0], dtype=np.float64
 # stamps
 def time_msg(stamp_ns: int) -> Any:
     """``builtin_interfaces/msg/Time`` of an int64 nanosecond stamp (floor division for negatives)."""
-    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    sec, nanosec = sec_nanosec(stamp_ns)
     return _Time(sec=sec, nanosec=nanosec)
-
-
-def stamp_ns(header: Any) -> int:
-    """int64 nanoseconds of a ``std_msgs/msg/Header``."""
-    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
 def header(stamp: int, frame_id: str) -> Any:
@@ -117,7 +115,7 @@ def imu_sample(msg: Any) -> tuple[int, np.ndarray, np.ndarray]:
     """(stamp_ns, omega (3,), f (3,)) of an Imu message."""
     w = msg.angular_velocity
     a = msg.linear_acceleration
-    return (stamp_ns(msg.header), np.array([w.x, w.y, w.z], dtype=np.float64),
+    return (units.stamp_ns(msg.header.stamp), np.array([w.x, w.y, w.z], dtype=np.float64),
             np.array([a.x, a.y, a.z], dtype=np.float64))
 
 

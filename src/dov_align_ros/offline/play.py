@@ -22,6 +22,7 @@ from typing import Any
 
 from rosbags.interfaces import Qos, QosDurability, QosReliability
 
+from ..core.units import NS_PER_S, sec_nanosec
 from .errors import BagError
 from .reader import BagReader, TopicInfo, name_matches
 
@@ -163,12 +164,12 @@ def _play_once(bag: BagReader, playable: list[TopicInfo], pubs: dict[str, Any], 
     for topic, stamp, data in bag.messages(playable):
         if t0_bag is None:
             t0_bag, t0_wall = stamp, time.monotonic()
-        due = t0_wall + (stamp - t0_bag) / 1e9 / rate
+        due = t0_wall + (stamp - t0_bag) / NS_PER_S / rate
         wait = due - time.monotonic()
         if wait > 0.0:
             time.sleep(wait)
         if clock_pub is not None and stamp != last_clock:
-            sec, nsec = divmod(stamp, 1_000_000_000)
+            sec, nsec = sec_nanosec(stamp)
             clock_pub.publish(Clock(clock=Time(sec=sec, nanosec=nsec)))
             last_clock = stamp
         pubs[topic.name].publish(bytes(data))

@@ -19,8 +19,9 @@ matplotlib.use("Agg", force=False)
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from ..core.units import ARCSEC, DPH, UG  # noqa: E402
 from .replay import HistoryPoint  # noqa: E402
-from .report import ARCSEC, DPH, UG, Truth  # noqa: E402
+from .report import Truth  # noqa: E402
 
 PHASE_COLORS = {"waiting": "#eeeeee", "coarse": "#fdf1d6", "fine": "#dcecf8", "done": "#e4f4e0"}
 FIGURES = ("attitude.png", "misalignment.png", "dov.png", "gyro_bias.png", "accel_bias.png")

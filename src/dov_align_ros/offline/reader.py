@@ -21,9 +21,8 @@ import yaml
 from rosbags.interfaces import Connection, ConnectionExtRosbag2, Qos
 from rosbags.rosbag2 import Reader
 
+from ..core.units import NS_PER_S
 from .errors import BagError
-
-NS_PER_S = 1_000_000_000
 
 
 @dataclass(frozen=True)

@@ -22,11 +22,11 @@ import yaml
 
 from ..core.config import AlignmentConfig
 from ..core.node_params import NODE_PARAM_NAMES
+from ..core.units import NS_PER_S, stamp_ns
 from . import messages as m
 from .errors import BagError, UsageError
 from .reader import BagReader, TopicInfo, find_topic
 
-NS_PER_S = 1_000_000_000
 HISTORY_PERIOD_NS = NS_PER_S
 
 DEFAULT_TOPICS = {
@@ -320,9 +320,9 @@ def replay_bag(path: str | Path, opts: ReplayOptions | None = None,
                     msg = _decode(topic, t_bag, data)
                     if is_imu:
                         _, w_arr, f_arr = m.imu_sample(msg)
-                        fast = m.stamp_ns(msg.header), tuple(w_arr.tolist()), tuple(f_arr.tolist())
+                        fast = stamp_ns(msg.header.stamp), tuple(w_arr.tolist()), tuple(f_arr.tolist())
                     else:
-                        fast = m.stamp_ns(msg.header), list(msg.name), msg.position
+                        fast = stamp_ns(msg.header.stamp), list(msg.name), msg.position
                 stamp = fast[0]
                 if stamp == 0:
                     out.zero_stamps += 1

@@ -10,13 +10,10 @@ from typing import Any
 
 import numpy as np
 
+from ..core.units import ARCSEC, DPH, UG
 from .errors import UsageError
 from .replay import ReplayOutcome
 from .writer import truth_path_of
-
-ARCSEC = math.pi / 180.0 / 3600.0
-DPH = math.pi / 180.0 / 3600.0
-UG = 1e-6 * 9.80665
 
 
 @dataclass

@@ -8,7 +8,6 @@ plus a truth sidecar ``<BAG>.truth.json``.
 
 from __future__ import annotations
 
-import math
 import shutil
 import sys
 from collections.abc import Callable
@@ -19,10 +18,9 @@ from typing import Any
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import StoragePlugin, Writer
 
+from ..core.units import ARCSEC
 from . import messages as m
 from .errors import BagError
-
-ARCSEC_PER_RAD = 180.0 / math.pi * 3600.0
 
 _ZERO_TIME = QosTime(0, 0)
 
@@ -116,8 +114,8 @@ def truth_dict(truth: Any, bag_name: str = "") -> dict[str, Any]:
     """The sidecar keys (as in ``shared/data/continuous_45n.truth.json``) of a simulator ``Truth``."""
     return {
         "bag": bag_name,
-        "eta_arcsec": float(truth.eta_rad) * ARCSEC_PER_RAD,
-        "xi_arcsec": float(truth.xi_rad) * ARCSEC_PER_RAD,
+        "eta_arcsec": float(truth.eta_rad) / ARCSEC,
+        "xi_arcsec": float(truth.xi_rad) / ARCSEC,
         "q_bn_xyzw": [float(v) for v in truth.q_bn_xyzw],
         "lat_deg": float(truth.lat_deg),
         "lon_deg": float(truth.lon_deg),

@@ -53,7 +53,7 @@ import numpy as np
 
 from ..core.config import AlignmentConfig
 from ..core.input_guard import BACKJUMP_RESTART_S
-from ..core.rotations import ARCSEC
+from ..core.units import ARCSEC
 from .conversions import (
     UNKNOWN_COVARIANCE,
     covariance_diag,

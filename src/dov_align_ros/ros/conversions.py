@@ -10,17 +10,17 @@ import math
 
 import numpy as np
 
-NS_PER_S = 1_000_000_000
+from ..core.units import sec_nanosec, stamp_ns
 
-
-def stamp_ns(stamp) -> int:
-    """``builtin_interfaces/Time`` (or a Header's ``stamp``) -> int ns."""
-    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+__all__ = [
+    "UNKNOWN_COVARIANCE", "covariance_diag", "fill_vector3", "joint_position", "quat_times_rz", "set_stamp",
+    "stamp_ns", "unit_quaternion",
+]
 
 
 def set_stamp(stamp, ns: int) -> None:
     """Write int ns into a ``builtin_interfaces/Time`` in place (negative stamps are clamped to 0)."""
-    sec, nsec = divmod(max(0, int(ns)), NS_PER_S)
+    sec, nsec = sec_nanosec(max(0, int(ns)))
     stamp.sec = sec
     stamp.nanosec = nsec
 

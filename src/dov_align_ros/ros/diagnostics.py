@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from ..core.rotations import ARCSEC
+from ..core.units import ARCSEC
 
 STATUS_NAME = "dov_align: alignment"
 BAD_INPUT_WINDOW_S = 5.0

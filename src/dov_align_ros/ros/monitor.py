@@ -17,7 +17,7 @@ import math
 import sys
 import time
 
-ARCSEC = math.pi / 180.0 / 3600.0
+from ..core.units import ARCSEC
 
 
 def truth_of(sim_config: str | None) -> dict | None:

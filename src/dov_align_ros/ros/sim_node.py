@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ..core.units import NS_PER_S, sec_nanosec
 from .runtime import (
     StartupError,
     latched_qos,
@@ -300,7 +301,7 @@ def _make_node_class():
                 end = len(stamps)
                 while j < end and offsets[j] <= due_ns:
                     s = stamps[j] + off
-                    sec, nsec = divmod(s, 1_000_000_000)
+                    sec, nsec = divmod(s, NS_PER_S)
                     hdr_i.sec = sec
                     hdr_i.nanosec = nsec
                     w = omega[j]
@@ -324,13 +325,13 @@ def _make_node_class():
 
 
 def _set_stamp(stamp, ns: int) -> None:
-    stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)
+    stamp.sec, stamp.nanosec = sec_nanosec(ns)
 
 
 def _stamp_msg(ns: int):
     from builtin_interfaces.msg import Time
 
-    sec, nsec = divmod(int(ns), 1_000_000_000)
+    sec, nsec = sec_nanosec(ns)
     return Time(sec=sec, nanosec=nsec)
 
 

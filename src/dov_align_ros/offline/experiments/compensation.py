@@ -14,8 +14,8 @@ from typing import Any
 
 from imu_sim_ros.simulator import Simulator
 
-from ...core.rotations import ARCSEC
 from ...core.theory import heading_change_from_dov
+from ...core.units import ARCSEC
 from .runner import FULL_MODEL_DG_UGAL, load_scenario, run_alignment
 
 NAME = "compensation"

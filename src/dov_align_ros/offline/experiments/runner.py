@@ -15,7 +15,8 @@ from imu_sim_ros.simulator import Simulator
 from ...core.config import AlignmentConfig
 from ...core.pipeline import AlignmentPipeline
 from ...core.result import AlignmentResult
-from ...core.rotations import ARCSEC, dcm_to_euler, quat_to_dcm
+from ...core.rotations import dcm_to_euler, quat_to_dcm
+from ...core.units import ARCSEC
 
 BLOCK = 6000
 FULL_MODEL_DG_UGAL = 10000.0

@@ -15,9 +15,8 @@ from typing import Any
 import numpy as np
 
 from ...core import theory
-from ...core.earth import DPSH, UG
 from ...core.result import ESTIMATOR_NAMES
-from ...core.rotations import ARCSEC
+from ...core.units import ARCSEC, DPSH, UG
 from .runner import load_scenario, rms, run_alignment
 
 NAME = "table2"

@@ -195,3 +195,15 @@ def test_rules_catch_violations(tmp_path):
         assert any(file in v and rule in v for v in found), f"{file}: {rule} not reported in\n{text}"
     assert any(v.startswith("layers offline and ros import each other") for v in found), text
     assert not any("good.py" in v or "other.py" in v for v in found), text
+
+
+def test_source_tree_finds_its_config(monkeypatch):
+    """Run from the source tree (no ament index), the tools find ``config/`` at the repository root."""
+    config = SRC.parent / "config" / "sim_table1.yaml"
+    monkeypatch.delenv("AMENT_PREFIX_PATH", raising=False)
+    monkeypatch.setitem(sys.modules, "ament_index_python.packages", None)  # importing it fails
+    from dov_align_ros.offline.experiments.runner import config_path
+    from dov_align_ros.ros.sim_node import default_config_file
+
+    assert config_path("sim_table1.yaml") == config
+    assert Path(default_config_file()) == config

@@ -69,8 +69,3 @@ def specific_force_n(g_mps2: float, eta_rad: float, xi_rad: float) -> np.ndarray
     """
     u = np.array([eta_rad, xi_rad, 1.0])
     return g_mps2 * u / np.linalg.norm(u)
-
-
-def gravity_disturbance_n(g0_mps2: float, eta_rad: float, xi_rad: float, dg_mps2: float) -> np.ndarray:
-    """Gravity disturbance vector of paper eq. (1): [-eta g0, -xi g0, dg] (m/s^2)."""
-    return np.array([-eta_rad * g0_mps2, -xi_rad * g0_mps2, dg_mps2])

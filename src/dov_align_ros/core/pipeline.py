@@ -145,7 +145,6 @@ class AlignmentPipeline:
             self._accept(stamps[keep], w[keep], f[keep], None if th is None else th[keep])
         if verdict.restart_at is not None:
             k = verdict.restart_at
-            self.restart_reason = verdict.restart_reason
             self.restart()
             self._push_checked(stamps[k:], w[k:], f[k:], None if th is None else th[k:])
 

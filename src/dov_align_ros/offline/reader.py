@@ -12,7 +12,6 @@ type when none matches.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -278,15 +277,3 @@ def find_topic(topics: list[TopicInfo], role: str, default_name: str, msgtype: s
         raise BagError(f"no {role} topic in the bag: no {default_name} and no {msgtype} topic "
                        f"(topics: {', '.join(f'{t.name} [{t.msgtype}]' for t in topics) or 'none'})")
     return None
-
-
-def qos_summary(qos: tuple[Qos, ...]) -> str:
-    """'reliable/transient_local' style summary of recorded QoS profiles."""
-    if not qos:
-        return "unknown"
-    q = qos[0]
-    return f"{q.reliability.name.lower()}/{q.durability.name.lower()}"
-
-
-def finite(*values: float) -> bool:
-    return all(isinstance(v, (int, float)) and math.isfinite(v) for v in values)

@@ -6,8 +6,6 @@ Stamps cross every seam as int nanoseconds (``docs/internal-api.md``). Quaternio
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from ..core.units import sec_nanosec, stamp_ns
@@ -82,7 +80,3 @@ UNKNOWN_COVARIANCE = np.array([-1.0, 0, 0, 0, 0, 0, 0, 0, 0])
 
 def fill_vector3(v, values) -> None:
     v.x, v.y, v.z = (float(a) for a in values)
-
-
-def finite3(values) -> bool:
-    return all(math.isfinite(float(a)) for a in values)

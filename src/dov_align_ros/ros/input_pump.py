@@ -58,7 +58,6 @@ class InputPump:
         self._stop = threading.Event()
         self._gc = GuardCondition(None, None, context=context)
         self._thread = threading.Thread(target=self._run, name="alignment_input", daemon=True)
-        self.wakeups = 0
 
     def start(self) -> None:
         self._thread.start()
@@ -101,7 +100,6 @@ class InputPump:
                 raise
             if self._stop.is_set():
                 return
-            self.wakeups += 1
             batches = [take_all(s) for s in self.subs]
             if any(batches):
                 try:

@@ -55,7 +55,7 @@ def default_config_file() -> str:
             return str(path)
     except Exception:  # not installed / no ament index: fall back to the source tree
         pass
-    return str(Path(__file__).resolve().parents[2] / "config" / DEFAULT_CONFIG)
+    return str(Path(__file__).resolve().parents[3] / "config" / DEFAULT_CONFIG)
 
 
 # (name, default, description, (low, high) or None, read_only); rate_hz / duration_s 0 = from the config,

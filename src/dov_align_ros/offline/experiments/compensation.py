@@ -18,7 +18,6 @@ from ...core.theory import heading_change_from_dov
 from ...core.units import ARCSEC
 from .runner import FULL_MODEL_DG_UGAL, load_scenario, run_alignment
 
-NAME = "compensation"
 ETA_ARCSEC, XI_ARCSEC = -9.81, 25.64
 PAPER_GDV_MGAL = {"dg_E": 46.58, "dg_N": -121.74}
 PROFILES = {

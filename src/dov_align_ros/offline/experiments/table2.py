@@ -19,7 +19,6 @@ from ...core.result import ESTIMATOR_NAMES
 from ...core.units import ARCSEC, DPSH, UG
 from .runner import load_scenario, rms, run_alignment
 
-NAME = "table2"
 SCENARIO = "sim_table1.yaml"
 PAPER = {
     "runs": [[4.73, 18.03], [5.14, 18.07], [5.53, 16.62], [5.85, 17.91], [5.01, 17.99], [5.03, 18.26],

@@ -3,9 +3,9 @@
 Table 4 IMU, Section 6.4 timeline (140 s at 0 deg, 180 deg in 10 s, 140 s at 180 deg, back in 10 s,
 30 s more), the full 15-state filter of eq. 75 (gravity-disturbance states on: this experiment is about
 the gravity disturbance). Every case uses the same noise draw, so the differences between cases are the DOV's
-effect alone. Printed per case: final pitch, roll and heading errors beside eq. 60's prediction
-(DOV plus the turntable-averaged sensor errors), and the change from case 5 (no DOV) beside the DOV
-term of eq. 60. The gravity anomaly (case 4) should change nothing.
+effect alone. Printed per case: final pitch, roll and heading errors beside eq. 60's DOV term (the
+horizontal sensor errors taken as modulated out, as the filter estimates them), and the change from
+case 5 (no DOV), which isolates the DOV's effect. The gravity anomaly (case 4) should change nothing.
 """
 
 from __future__ import annotations
@@ -17,7 +17,6 @@ import numpy as np
 from .prediction import attitude_errors_from_phi, dov_misalignment
 from .runner import FULL_MODEL_DG_UGAL, load_scenario, run_alignment
 
-NAME = "table3"
 SCENARIO = "sim_dual_position.yaml"
 CASES = {  # eta ("), xi ("), dg (mGal): paper Table 3
     "case1": (5.0, -10.0, 0.0),

@@ -11,7 +11,7 @@ import pytest
 import yaml
 
 from dov_align_ros.core.config import AlignmentConfig
-from dov_align_ros.offline.errors import BagError
+from dov_align_ros.core.errors import BagError
 from dov_align_ros.offline.reader import BagReader, TopicInfo, find_topic
 from dov_align_ros.offline.replay import ReplayOptions, replay_bag
 from dov_align_ros.offline.synth import RecorderLayout, downgrade_metadata, write_recorder_bag

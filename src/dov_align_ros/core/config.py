@@ -12,6 +12,8 @@ import math
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
+from .errors import ConfigError
+
 GRAVITY_MODELS = ("paper_eq2", "somigliana")
 DOV_ESTIMATORS = ("best", "kalman", "lsq")
 
@@ -67,11 +69,11 @@ class AlignmentConfig:
     # ----------------------------------------------------------------------------------------------
     @classmethod
     def from_params(cls, params: dict[str, Any]) -> AlignmentConfig:
-        """Build from flat parameter names; unknown names and bad values raise ``ValueError``."""
+        """Build from flat parameter names; unknown names and bad values raise ``ConfigError``."""
         known = {f.name: f for f in fields(cls)}
         unknown = sorted(set(params) - set(known))
         if unknown:
-            raise ValueError(f"unknown alignment parameter(s): {', '.join(unknown)}")
+            raise ConfigError(f"unknown alignment parameter(s): {', '.join(unknown)}")
         values: dict[str, Any] = {}
         for name, value in params.items():
             values[name] = _coerce(name, known[name].type, value)
@@ -93,19 +95,19 @@ class AlignmentConfig:
         return math.isfinite(self.latitude_deg) and math.isfinite(self.longitude_deg)
 
     def validate(self) -> None:
-        """Raise ``ValueError`` naming the first parameter out of its range."""
+        """Raise :class:`~.errors.ConfigError` naming the first parameter out of its range."""
         for name, spec in PARAM_SPECS.items():
             value = getattr(self, name)
             check_param(name, value, spec)
         if self.reuse_s > self.coarse_s:
-            raise ValueError(f"reuse_s ({self.reuse_s}) must not exceed coarse_s ({self.coarse_s})")
+            raise ConfigError(f"reuse_s ({self.reuse_s}) must not exceed coarse_s ({self.coarse_s})")
 
 
 def check_param(name: str, value: Any, spec: ParamSpec) -> None:
-    """Raise ``ValueError`` with the parameter's name if ``value`` is outside ``spec``."""
+    """Raise :class:`~.errors.ConfigError` with the parameter's name if ``value`` is outside ``spec``."""
     if spec.choices is not None:
         if value not in spec.choices:
-            raise ValueError(f"{name} must be one of {', '.join(spec.choices)}, got {value!r}")
+            raise ConfigError(f"{name} must be one of {', '.join(spec.choices)}, got {value!r}")
         return
     if isinstance(value, bool):
         return
@@ -113,11 +115,11 @@ def check_param(name: str, value: Any, spec: ParamSpec) -> None:
         if math.isnan(value):
             if name in _NAN_ALLOWED:
                 return
-            raise ValueError(f"{name} must be a number, got NaN")
+            raise ConfigError(f"{name} must be a number, got NaN")
         if spec.low is not None and value < spec.low:
-            raise ValueError(f"{name} must be >= {spec.low}, got {value}")
+            raise ConfigError(f"{name} must be >= {spec.low}, got {value}")
         if spec.high is not None and value > spec.high:
-            raise ValueError(f"{name} must be <= {spec.high}, got {value}")
+            raise ConfigError(f"{name} must be <= {spec.high}, got {value}")
 
 
 def _coerce(name: str, type_name: Any, value: Any) -> Any:
@@ -137,8 +139,8 @@ def _coerce(name: str, type_name: Any, value: Any) -> Any:
             return float(value)
         if t == "str":
             return str(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be of type {t}, got {value!r}") from None
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{name} must be of type {t}, got {value!r}") from exc
     return value
 
 

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 
+from .errors import ConfigError
 from .rotations import skew
 
 OMEGA_IE = 7.292115e-5
@@ -36,7 +37,7 @@ def normal_gravity(model: str, lat_rad: float, h_m: float) -> float:
         return normal_gravity_eq2(lat_rad, h_m)
     if model == "somigliana":
         return normal_gravity_somigliana(lat_rad, h_m)
-    raise ValueError(f"unknown gravity model {model!r}")
+    raise ConfigError(f"unknown gravity model {model!r}")
 
 
 def omega_ie_n(lat_rad: float) -> np.ndarray:

@@ -4,6 +4,6 @@ reading and topic discovery (:mod:`.reader`), offline replay through the alignme
 with rclpy (:mod:`.play`). Only :mod:`.play` imports rclpy.
 """
 
-from .errors import BagError, UsageError
+from ..core.errors import BagError, UsageError
 
 __all__ = ["BagError", "UsageError"]

@@ -20,6 +20,8 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
+from ..core.errors import BagError, CliError, DovAlignError
+
 PROG = "dov-align"
 
 # (subcommand, module): each module offers add_arguments(parser) and run(args) -> int.
@@ -27,10 +29,6 @@ EXTENSIONS: tuple[tuple[str, str], ...] = (
     ("experiment", "dov_align_ros.offline.experiments.cli"),
     ("bench", "dov_align_ros.offline.bench"),
 )
-
-
-class CliError(Exception):
-    """A user error: printed as one line, exit status 2."""
 
 
 def _error(text: str) -> int:
@@ -45,8 +43,8 @@ def _warn(text: str) -> None:
 def _finite(text: str) -> float:
     try:
         value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from exc
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
     return value
@@ -62,8 +60,8 @@ def _positive(text: str) -> float:
 def _seed(text: str) -> int:
     try:
         value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from exc
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be >= 0: {text!r}")
     return value
@@ -93,7 +91,6 @@ def _run_simulate(args: argparse.Namespace) -> int:
     from imu_sim_ros.config import ConfigError, load_sim_config
     from imu_sim_ros.simulator import Simulator
 
-    from .errors import BagError
     from .writer import truth_path_of, write_simulation
 
     out = Path(args.out)
@@ -107,13 +104,13 @@ def _run_simulate(args: argparse.Namespace) -> int:
         cfg = load_sim_config(args.config)
         sim = Simulator(cfg, seed=args.seed)
     except (ConfigError, ValueError) as exc:
-        raise CliError(f"config {args.config}: {exc}") from None
+        raise CliError(f"config {args.config}: {exc}") from exc
     except OSError as exc:
-        raise CliError(f"cannot read config {args.config}: {exc.strerror or exc}") from None
+        raise CliError(f"cannot read config {args.config}: {exc.strerror or exc}") from exc
     try:
         info = write_simulation(sim, out, storage=args.storage)
     except BagError as exc:
-        raise CliError(str(exc)) from None
+        raise CliError(str(exc)) from exc
     t = info.truth
     print(f"wrote {info.path} ({args.storage}, {info.n_samples} IMU samples, {info.duration_s:.1f} s) "
           f"and {info.truth_path.name}")
@@ -288,13 +285,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``dov-align``; returns the exit status."""
-    from .errors import BagError
-
     parser = build_parser()
     args = parser.parse_args(list(argv) if argv is not None else None)
     try:
         return int(args.func(args) or 0)
-    except (CliError, BagError) as exc:
+    except DovAlignError as exc:  # a usage, bag or configuration problem: one line, exit 2
         return _error(str(exc))
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)

@@ -22,8 +22,8 @@ from typing import Any
 
 from rosbags.interfaces import Qos, QosDurability, QosReliability
 
+from ..core.errors import BagError
 from ..core.units import NS_PER_S, sec_nanosec
-from .errors import BagError
 from .reader import BagReader, TopicInfo, name_matches
 
 MIN_DEPTH = 1000  # publisher history: deep enough that a reliable subscriber catches up at rate 10
@@ -46,8 +46,8 @@ def message_class(msgtype: str) -> Any:
     try:
         pkg, kind, name = msgtype.split("/")
         return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
-    except (ValueError, ImportError, AttributeError):
-        raise BagError(f"message type {msgtype} is not installed") from None
+    except (ValueError, ImportError, AttributeError) as exc:
+        raise BagError(f"message type {msgtype} is not installed") from exc
 
 
 def rclpy_qos(profiles: tuple[Qos, ...], depth: int = MIN_DEPTH) -> Any:

@@ -12,16 +12,39 @@ type when none matches.
 
 from __future__ import annotations
 
+import importlib
+import sqlite3
+import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
 from rosbags.interfaces import Connection, ConnectionExtRosbag2, Qos
-from rosbags.rosbag2 import Reader
+from rosbags.rosbag2 import Reader, ReaderError
 
+from ..core.errors import BagError
 from ..core.units import NS_PER_S
-from .errors import BagError
+
+
+def _zstd_error() -> type[Exception]:
+    """The error class of the zstd module rosbags decompresses mcap chunks with."""
+    for name in ("compression.zstd", "backports.zstd"):
+        try:
+            return importlib.import_module(name).ZstdError
+        except (ImportError, AttributeError):
+            continue
+    return ReaderError
+
+
+READ_ERRORS: tuple[type[Exception], ...] = (
+    ReaderError,  # rosbags' own
+    OSError, EOFError, sqlite3.Error,  # files, sqlite3 storage
+    struct.error, RuntimeError, _zstd_error(),  # mcap records, lz4 and zstd chunks
+    ArithmeticError, MemoryError,  # garbled lengths and counts
+    ValueError, KeyError, IndexError, TypeError, yaml.YAMLError,  # malformed metadata or records
+)
+"""What reading a damaged bag raises below us: each is reported as a :class:`BagError` (cause kept)."""
 
 
 @dataclass(frozen=True)
@@ -59,17 +82,15 @@ class BagReader:
         try:
             self._reader = Reader(target)
             self._reader.open()
-        except BagError:
-            raise
-        except Exception as exc:  # rosbags, apsw, struct, zstd, yaml: all mean "cannot read"
+        except READ_ERRORS as exc:
             self._reader = None
-            raise BagError(f"cannot read bag {self.path}: {_describe(exc)}") from None
+            raise BagError(f"cannot read bag {self.path}: {_describe(exc)}") from exc
         try:
             for conn in self._reader.connections:
                 self._expected[conn.topic] = self._expected.get(conn.topic, 0) + conn.msgcount
-        except Exception as exc:
+        except READ_ERRORS as exc:
             self.close()
-            raise BagError(f"cannot read bag {self.path}: {_describe(exc)}") from None
+            raise BagError(f"cannot read bag {self.path}: {_describe(exc)}") from exc
 
     # --------------------------------------------------------------------------------------------
     def _target(self) -> Path:
@@ -97,8 +118,8 @@ class BagReader:
             info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
             self.version = int(info["version"])
             self.storage_id = str(info.get("storage_identifier", ""))
-        except Exception as exc:
-            raise BagError(f"cannot read bag {path}: broken metadata.yaml ({_describe(exc)})") from None
+        except READ_ERRORS as exc:
+            raise BagError(f"cannot read bag {path}: broken metadata.yaml ({_describe(exc)})") from exc
         if self.version < 4:
             raise BagError(f"bag {path} has metadata version {self.version}; versions 4 to 9 are supported")
         return path
@@ -128,7 +149,7 @@ class BagReader:
         if reader is not None:
             try:
                 reader.close()
-            except Exception:
+            except READ_ERRORS:  # closing a damaged bag: nothing left to report
                 pass
 
     # --------------------------------------------------------------------------------------------
@@ -184,12 +205,8 @@ class BagReader:
                 topic = by_key[(conn.topic, conn.msgtype)]
                 seen[topic.name] += 1
                 yield topic, int(timestamp), data
-        except BagError:
-            raise
-        except GeneratorExit:
-            raise
-        except Exception as exc:
-            raise BagError(f"cannot read bag {self.path} (corrupt or truncated?): {_describe(exc)}") from None
+        except READ_ERRORS as exc:
+            raise BagError(f"cannot read bag {self.path} (corrupt or truncated?): {_describe(exc)}") from exc
         for topic in topics:
             expected = self._expected.get(topic.name)
             if self.version is not None and expected is not None and seen[topic.name] != expected:

@@ -21,10 +21,10 @@ import numpy as np
 import yaml
 
 from ..core.config import AlignmentConfig
+from ..core.errors import BagError, UsageError
 from ..core.node_params import NODE_PARAM_NAMES
 from ..core.units import NS_PER_S, stamp_ns
 from . import messages as m
-from .errors import BagError, UsageError
 from .reader import BagReader, TopicInfo, find_topic
 
 HISTORY_PERIOD_NS = NS_PER_S
@@ -90,15 +90,15 @@ def load_params_file(path: str | Path) -> ParamsFile:
     try:
         tree = yaml.safe_load(path.read_text(encoding="utf-8"))
     except OSError as exc:
-        raise UsageError(f"cannot read parameters file {path}: {exc.strerror or exc}") from None
+        raise UsageError(f"cannot read parameters file {path}: {exc.strerror or exc}") from exc
     except yaml.YAMLError as exc:
         where = getattr(exc, "problem_mark", None)
         at = f" (line {where.line + 1})" if where is not None else ""
-        raise UsageError(f"parameters file {path} is not valid YAML{at}") from None
+        raise UsageError(f"parameters file {path} is not valid YAML{at}") from exc
     try:
         sections = _param_sections(tree)
     except ValueError as exc:
-        raise UsageError(f"parameters file {path}: {exc}") from None
+        raise UsageError(f"parameters file {path}: {exc}") from exc
     if not sections:
         raise UsageError(f"parameters file {path} has no 'ros__parameters' section "
                          "(expected '/**: ros__parameters:' or '<node_name>: ros__parameters:')")
@@ -115,7 +115,7 @@ def load_params_file(path: str | Path) -> ParamsFile:
     try:
         AlignmentConfig.from_params(alignment)
     except ValueError as exc:
-        raise UsageError(f"parameters file {path}: {exc}") from None
+        raise UsageError(f"parameters file {path}: {exc}") from exc
     return ParamsFile(path, alignment, node, ignored)
 
 
@@ -214,7 +214,7 @@ def _first_messages(bag: BagReader, topics: list[TopicInfo]) -> dict[str, Any]:
         try:
             msg = m.deserialize(data, topic.msgtype)
         except Exception as exc:
-            raise BagError(f"cannot decode a {topic.msgtype} message on {topic.name}: {exc}") from None
+            raise BagError(f"cannot decode a {topic.msgtype} message on {topic.name}: {exc}") from exc
         if topic.msgtype == m.NAVSATFIX and not (
                 math.isfinite(msg.latitude) and math.isfinite(msg.longitude)
                 and int(msg.status.status) >= 0):
@@ -289,7 +289,7 @@ def replay_bag(path: str | Path, opts: ReplayOptions | None = None,
         try:
             cfg = cfg.replace(latitude_deg=site[0], longitude_deg=site[1], height_m=site[2])
         except ValueError as exc:
-            raise UsageError(f"site from {site_source}: {exc}") from None
+            raise UsageError(f"site from {site_source}: {exc}") from exc
 
         pipeline = AlignmentPipeline(cfg)
         pipeline.set_site(*site)
@@ -376,7 +376,7 @@ def _decode(topic: TopicInfo, t_bag: int, data: bytes) -> Any:
         return m.deserialize(data, topic.msgtype)
     except Exception as exc:
         raise BagError(f"cannot decode a {topic.msgtype} message on {topic.name} "
-                       f"at bag time {t_bag} ns: {exc}") from None
+                       f"at bag time {t_bag} ns: {exc}") from exc
 
 
 class _Feeder:

@@ -10,8 +10,8 @@ from typing import Any
 
 import numpy as np
 
+from ..core.errors import UsageError
 from ..core.units import ARCSEC, DPH, UG
-from .errors import UsageError
 from .replay import ReplayOutcome
 from .writer import truth_path_of
 
@@ -33,9 +33,9 @@ def load_truth(path: str | Path) -> Truth:
         data = json.loads(path.read_text(encoding="utf-8"))
         eta, xi = float(data["eta_arcsec"]), float(data["xi_arcsec"])
     except OSError as exc:
-        raise UsageError(f"cannot read truth file {path}: {exc.strerror or exc}") from None
+        raise UsageError(f"cannot read truth file {path}: {exc.strerror or exc}") from exc
     except (ValueError, KeyError, TypeError) as exc:
-        raise UsageError(f"truth file {path} has no valid eta_arcsec/xi_arcsec ({exc})") from None
+        raise UsageError(f"truth file {path} has no valid eta_arcsec/xi_arcsec ({exc})") from exc
     q = data.get("q_bn_xyzw")
     return Truth(eta, xi, [float(v) for v in q] if isinstance(q, list) and len(q) == 4 else None, str(path))
 

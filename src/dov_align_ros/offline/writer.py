@@ -18,9 +18,9 @@ from typing import Any
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import StoragePlugin, Writer
 
+from ..core.errors import BagError
 from ..core.units import ARCSEC
 from . import messages as m
-from .errors import BagError
 
 _ZERO_TIME = QosTime(0, 0)
 
@@ -64,7 +64,7 @@ class BagWriter:
         try:
             self._writer.open()
         except Exception as exc:
-            raise BagError(f"cannot create bag {self.path}: {exc}") from None
+            raise BagError(f"cannot create bag {self.path}: {exc}") from exc
         return self
 
     def __exit__(self, exc_type: object, exc: object, tb: object) -> None:

@@ -128,12 +128,12 @@ def _make_node_class():
                 for p in NODE_PARAMS:
                     self.declare_parameter(p.name, p.default, node_descriptor(p))
             except Exception as exc:
-                raise StartupError(param_error_text(exc)) from None
+                raise StartupError(param_error_text(exc)) from exc
             try:
                 self.cfg = AlignmentConfig.from_params(
                     {n: self.get_parameter(n).value for n in ALIGNMENT_PARAM_NAMES})
             except ValueError as exc:
-                raise StartupError(str(exc)) from None
+                raise StartupError(str(exc)) from exc
             self.np: dict[str, Any] = {}
             for p in NODE_PARAMS:
                 value = self.get_parameter(p.name).value

@@ -10,9 +10,12 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
+from ..core.errors import StartupError
 
-class StartupError(Exception):
-    """A configuration the node refuses at start-up: one line on stderr, exit status 2."""
+__all__ = [
+    "StartupError", "latched_qos", "param_error_text", "reliable_qos", "run_node", "sensor_qos",
+    "widen_int_overrides",
+]
 
 
 def param_error_text(exc: Exception) -> str:

@@ -137,7 +137,7 @@ def _make_node_class():
                         default = default_config_file()
                     self.declare_parameter(name, default, _descriptor(name, default, desc, rng, ro))
             except Exception as exc:  # out of range / wrong type on the command line or params file
-                raise StartupError(param_error_text(exc)) from None
+                raise StartupError(param_error_text(exc)) from exc
             values = {p[0]: self.get_parameter(p[0]).value for p in PARAMS}
             for name, value in values.items():
                 why = check_sim_param(name, value)
@@ -157,9 +157,9 @@ def _make_node_class():
                 seed = None if values["seed"] < 0 else int(values["seed"])
                 self.sim = Simulator(cfg, seed=seed)
             except ConfigError as exc:
-                raise StartupError(f"config {path}: {exc}") from None
+                raise StartupError(f"config {path}: {exc}") from exc
             except (OSError, ValueError) as exc:
-                raise StartupError(f"config {path}: {exc}") from None
+                raise StartupError(f"config {path}: {exc}") from exc
             self.config_path = path
             self.speed = float(values["speed_factor"])
             self.exit_when_done = bool(values["exit_when_done"])

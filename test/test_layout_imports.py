@@ -207,3 +207,66 @@ def test_source_tree_finds_its_config(monkeypatch):
 
     assert config_path("sim_table1.yaml") == config
     assert Path(default_config_file()) == config
+
+
+def test_public_api_from_the_package_is_lazy_and_complete():
+    """``import dov_align_ros`` imports no rclpy, rosbags or matplotlib; each API name resolves."""
+    import subprocess
+
+    code = ("import sys, dov_align_ros as d\n"
+            "heavy = [m for m in ('rclpy', 'rosbags', 'matplotlib') if m in sys.modules]\n"
+            "assert not heavy, heavy\n"
+            "from dov_align_ros import AlignmentConfig, AlignmentPipeline, DovAlignError\n"
+            "assert 'rosbags' not in sys.modules\n"
+            "from dov_align_ros import ReplayOptions, replay_bag\n"
+            "assert 'rclpy' not in sys.modules and 'matplotlib' not in sys.modules\n"
+            "print(sorted(d.__all__))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                          env={"PYTHONPATH": str(SRC), "PATH": "/usr/bin:/bin"})
+    assert proc.returncode == 0, proc.stderr
+    import dov_align_ros
+    from dov_align_ros.core.pipeline import AlignmentPipeline
+    from dov_align_ros.offline.replay import replay_bag
+
+    assert dov_align_ros.AlignmentPipeline is AlignmentPipeline and dov_align_ros.replay_bag is replay_bag
+    for name in dov_align_ros.__all__:
+        assert getattr(dov_align_ros, name) is not None
+
+
+def test_library_modules_declare_all():
+    """Every library module lists its public names in ``__all__``, and each listed name exists."""
+    entry_points = {"cli", "alignment_node", "sim_node", "monitor", "bench", "synth", "harness"}
+    for path in sorted((SRC / "dov_align_ros").rglob("*.py")):
+        name, is_pkg = module_name(path, SRC)
+        if is_pkg or path.stem in entry_points or ".experiments." in name:
+            continue
+        tree = ast.parse(path.read_text())
+        declared = [n for n in tree.body if isinstance(n, ast.Assign)
+                    and any(isinstance(t, ast.Name) and t.id == "__all__" for t in n.targets)]
+        assert declared, f"{name} has no __all__"
+        listed = ast.literal_eval(declared[0].value)
+        defined = {n.name for n in tree.body if isinstance(n, (ast.FunctionDef, ast.ClassDef))}
+        for n in tree.body:
+            if isinstance(n, (ast.Assign, ast.AnnAssign)):
+                defined |= {t.id for t in (n.targets if isinstance(n, ast.Assign) else [n.target])
+                            if isinstance(t, ast.Name)}
+            elif isinstance(n, ast.ImportFrom):
+                defined |= {a.asname or a.name for a in n.names}
+        missing = [x for x in listed if x not in defined]
+        assert not missing, f"{name}.__all__ lists undefined {missing}"
+
+
+def test_results_are_typed_end_to_end():
+    """Replay outcomes carry ``AlignmentResult`` (no ``Any``), read without ``getattr`` fallbacks."""
+    import typing
+
+    from dov_align_ros.core.result import AlignmentResult
+    from dov_align_ros.offline.replay import HistoryPoint, ReplayOutcome
+
+    assert typing.get_type_hints(ReplayOutcome)["result"] is AlignmentResult
+    assert typing.get_type_hints(HistoryPoint)["result"] is AlignmentResult
+    for rel in ("offline/report.py", "offline/plots.py"):
+        tree = ast.parse((SRC / "dov_align_ros" / rel).read_text())
+        calls = [n.lineno for n in ast.walk(tree) if isinstance(n, ast.Call)
+                 and isinstance(n.func, ast.Name) and n.func.id in ("getattr", "hasattr")]
+        assert not calls, f"{rel}: getattr/hasattr at lines {calls}"

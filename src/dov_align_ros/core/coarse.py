@@ -17,6 +17,8 @@ import numpy as np
 from .earth import EarthFrameRotation
 from .rotations import triad
 
+__all__ = ["CoarseAligner"]
+
 
 class CoarseAligner:
     """Accumulates ``V^{i_p0}`` block by block and solves ``C_{i_p0}^{i_n0}`` on demand."""

@@ -14,6 +14,10 @@ from typing import Any
 
 from .errors import ConfigError
 
+__all__ = [
+    "DOV_ESTIMATORS", "GRAVITY_MODELS", "PARAM_SPECS", "AlignmentConfig", "check_param", "ParamSpec",
+]
+
 GRAVITY_MODELS = ("paper_eq2", "somigliana")
 DOV_ESTIMATORS = ("best", "kalman", "lsq")
 

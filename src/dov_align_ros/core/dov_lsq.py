@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+__all__ = ["MIN_CONDITION", "dov_from_base_force", "EncoderLsq", "LsqSolution"]
+
 MIN_CONDITION = 1e-3
 
 

@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+__all__ = ["BACKJUMP_RESTART_S", "NOMINAL_FROM_INTERVALS", "GuardVerdict", "InputGuard", "InputStats"]
+
 BACKJUMP_RESTART_S = 0.5
 NOMINAL_FROM_INTERVALS = 10
 

@@ -25,6 +25,8 @@ import numpy as np
 
 from .rotations import skew
 
+__all__ = ["H_ZUPT", "N_STATES", "FilterNoise", "FineAlignmentFilter"]
+
 N_STATES = 15
 PHI, DV, EPS, NABLA, DG = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
 H_ZUPT = np.zeros((2, N_STATES))

@@ -42,6 +42,8 @@ from .strapdown import InertialAttitude
 from .theory import dov_from_misalignment
 from .units import ARCSEC, DPH, DPSH, MGAL, UG, UGAL
 
+__all__ = ["DG_CORRELATION_TIME_S", "MIN_COARSE_S", "AlignmentPipeline"]
+
 MIN_COARSE_S = 10.0
 """At end of data, a coarse alignment shorter than this gives no attitude."""
 DG_CORRELATION_TIME_S = 3600.0

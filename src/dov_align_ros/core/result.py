@@ -10,6 +10,8 @@ import numpy as np
 from .input_guard import InputStats
 from .units import ARCSEC, DPH, UG
 
+__all__ = ["ESTIMATOR_NAMES", "AlignmentResult", "DovEstimate"]
+
 ESTIMATOR_NAMES = ("kalman", "lsq")
 
 

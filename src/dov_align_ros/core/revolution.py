@@ -17,6 +17,8 @@ import numpy as np
 
 from .rotations import orthonormalize
 
+__all__ = ["FULL_TURN", "RevolutionAverage"]
+
 FULL_TURN = 2.0 * math.pi
 
 

@@ -21,6 +21,11 @@ import math
 
 import numpy as np
 
+__all__ = [
+    "dcm_to_euler", "dcm_to_quat", "dcm_to_rotvec", "euler_to_dcm", "misalignment", "orthonormalize",
+    "quat_to_dcm", "rot_x", "rot_y", "rot_z", "rot_z_many", "rotvec_to_dcm", "skew", "triad",
+]
+
 
 def skew(v: np.ndarray) -> np.ndarray:
     """``[v x]``: the matrix with ``skew(v) @ u == cross(v, u)``."""

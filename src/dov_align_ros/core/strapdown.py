@@ -13,6 +13,11 @@ import math
 
 import numpy as np
 
+__all__ = [
+    "chain_quaternions", "cross_rows", "InertialAttitude", "quat_to_dcm_many", "rotation_increments",
+    "rotvec_to_quat_many",
+]
+
 
 def rotation_increments(w_prev: np.ndarray, w: np.ndarray, dt: np.ndarray) -> np.ndarray:
     """Rotation vectors of consecutive sample intervals.

@@ -11,6 +11,12 @@ import numpy as np
 
 from .earth import OMEGA_IE
 
+__all__ = [
+    "accel_average_floor", "dov_from_misalignment", "heading_change_from_dov", "heading_floor",
+    "kalman_tilt_floor", "misalignment_eq60", "misalignment_rotating", "rotation_averaged_p_to_b",
+    "tilt_of", "z_bias_leak",
+]
+
 
 def misalignment_eq60(nabla_n: np.ndarray, eps_n: np.ndarray, eta: float, xi: float, lat_rad: float,
                       g: float) -> np.ndarray:

@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+__all__ = ["to_jsonable", "write_json_atomic"]
+
 
 def to_jsonable(value: Any) -> Any:
     """A copy of ``value`` that :func:`json.dumps` accepts with ``allow_nan=False``."""

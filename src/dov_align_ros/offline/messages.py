@@ -17,6 +17,12 @@ from rosbags.typesys import Stores, get_typestore
 from ..core import units
 from ..core.units import sec_nanosec
 
+__all__ = [
+    "IMU", "JOINT_STATE", "NAVSATFIX", "QUATERNION_STAMPED", "TYPESTORE", "deserialize", "fast_imu",
+    "fast_joint_state", "header", "imu_msg", "imu_sample", "joint_position", "joint_state_msg",
+    "navsatfix_msg", "pick_joint", "quaternion_stamped_msg", "quaternion_xyzw", "serialize", "time_msg",
+]
+
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
 IMU = "sensor_msgs/msg/Imu"

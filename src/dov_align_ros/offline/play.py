@@ -26,6 +26,8 @@ from ..core.errors import BagError
 from ..core.units import NS_PER_S, sec_nanosec
 from .reader import BagReader, TopicInfo, name_matches
 
+__all__ = ["MIN_DEPTH", "message_class", "play_bag", "PlayStats", "rclpy_qos"]
+
 MIN_DEPTH = 1000  # publisher history: deep enough that a reliable subscriber catches up at rate 10
 
 

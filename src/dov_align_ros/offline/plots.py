@@ -9,7 +9,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -19,18 +19,25 @@ matplotlib.use("Agg", force=False)
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from ..core.result import AlignmentResult, DovEstimate  # noqa: E402
 from ..core.units import ARCSEC, DPH, UG  # noqa: E402
 from .replay import HistoryPoint  # noqa: E402
 from .report import Truth  # noqa: E402
+
+__all__ = ["FIGURES", "PHASE_COLORS", "write_plots"]
 
 PHASE_COLORS = {"waiting": "#eeeeee", "coarse": "#fdf1d6", "fine": "#dcecf8", "done": "#e4f4e0"}
 FIGURES = ("attitude.png", "misalignment.png", "dov.png", "gyro_bias.png", "accel_bias.png")
 
 
-def _arr(points: Sequence[HistoryPoint], attr: str, scale: float = 1.0, n: int = 3) -> np.ndarray:
+Vector = Callable[[AlignmentResult], "np.ndarray | None"]
+
+
+def _arr(points: Sequence[HistoryPoint], of: Vector, scale: float = 1.0, n: int = 3) -> np.ndarray:
+    """``of(result) / scale`` for every point, (N, n); NaN rows where the result has no such vector."""
     out = np.full((len(points), n), np.nan)
     for i, p in enumerate(points):
-        v = getattr(p.result, attr, None)
+        v = of(p.result)
         if v is not None:
             out[i] = np.asarray(v, dtype=float).reshape(-1)[:n] / scale
     return out
@@ -81,19 +88,21 @@ def write_plots(history: Sequence[HistoryPoint], out_dir: str | Path, truth: Tru
     """Write the five figures into ``out_dir`` (created if needed); returns their paths."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    pts = [p for p in history if p.result is not None]
+    pts = list(history)
     t = np.array([p.t_s for p in pts], dtype=float)
-    phases = [str(getattr(p.result, "phase", "")) for p in pts]
+    phases = [p.result.phase for p in pts]
     suffix = f" - {title}" if title else ""
     paths: list[Path] = []
 
     # attitude
     fig, axes = _new(3, "Base attitude b->n" + suffix)
-    names = (("pitch_deg", "pitch (deg)"), ("roll_deg", "roll (deg)"), ("heading_deg", "heading (deg)"))
+    euler: tuple[tuple[Callable[[AlignmentResult], float], str], ...] = (
+        (lambda r: r.pitch_deg, "pitch (deg)"), (lambda r: r.roll_deg, "roll (deg)"),
+        (lambda r: r.heading_deg, "heading (deg)"))
     ref = _euler_of_quat(reference_q_xyzw) if reference_q_xyzw is not None else None
-    for k, (ax, (attr, label)) in enumerate(zip(axes, names)):
+    for k, (ax, (angle, label)) in enumerate(zip(axes, euler)):
         _shade_phases(ax, t, phases)
-        y = np.array([float(getattr(p.result, attr, math.nan)) for p in pts])
+        y = np.array([float(angle(p.result)) for p in pts])
         ax.plot(t, y, color="C0", lw=1.2, label="estimate")
         ax.ticklabel_format(axis="y", useOffset=False, style="plain")
         if ref is not None:
@@ -105,7 +114,7 @@ def write_plots(history: Sequence[HistoryPoint], out_dir: str | Path, truth: Tru
 
     # misalignment
     fig, axes = _new(3, "Misalignment, coarse and fine alignment" + suffix)
-    phi = _arr(pts, "misalignment_rad", ARCSEC)
+    phi = _arr(pts, lambda r: r.misalignment_rad, ARCSEC)
     for ax, k, label in zip(axes, range(3), ("phi_E (arcsec)", "phi_N (arcsec)", "phi_U (arcsec)")):
         _shade_phases(ax, t, phases)
         if np.isfinite(phi[:, k]).any():
@@ -119,24 +128,27 @@ def write_plots(history: Sequence[HistoryPoint], out_dir: str | Path, truth: Tru
 
     # DOV
     fig, axes = _new(2, "Deflection of the vertical, 1-sigma bands" + suffix)
-    est_names = list(dict.fromkeys(n for p in pts for n in (getattr(p.result, "dov", None) or {})))
-    for ax, comp, label in zip(axes, ("eta", "xi"), ("eta (arcsec)", "xi (arcsec)")):
+    est_names = list(dict.fromkeys(n for p in pts for n in p.result.dov))
+    components: tuple[tuple[str, Callable[[DovEstimate], tuple[float, float]], float | None], ...] = (
+        ("eta (arcsec)", lambda e: (e.eta_rad, e.eta_sigma_rad), None if truth is None else truth.eta_arcsec),
+        ("xi (arcsec)", lambda e: (e.xi_rad, e.xi_sigma_rad), None if truth is None else truth.xi_arcsec))
+    for ax, (label, component, true_arcsec) in zip(axes, components):
         _shade_phases(ax, t, phases)
         for j, name in enumerate(est_names):
             val = np.full(len(pts), np.nan)
             sig = np.full(len(pts), np.nan)
             for i, p in enumerate(pts):
-                est = (getattr(p.result, "dov", None) or {}).get(name)
+                est = p.result.dov.get(name)
                 if est is not None:
-                    val[i] = getattr(est, f"{comp}_rad") / ARCSEC
-                    sig[i] = getattr(est, f"{comp}_sigma_rad") / ARCSEC
+                    v, s = component(est)
+                    val[i], sig[i] = v / ARCSEC, s / ARCSEC
             color = f"C{j}"
             ax.plot(t, val, color=color, lw=1.2, label=name)
             ok = np.isfinite(val) & np.isfinite(sig)
             if ok.any():
                 ax.fill_between(t, val - sig, val + sig, where=ok, color=color, alpha=0.2, lw=0)
-        if truth is not None:
-            ax.axhline(getattr(truth, f"{comp}_arcsec"), color="k", ls="--", lw=1.0, label="truth")
+        if true_arcsec is not None:
+            ax.axhline(true_arcsec, color="k", ls="--", lw=1.0, label="truth")
         if not est_names:
             _no_data(ax, "no DOV estimate (no reference attitude?)")
         ax.set_ylabel(label)
@@ -145,11 +157,14 @@ def write_plots(history: Sequence[HistoryPoint], out_dir: str | Path, truth: Tru
     paths.append(_save(fig, out_dir / "dov.png"))
 
     # biases
-    for fname, attr, sattr, scale, unit, what in (
-            ("gyro_bias.png", "gyro_bias_rps", "gyro_bias_sigma_rps", DPH, "deg/h", "Gyro drift"),
-            ("accel_bias.png", "accel_bias_mps2", "accel_bias_sigma_mps2", UG, "ug", "Accelerometer bias")):
+    biases: tuple[tuple[str, Vector, Vector, float, str, str], ...] = (
+        ("gyro_bias.png", lambda r: r.gyro_bias_rps, lambda r: r.gyro_bias_sigma_rps, DPH, "deg/h",
+         "Gyro drift"),
+        ("accel_bias.png", lambda r: r.accel_bias_mps2, lambda r: r.accel_bias_sigma_mps2, UG, "ug",
+         "Accelerometer bias"))
+    for fname, value, sigma, scale, unit, what in biases:
         fig, axes = _new(3, f"{what} estimate, 1-sigma band" + suffix)
-        val, sig = _arr(pts, attr, scale), _arr(pts, sattr, scale)
+        val, sig = _arr(pts, value, scale), _arr(pts, sigma, scale)
         val[~np.isfinite(sig)] = np.nan  # before the filter runs its states are placeholders
         for ax, k, axis in zip(axes, range(3), "xyz"):
             _shade_phases(ax, t, phases)

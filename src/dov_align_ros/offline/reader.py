@@ -26,6 +26,8 @@ from rosbags.rosbag2 import Reader, ReaderError
 from ..core.errors import BagError
 from ..core.units import NS_PER_S
 
+__all__ = ["READ_ERRORS", "BagReader", "find_topic", "name_matches", "sqlite_truncation", "TopicInfo"]
+
 
 def _zstd_error() -> type[Exception]:
     """The error class of the zstd module rosbags decompresses mcap chunks with."""

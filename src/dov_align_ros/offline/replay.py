@@ -15,7 +15,7 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import yaml
@@ -23,9 +23,18 @@ import yaml
 from ..core.config import AlignmentConfig
 from ..core.errors import BagError, UsageError
 from ..core.node_params import NODE_PARAM_NAMES
+from ..core.result import AlignmentResult
 from ..core.units import NS_PER_S, stamp_ns
 from . import messages as m
 from .reader import BagReader, TopicInfo, find_topic
+
+if TYPE_CHECKING:
+    from ..core.pipeline import AlignmentPipeline
+
+__all__ = [
+    "DEFAULT_TOPICS", "HISTORY_PERIOD_NS", "RELEASE_EVERY", "REPLAY_NODE_PARAMS", "SILENT_NODE_PARAMS",
+    "HistoryPoint", "load_params_file", "ParamsFile", "replay_bag", "ReplayOptions", "ReplayOutcome",
+]
 
 HISTORY_PERIOD_NS = NS_PER_S
 
@@ -144,7 +153,7 @@ class HistoryPoint:
     """One snapshot of the running alignment: seconds of data since the first IMU sample, result."""
 
     t_s: float
-    result: Any
+    result: AlignmentResult
 
 
 @dataclass
@@ -162,7 +171,7 @@ class ReplayOutcome:
     site_source: str
     reference_q_xyzw: np.ndarray | None
     config: AlignmentConfig
-    result: Any
+    result: AlignmentResult
     imu_messages: int = 0
     joint_messages: int = 0
     nan_samples: int = 0
@@ -303,7 +312,7 @@ def replay_bag(path: str | Path, opts: ReplayOptions | None = None,
             topics={"imu": imu.name, "turntable": table.name if table else None,
                     "reference": ref.name if ref else None, "fix": fix.name if fix else None},
             turntable_joint=joint if table else None, site=site, site_source=site_source,
-            reference_q_xyzw=q_ref, config=cfg, result=None, warnings=warnings)
+            reference_q_xyzw=q_ref, config=cfg, result=AlignmentResult("waiting"), warnings=warnings)
 
         show = sys.stderr.isatty() if opts.progress is None else opts.progress
         feeder = _Feeder(pipeline, opts.history, out)
@@ -358,7 +367,7 @@ def replay_bag(path: str | Path, opts: ReplayOptions | None = None,
             bar.update(pending_bar)
         finally:
             bar.close()
-        out.held = int(getattr(sync, "held", 0))
+        out.held = sync.held
         out.result = pipeline.finish()
         feeder.snapshot(out.result, final=True)
 
@@ -386,7 +395,7 @@ class _Feeder:
     each block boundary a snapshot for the time history is taken when asked for.
     """
 
-    def __init__(self, pipeline: Any, history: bool, out: ReplayOutcome) -> None:
+    def __init__(self, pipeline: AlignmentPipeline, history: bool, out: ReplayOutcome) -> None:
         self.pipeline = pipeline
         self.history = history
         self.out = out
@@ -420,10 +429,10 @@ class _Feeder:
                 self.last_snapshot = last
                 self.snapshot(self.pipeline.result())
 
-    def snapshot(self, result: Any, final: bool = False) -> None:
+    def snapshot(self, result: AlignmentResult, final: bool = False) -> None:
         if not self.history or self.out.first_stamp_ns is None:
             return
-        stamp = getattr(result, "stamp_ns", None)
+        stamp = result.stamp_ns
         if stamp is None:
             return
         self.out.history.append(HistoryPoint((int(stamp) - self.out.first_stamp_ns) / NS_PER_S, result))

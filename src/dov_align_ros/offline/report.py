@@ -11,9 +11,12 @@ from typing import Any
 import numpy as np
 
 from ..core.errors import UsageError
+from ..core.result import AlignmentResult
 from ..core.units import ARCSEC, DPH, UG
 from .replay import ReplayOutcome
 from .writer import truth_path_of
+
+__all__ = ["dov_errors", "json_document", "load_truth", "resolve_truth", "summary_text", "Truth"]
 
 
 @dataclass
@@ -59,7 +62,7 @@ def resolve_truth(bag: str | Path, truth_file: str | None, eta: float | None,
 
 
 # ------------------------------------------------------------------------------------------------
-def _vec(v: Any) -> np.ndarray | None:
+def _vec(v: np.ndarray | None) -> np.ndarray | None:
     if v is None:
         return None
     return np.asarray(v, dtype=float).reshape(-1)
@@ -69,18 +72,9 @@ def _fmt(v: float, nd: int = 3, width: int = 9) -> str:
     return f"{v:{width}.{nd}f}" if v is not None and math.isfinite(v) else f"{'n/a':>{width}}"
 
 
-def _stats_dict(stats: Any) -> dict[str, Any]:
-    if stats is None:
-        return {}
-    if isinstance(stats, dict):
-        return dict(stats)
-    keys = ("used", "rejected", "gaps", "restarts", "rejected_by_reason")
-    return {k: getattr(stats, k) for k in keys if hasattr(stats, k)}
-
-
-def dov_errors(result: Any, truth: Truth | None) -> dict[str, dict[str, float]]:
+def dov_errors(result: AlignmentResult, truth: Truth | None) -> dict[str, dict[str, float]]:
     """Estimate minus truth (arcsec) of each DOV estimator."""
-    if truth is None or not getattr(result, "dov", None):
+    if truth is None or not result.dov:
         return {}
     out = {}
     for name, est in result.dov.items():
@@ -107,7 +101,7 @@ def summary_text(out: ReplayOutcome, truth: Truth | None = None) -> str:
     lat, lon, h = out.site
     lines.append(f"site      lat {lat:.6f} deg, lon {lon:.6f} deg, h {h:.1f} m  (from {out.site_source})")
     lines.append(f"phase     {r.phase}")
-    sig = _vec(getattr(r, "attitude_sigma_rad", None))
+    sig = _vec(r.attitude_sigma_rad)
     sig_txt = "" if sig is None or sig.size < 3 else (
         f"   1-sigma {sig[0] / ARCSEC:.2f}\" {sig[1] / ARCSEC:.2f}\" {sig[2] / ARCSEC:.2f}\"")
     lines.append(f"attitude  pitch {r.pitch_deg:.6f} deg, roll {r.roll_deg:.6f} deg, heading "
@@ -115,7 +109,7 @@ def summary_text(out: ReplayOutcome, truth: Truth | None = None) -> str:
     q = _vec(r.q_bn_xyzw)
     if q is not None:
         lines.append(f"          q_bn (x y z w) {' '.join(f'{v:.9f}' for v in q)}")
-    phi = _vec(getattr(r, "misalignment_rad", None))
+    phi = _vec(r.misalignment_rad)
     if phi is not None:
         lines.append(f"misalign  east {_fmt(phi[0] / ARCSEC)}\"  north {_fmt(phi[1] / ARCSEC)}\"  "
                      f"up {_fmt(phi[2] / ARCSEC)}\"")
@@ -126,7 +120,7 @@ def summary_text(out: ReplayOutcome, truth: Truth | None = None) -> str:
                      + ("    err eta   err xi" if truth else ""))
         errs = dov_errors(r, truth)
         for name, est in r.dov.items():
-            star = "*" if name == getattr(r, "dov_primary", None) else " "
+            star = "*" if name == r.dov_primary else " "
             row = (f"  {star}{name:<17} {_fmt(est.eta_rad / ARCSEC)}  {_fmt(est.eta_sigma_rad / ARCSEC)}  "
                    f"{_fmt(est.xi_rad / ARCSEC)}  {_fmt(est.xi_sigma_rad / ARCSEC)}")
             if truth:
@@ -148,11 +142,11 @@ def summary_text(out: ReplayOutcome, truth: Truth | None = None) -> str:
         lines.append("acc bias  " + "  ".join(
             f"{ax} {_fmt(ab[i] / UG, 2, 8)} +- {_fmt(as_[i] / UG, 2, 6) if as_ is not None else 'n/a'}"
             for i, ax in enumerate("xyz")) + "  ug")
-    st = _stats_dict(getattr(r, "stats", None))
-    reasons = st.get("rejected_by_reason") or {}
+    st = r.stats
+    reasons = st.rejected_by_reason
     why = f" ({', '.join(f'{k}: {v}' for k, v in reasons.items())})" if reasons else ""
-    lines.append(f"samples   used {st.get('used', 'n/a')}, rejected {st.get('rejected', 'n/a')}{why}, "
-                 f"gaps {st.get('gaps', 'n/a')}, restarts {st.get('restarts', 'n/a')}")
+    lines.append(f"samples   used {st.used}, rejected {st.rejected}{why}, gaps {st.gaps}, "
+                 f"restarts {st.restarts}")
     return "\n".join(lines)
 
 

@@ -22,6 +22,11 @@ from ..core.errors import BagError
 from ..core.units import ARCSEC
 from . import messages as m
 
+__all__ = [
+    "LATCHED", "RELIABLE", "STORAGES", "BagWriter", "qos_profile", "SimulationBag", "truth_dict",
+    "truth_path_of", "write_simulation",
+]
+
 _ZERO_TIME = QosTime(0, 0)
 
 

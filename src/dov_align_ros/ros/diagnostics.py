@@ -20,6 +20,11 @@ from dataclasses import dataclass, field
 
 from ..core.units import ARCSEC
 
+__all__ = [
+    "BAD_INPUT_WINDOW_S", "LEVEL_NAMES", "STATUS_NAME", "build_status", "level_name", "level_value",
+    "NodeHealth", "status_values",
+]
+
 STATUS_NAME = "dov_align: alignment"
 BAD_INPUT_WINDOW_S = 5.0
 LEVEL_NAMES = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}

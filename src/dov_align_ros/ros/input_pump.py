@@ -19,6 +19,8 @@ import threading
 from collections.abc import Callable
 from contextlib import ExitStack
 
+__all__ = ["TAKE_LIMIT", "WAIT_TIMEOUT_NS", "InputPump", "make_pump", "take_all"]
+
 WAIT_TIMEOUT_NS = 100_000_000  # wake up at least every 100 ms to notice shutdown
 TAKE_LIMIT = 10_000
 

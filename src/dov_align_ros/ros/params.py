@@ -19,6 +19,12 @@ from ..core.config import PARAM_SPECS, AlignmentConfig
 from ..core.node_params import NODE_PARAM_NAMES, NODE_PARAMS, NodeParam
 from .conversions import unit_quaternion
 
+__all__ = [
+    "ALIGNMENT_FIELD_TYPES", "ALIGNMENT_PARAM_NAMES", "NODE_PARAM_NAMES", "NODE_PARAMS",
+    "alignment_descriptor", "check_node_param", "double_param_names", "node_descriptor", "NodeParam",
+    "reference_from_param", "split_changes", "validate_changes",
+]
+
 ALIGNMENT_PARAM_NAMES = tuple(f.name for f in fields(AlignmentConfig))
 ALIGNMENT_FIELD_TYPES = {f.name: str(f.type) for f in fields(AlignmentConfig)}
 

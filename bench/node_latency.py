@@ -25,8 +25,9 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "src"))
+sys.path.insert(0, str(REPO / "test"))  # the node-test harness (test scaffolding, not shipped)
 
-from dov_align_ros.ros.harness import (  # noqa: E402
+from harness import (  # noqa: E402
     FastStampCollector,
     NodeProcess,
     RosSession,

@@ -12,10 +12,10 @@ matplotlib.use("Agg")
 import matplotlib.image as mpimg
 
 from dov_align_ros.offline.plots import FIGURES
-from dov_align_ros.offline.synth import RecorderLayout, write_recorder_bag
 from dov_align_ros.offline.writer import write_simulation
 from imu_sim_ros.simulator import Simulator
 from support import run_cli, short_sim
+from synth import RecorderLayout, write_recorder_bag
 
 
 def params(tmp: Path) -> Path:

@@ -124,7 +124,7 @@ def test_named_topic_missing(good, tmp_path):
 def test_wrong_joint_name(good, tmp_path):
     # the simulator's JointState has one joint; a missing name with several joints is an error,
     # with one joint the only joint is used: so name-only errors need a two-joint bag
-    from dov_align_ros.offline.synth import RecorderLayout, write_recorder_bag
+    from synth import RecorderLayout, write_recorder_bag
     sim = tiny_sim()
     write_recorder_bag(sim.blocks(), tmp_path / "two", sim.truth, "mcap",
                        RecorderLayout(joint_names=("a", "b"), extra_topics=False))
@@ -162,7 +162,7 @@ def test_params_file_is_a_folder(good, tmp_path):
 
 def test_no_site_anywhere(tmp_path):
     sim = tiny_sim()
-    from dov_align_ros.offline.synth import RecorderLayout, write_recorder_bag
+    from synth import RecorderLayout, write_recorder_bag
     write_recorder_bag(sim.blocks(), tmp_path / "nofix", sim.truth, "sqlite3",
                        RecorderLayout(with_fix=False, extra_topics=False))
     js = tmp_path / "out.json"

@@ -13,11 +13,11 @@ import yaml
 
 from dov_align_ros.core.config import AlignmentConfig
 from dov_align_ros.offline.replay import ReplayOptions, load_params_file, replay_bag
-from dov_align_ros.offline.synth import RecorderLayout, array_blocks, write_recorder_bag
 from dov_align_ros.offline.writer import write_simulation
 from imu_sim_ros.config import load_sim_config
 from imu_sim_ros.simulator import Simulator
 from support import ROOT, run_cli
+from synth import RecorderLayout, array_blocks, write_recorder_bag
 
 SHORT = {"coarse_s": 20.0, "fine_s": 20.0, "reuse_s": 10.0}
 CFG = AlignmentConfig().replace(**SHORT)

@@ -235,7 +235,7 @@ def test_public_api_from_the_package_is_lazy_and_complete():
 
 def test_library_modules_declare_all():
     """Every library module lists its public names in ``__all__``, and each listed name exists."""
-    entry_points = {"cli", "alignment_node", "sim_node", "monitor", "bench", "synth", "harness"}
+    entry_points = {"cli", "alignment_node", "sim_node", "monitor", "bench"}
     for path in sorted((SRC / "dov_align_ros").rglob("*.py")):
         name, is_pkg = module_name(path, SRC)
         if is_pkg or path.stem in entry_points or ".experiments." in name:

@@ -17,7 +17,7 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from dov_align_ros.ros.harness import pick_domain, ros_env  # noqa: E402
+from harness import pick_domain, ros_env  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 REPO = Path(__file__).resolve().parents[1]

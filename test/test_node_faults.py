@@ -17,7 +17,7 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from dov_align_ros.ros.harness import (  # noqa: E402
+from harness import (  # noqa: E402
     NodeProcess,
     RosSession,
     module_command,

@@ -1,6 +1,6 @@
 """imu_sim_node in its own process, subscribers in this one: rates, no missing stamp, content, params.
 
-Real processes on a private domain with LOCALHOST discovery (see dov_align_ros.ros.harness).
+Real processes on a private domain with LOCALHOST discovery (see test/harness.py).
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from dov_align_ros.ros.harness import (  # noqa: E402
+from harness import (  # noqa: E402
     FastStampCollector,
     NodeProcess,
     RosSession,

@@ -1,4 +1,4 @@
-"""Bags laid out the way other recorders write them, made from simulator samples (tests, benchmarks).
+"""Bags laid out the way other recorders write them, made from simulator samples (test scaffolding).
 
 :func:`write_recorder_bag` mimics ``ros2 bag record`` on a robot: absolute topic names under an
 optional namespace, receive-time bag stamps a little after the header stamps, the turntable published
@@ -20,8 +20,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from . import messages as m
-from .writer import LATCHED, RELIABLE, BagWriter, qos_profile
+from dov_align_ros.offline import messages as m
+from dov_align_ros.offline.writer import LATCHED, RELIABLE, BagWriter, qos_profile
 
 _T = m.TYPESTORE.types
 

@@ -1,4 +1,4 @@
-"""Process and topic helpers for the node tests, the latency benchmark and the demo monitor.
+"""Process and topic helpers for the node tests and the latency benchmark (test scaffolding, not shipped).
 
 * :func:`ros_env` / :func:`pick_domain`: the environment every ROS process here runs with (NETWORK RULE:
   ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, a private ``ROS_DOMAIN_ID``).
@@ -21,7 +21,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-SRC_DIR = Path(__file__).resolve().parents[2]
+SRC_DIR = Path(__file__).resolve().parents[1] / "src"
 REPO_DIR = SRC_DIR.parent
 LOCALHOST = "LOCALHOST"
 

@@ -7,16 +7,26 @@
   <maintainer email="dev@dov-align.invalid">dov_align_ros developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- ROS: the nodes (ros/), rclpy's parameter and time messages, the ament index (config lookup) -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
+
+  <!-- Python (setup.py install_requires), by rosdep key -->
+  <exec_depend>python3-numpy</exec_depend>      <!-- everything -->
+  <exec_depend>python3-scipy</exec_depend>      <!-- the simulator's truth rotations -->
+  <exec_depend>python3-yaml</exec_depend>       <!-- configs, parameters files -->
+  <exec_depend>python3-matplotlib</exec_depend> <!-- the figures of dov-align replay -->
+  <exec_depend>python3-tqdm</exec_depend>       <!-- progress bars of dov-align -->
+  <!-- rosbags (dov-align simulate / replay / play): rosdistro's rosdep/python.yaml has no key for it
+       (checked); install it with pip: pip install -c constraints.txt 'rosbags>=0.11,<0.12' -->
 
   <test_depend>python3-pytest</test_depend>
 

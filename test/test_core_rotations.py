@@ -212,3 +212,30 @@ def test_triad_first_vector_is_exact_and_output_orthonormal_with_noise():
     np.testing.assert_allclose(got @ got.T, np.eye(3), rtol=0, atol=1e-14)
     assert np.linalg.det(got) == pytest.approx(1.0, abs=1e-14)
     np.testing.assert_allclose(got @ v1_b, v1_a, rtol=0, atol=1e-13)  # the first pair is matched exactly
+
+
+# ------------------------------------------------------------------------- the simulator's twins
+def test_euler_and_turntable_rotations_match_scipy():
+    rng = np.random.default_rng(7)
+    for pitch, roll, heading in rng.uniform([-89, -179, 0], [89, 179, 360], size=(50, 3)):
+        ref = Rotation.from_euler("ZXY", [-heading, pitch, roll], degrees=True).as_matrix()
+        np.testing.assert_allclose(R.euler_to_dcm(pitch * DEG, roll * DEG, heading * DEG), ref, atol=1e-14)
+    theta = rng.uniform(-10.0, 10.0, 200)
+    np.testing.assert_allclose(R.rot_z_many(theta), Rotation.from_euler("z", theta[:, None]).as_matrix(),
+                               atol=1e-14)
+
+
+def test_core_and_simulator_twins_agree():
+    """The estimator's hand-written rotations and the simulator's (scipy-based) give the same numbers."""
+    from imu_sim_ros import attitude as S
+
+    rng = np.random.default_rng(11)
+    for C in random_rotations(100, seed=3):
+        pitch, roll, heading = (math.degrees(a) for a in R.dcm_to_euler(C))
+        np.testing.assert_allclose(S.dcm_from_euler_deg(pitch, roll, heading), C, atol=1e-13)
+        np.testing.assert_allclose(S.euler_deg_from_dcm(C), (pitch, roll, heading), atol=1e-9)
+        np.testing.assert_allclose(S.quat_from_dcm(C), R.dcm_to_quat(C), atol=1e-14)
+        q = R.dcm_to_quat(C)
+        np.testing.assert_allclose(S.dcm_from_quat(q), R.quat_to_dcm(q), atol=1e-14)
+    theta = rng.uniform(-10.0, 10.0, 100)
+    np.testing.assert_allclose(S.rot_z_batch(theta), R.rot_z_many(theta), atol=0)

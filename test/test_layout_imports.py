@@ -270,3 +270,41 @@ def test_results_are_typed_end_to_end():
         calls = [n.lineno for n in ast.walk(tree) if isinstance(n, ast.Call)
                  and isinstance(n.func, ast.Name) and n.func.id in ("getattr", "hasattr")]
         assert not calls, f"{rel}: getattr/hasattr at lines {calls}"
+
+
+# rosdep key of each Python distribution in setup.py's install_requires (None: no key, see package.xml)
+ROSDEP_KEYS = {"numpy": "python3-numpy", "scipy": "python3-scipy", "PyYAML": "python3-yaml",
+               "matplotlib": "python3-matplotlib", "tqdm": "python3-tqdm", "rosbags": None}
+IMPORT_NAMES = {"PyYAML": "yaml"}
+
+
+def _install_requires() -> list[str]:
+    tree = ast.parse((SRC.parent / "setup.py").read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.keyword) and node.arg == "install_requires":
+            return [re.split(r"[<>=!~ ;\[]", s, maxsplit=1)[0] for s in ast.literal_eval(node.value)]
+    raise AssertionError("setup.py has no install_requires")
+
+
+def test_every_import_is_a_declared_dependency():
+    """What src/ imports from outside the standard library is in setup.py or package.xml, and setup.py
+    declares nothing src/ does not import."""
+    import xml.etree.ElementTree as ET
+
+    pkg = ET.parse(SRC.parent / "package.xml").getroot()
+    exec_depends = {e.text for e in pkg.iter("exec_depend")}
+    requires = _install_requires()
+    imported: set[str] = set()
+    for path in SRC.rglob("*.py"):
+        imported |= {r for t, _ in imports_of(path, SRC) if (r := _third_party(t))}
+    python = {IMPORT_NAMES.get(d, d) for d in requires}
+    assert imported - python - ROS == set(), "imported but not declared"
+    assert python - imported == set(), "declared in setup.py but imported nowhere under src/"
+    assert {r for r in imported & ROS if r not in exec_depends} == set(), "ROS package without exec_depend"
+    for dist in requires:
+        key = ROSDEP_KEYS[dist]
+        if key is None:
+            assert dist in (SRC.parent / "package.xml").read_text(), f"package.xml says nothing of {dist}"
+        else:
+            assert key in exec_depends, f"package.xml lacks <exec_depend>{key}</exec_depend>"
+    assert "python3-pytest" in {e.text for e in pkg.iter("test_depend")}

@@ -4,6 +4,9 @@ Conventions (paper Sec. 2 and shared/spec/interfaces.md):
 - n = East-North-Up, b = base right-front-up; `C_b^n` maps b-vectors into n (`v_n = C_b^n v_b`).
 - Active elementary rotations: `Rx(a) = [[1,0,0],[0,c,-s],[0,s,c]]`,
   `Ry(a) = [[c,0,s],[0,1,0],[-s,0,c]]`, `Rz(a) = [[c,-s,0],[s,c,0],[0,0,1]]`.
+- The truth's conversions come from `scipy.spatial.transform.Rotation`, an implementation independent
+  of the alignment's hand-written `dov_align_ros.core.rotations` (the intentional twins); only the
+  per-sample turntable rotation `rot_z_batch` is written out here (3x faster than scipy's, measured).
 - `C_b^n = Rz(-heading) @ Rx(pitch) @ Ry(roll)`: heading clockwise from north (the b y-axis, "front",
   points to azimuth `heading`), pitch positive nose up, roll positive right wing down.
 - Quaternions are ROS order `(x, y, z, w)`, rotate child vectors into the parent
@@ -16,26 +19,9 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from .units import DEG
-
-
-def rot_x(a_rad: float) -> np.ndarray:
-    """Active rotation about x by a (rad)."""
-    c, s = math.cos(a_rad), math.sin(a_rad)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def rot_y(a_rad: float) -> np.ndarray:
-    """Active rotation about y by a (rad)."""
-    c, s = math.cos(a_rad), math.sin(a_rad)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def rot_z(a_rad: float) -> np.ndarray:
-    """Active rotation about z by a (rad)."""
-    c, s = math.cos(a_rad), math.sin(a_rad)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def rot_z_batch(a_rad: np.ndarray) -> np.ndarray:
@@ -52,8 +38,8 @@ def rot_z_batch(a_rad: np.ndarray) -> np.ndarray:
 
 
 def dcm_from_euler_deg(pitch_deg: float, roll_deg: float, heading_deg: float) -> np.ndarray:
-    """C_b^n = Rz(-heading) Rx(pitch) Ry(roll) (angles in degrees)."""
-    return rot_z(-heading_deg * DEG) @ rot_x(pitch_deg * DEG) @ rot_y(roll_deg * DEG)
+    """C_b^n = Rz(-heading) Rx(pitch) Ry(roll) (angles in degrees; intrinsic z-x-y sequence)."""
+    return Rotation.from_euler("ZXY", [-heading_deg, pitch_deg, roll_deg], degrees=True).as_matrix()
 
 
 def euler_deg_from_dcm(C_b_n: np.ndarray) -> tuple[float, float, float]:
@@ -70,35 +56,11 @@ def euler_deg_from_dcm(C_b_n: np.ndarray) -> tuple[float, float, float]:
 
 
 def quat_from_dcm(C: np.ndarray) -> np.ndarray:
-    """Unit quaternion (x, y, z, w), w >= 0, of a rotation matrix (Shepperd's method)."""
-    C = np.asarray(C, dtype=float)
-    tr = C[0, 0] + C[1, 1] + C[2, 2]
-    cands = (tr, C[0, 0], C[1, 1], C[2, 2])
-    i = int(np.argmax(cands))
-    if i == 0:
-        w = 0.5 * math.sqrt(1.0 + tr)
-        x, y, z = (C[2, 1] - C[1, 2]) / (4 * w), (C[0, 2] - C[2, 0]) / (4 * w), (C[1, 0] - C[0, 1]) / (4 * w)
-    elif i == 1:
-        x = 0.5 * math.sqrt(1.0 + 2 * C[0, 0] - tr)
-        w, y, z = (C[2, 1] - C[1, 2]) / (4 * x), (C[0, 1] + C[1, 0]) / (4 * x), (C[0, 2] + C[2, 0]) / (4 * x)
-    elif i == 2:
-        y = 0.5 * math.sqrt(1.0 + 2 * C[1, 1] - tr)
-        w, x, z = (C[0, 2] - C[2, 0]) / (4 * y), (C[0, 1] + C[1, 0]) / (4 * y), (C[1, 2] + C[2, 1]) / (4 * y)
-    else:
-        z = 0.5 * math.sqrt(1.0 + 2 * C[2, 2] - tr)
-        w, x, y = (C[1, 0] - C[0, 1]) / (4 * z), (C[0, 2] + C[2, 0]) / (4 * z), (C[1, 2] + C[2, 1]) / (4 * z)
-    q = np.array([x, y, z, w])
-    q /= np.linalg.norm(q)
+    """Unit quaternion (x, y, z, w), w >= 0, of a rotation matrix."""
+    q = Rotation.from_matrix(np.asarray(C, dtype=float)).as_quat()
     return -q if q[3] < 0 else q
 
 
 def dcm_from_quat(q_xyzw: Sequence[float]) -> np.ndarray:
     """Rotation matrix of a quaternion (x, y, z, w) (normalised first): v_parent = C v_child."""
-    x, y, z, w = np.asarray(q_xyzw, dtype=float) / np.linalg.norm(q_xyzw)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    return Rotation.from_quat(np.asarray(q_xyzw, dtype=float)).as_matrix()

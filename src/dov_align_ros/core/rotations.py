@@ -9,10 +9,11 @@ Conventions (``../shared/spec/interfaces.md``):
   ``C_b^n = Rz(-heading) Rx(pitch) Ry(roll)``; heading clockwise from north (the b y axis, "front",
   points to azimuth ``heading``), pitch positive nose up, roll positive right wing down.
 
-Intentional twins: the simulator's ``imu_sim_ros.attitude`` has its own ``dcm_from_quat``,
-``quat_from_dcm`` and ``rot_z_batch`` (and ``imu_sim_ros.earth`` its own gravity and Earth rate). They
-are written independently of these on purpose, so that a convention error cannot cancel between the
-truth and the estimator; the tests check both against ``scipy.spatial.transform.Rotation``.
+Intentional twins: the simulator's ``imu_sim_ros.attitude`` has its own ``dcm_from_euler_deg``,
+``dcm_from_quat`` and ``quat_from_dcm`` (on ``scipy.spatial.transform.Rotation``) and ``rot_z_batch``
+(and ``imu_sim_ros.earth`` its own gravity and Earth rate), independent of these on purpose, so that a
+convention error cannot cancel between the truth and the estimator. The functions here are hand-written
+(the estimator's hot path); the tests check them against ``Rotation`` and against the simulator's.
 """
 
 from __future__ import annotations

@@ -5,7 +5,9 @@
 Subscribes to ``/diagnostics`` (default QoS) and the ``alignment/*`` outputs (transient-local, so it
 may start before or after the node), prints the phase as it changes and a progress line every few
 seconds, and once the phase is ``done`` prints attitude, misalignment and DOV (both estimators) with
-their 1-sigma beside the simulated truth of ``--sim-config``. Exit status: 0 when ``done`` was
+their 1-sigma beside the simulated truth of ``--sim-config``. It reads numbers (:class:`Readings`): the
+published estimates from their topics, the rest from the diagnostics key values, never the status
+message. Exit status: 0 when ``done`` was
 reached (and, with ``--check-arcsec``, every DOV estimate is within X arcsec of the truth), 1 on a
 timeout or a failed check, 2 on bad arguments.
 """
@@ -16,7 +18,11 @@ import argparse
 import math
 import sys
 import time
+from dataclasses import dataclass, field
 
+import numpy as np
+
+from ..core.rotations import dcm_to_euler, quat_to_dcm
 from ..core.units import ARCSEC
 
 
@@ -39,30 +45,82 @@ def truth_of(sim_config: str | None) -> dict | None:
     }
 
 
-def _f(values: dict, key: str) -> float:
+@dataclass
+class Readings:
+    """What the monitor shows, as numbers.
+
+    The published estimates come from their topics at full precision (``alignment/attitude``,
+    ``alignment/misalignment``, ``alignment/dov``, SI); what only ``/diagnostics`` carries (phase,
+    1-sigmas, every estimator's DOV, sample counts) is read from its key values, by key.
+    """
+
+    phase: str = "?"
+    level: str = ""
+    message: str = ""
+    q_bn_xyzw: np.ndarray | None = None
+    euler_deg: tuple[float, float, float] = (math.nan, math.nan, math.nan)  # pitch, roll, heading
+    misalignment_arcsec: np.ndarray = field(default_factory=lambda: np.full(3, math.nan))
+    sigma_arcsec: np.ndarray = field(default_factory=lambda: np.full(3, math.nan))  # level E, N, heading
+    dov_arcsec: tuple[float, float] = (math.nan, math.nan)  # the published estimator's (eta, xi)
+    dov_estimator: str = ""
+    # every estimator's (eta, xi, eta 1-sigma, xi 1-sigma)
+    estimators: dict[str, tuple[float, float, float, float]] = field(default_factory=dict)
+    coarse_s: float = math.nan
+    fine_s: float = math.nan
+    counts: dict[str, str] = field(default_factory=dict)
+
+
+def _number(values: dict[str, str], key: str) -> float:
+    """The number under ``key`` of a diagnostics status (NaN when absent or ``n/a``)."""
     try:
-        return float(values.get(key, "nan"))
-    except ValueError:
+        return float(values[key])
+    except (KeyError, ValueError):
         return math.nan
 
 
-def progress_line(t: float, values: dict, level: str, message: str) -> str:
-    parts = [f"[{t:6.1f} s] {values.get('phase', '?'):7s} {level:5s}",
-             f"coarse {_f(values, 'coarse time (s)'):5.1f} s", f"fine {_f(values, 'fine time (s)'):5.1f} s",
-             f"used {values.get('samples used', '?')}", f"rejected {values.get('samples rejected', '?')}",
-             f"gaps {values.get('gaps', '?')}"]
-    eta, xi = _f(values, "DOV eta (arcsec)"), _f(values, "DOV xi (arcsec)")
+def readings_of(values: dict[str, str], level: str = "", message: str = "", attitude=None,
+                misalignment=None, dov=None) -> Readings:
+    """Typed readings from the last /diagnostics key values and the last ``alignment/*`` messages."""
+    r = Readings(phase=values.get("phase", "?"), level=level, message=message,
+                 dov_estimator=values.get("DOV estimator", ""),
+                 coarse_s=_number(values, "coarse time (s)"), fine_s=_number(values, "fine time (s)"))
+    r.sigma_arcsec = np.array([_number(values, f"{k} 1-sigma (arcsec)")
+                               for k in ("level E", "level N", "heading")])
+    names = sorted({k.split()[1] for k in values if k.startswith("DOV ") and k.endswith(" eta (arcsec)")
+                    and len(k.split()) == 4})
+    r.estimators = {n: tuple(_number(values, f"DOV {n} {c} (arcsec)")  # type: ignore[misc]
+                             for c in ("eta", "xi", "eta 1-sigma", "xi 1-sigma")) for n in names}
+    r.counts = {k: values.get(k, "?") for k in ("samples used", "samples rejected", "gaps", "restarts")}
+    if attitude is not None:
+        q = attitude.quaternion
+        r.q_bn_xyzw = np.array([q.x, q.y, q.z, q.w])
+        r.euler_deg = tuple(math.degrees(a) for a in dcm_to_euler(quat_to_dcm(r.q_bn_xyzw)))  # type: ignore[assignment]
+    else:
+        r.euler_deg = (_number(values, "pitch (deg)"), _number(values, "roll (deg)"),
+                       _number(values, "heading (deg)"))
+    if misalignment is not None:
+        v = misalignment.vector
+        r.misalignment_arcsec = np.array([v.x, v.y, v.z]) / ARCSEC
+    if dov is not None:
+        r.dov_arcsec = (dov.vector.x / ARCSEC, dov.vector.y / ARCSEC)
+    return r
+
+
+def progress_line(t: float, r: Readings) -> str:
+    parts = [f"[{t:6.1f} s] {r.phase:7s} {r.level:5s}", f"coarse {r.coarse_s:5.1f} s",
+             f"fine {r.fine_s:5.1f} s", f"used {r.counts.get('samples used')}",
+             f"rejected {r.counts.get('samples rejected')}", f"gaps {r.counts.get('gaps')}"]
+    eta, xi = r.dov_arcsec
     if math.isfinite(eta):
-        parts.append(f"DOV[{values.get('DOV estimator')}] eta {eta:6.2f}\" xi {xi:6.2f}\"")
-    hs = _f(values, "heading 1-sigma (arcsec)")
-    if math.isfinite(hs):
-        parts.append(f"heading 1-sigma {hs:7.1f}\"")
-    if level == "ERROR":
-        parts.append(f"({message})")
+        parts.append(f"DOV[{r.dov_estimator}] eta {eta:6.2f}\" xi {xi:6.2f}\"")
+    if math.isfinite(r.sigma_arcsec[2]):
+        parts.append(f"heading 1-sigma {r.sigma_arcsec[2]:7.1f}\"")
+    if r.level == "ERROR":
+        parts.append(f"({r.message})")
     return "  ".join(parts)
 
 
-def final_report(values: dict, truth: dict | None, attitude=None, misalignment=None) -> tuple[str, dict]:
+def final_report(r: Readings, truth: dict | None) -> tuple[str, dict]:
     """The end-of-run table, and {estimator: (d_eta, d_xi)} arcsec errors against the truth."""
     rows = [f"{'':28s} {'estimate':>14s} {'1-sigma':>10s} {'truth':>12s}"]
 
@@ -73,36 +131,31 @@ def final_report(values: dict, truth: dict | None, attitude=None, misalignment=N
         rows.append(f"{name:28s} {e} {s} {t}")
 
     tr = truth or {}
-    lvl_e, lvl_n = _f(values, "level E 1-sigma (arcsec)"), _f(values, "level N 1-sigma (arcsec)")
-    hdg_s = _f(values, "heading 1-sigma (arcsec)")
+    sig_e, sig_n, sig_u = (float(v) for v in r.sigma_arcsec)
     rows.append("attitude of the base b -> ENU (1-sigma in arcsec)")
-    row("  pitch (deg)", _f(values, "pitch (deg)"), lvl_e, tr.get("pitch_deg"), "{:14.6f}")
-    row("  roll (deg)", _f(values, "roll (deg)"), lvl_n, tr.get("roll_deg"), "{:14.6f}")
-    row("  heading (deg)", _f(values, "heading (deg)"), hdg_s, tr.get("heading_deg"), "{:14.6f}")
-    if attitude is not None:
-        q = attitude.quaternion
-        rows.append(f"  quaternion xyzw  {q.x:+.8f} {q.y:+.8f} {q.z:+.8f} {q.w:+.8f}")
+    for name, value, sig in zip(("pitch", "roll", "heading"), r.euler_deg, (sig_e, sig_n, sig_u)):
+        row(f"  {name} (deg)", value, sig, tr.get(f"{name}_deg"), "{:14.6f}")
+    if r.q_bn_xyzw is not None:
+        rows.append("  quaternion xyzw  " + " ".join(f"{v:+.8f}" for v in r.q_bn_xyzw))
         if truth:
-            qt = truth["q_bn_xyzw"]
-            rows.append(f"  truth            {qt[0]:+.8f} {qt[1]:+.8f} {qt[2]:+.8f} {qt[3]:+.8f}")
+            rows.append("  truth            " + " ".join(f"{v:+.8f}" for v in truth["q_bn_xyzw"]))
     rows.append("misalignment against the reference, arcsec (truth: the DOV's share, eq. 60)")
     mis_t = tr.get("mis_arcsec", (None, None, None))
-    for i, (axis, sig) in enumerate((("E", lvl_e), ("N", lvl_n), ("U", hdg_s))):
-        row(f"  phi_{axis}", _f(values, f"misalignment {axis} (arcsec)"), sig, mis_t[i])
+    for i, (axis, sig) in enumerate((("E", sig_e), ("N", sig_n), ("U", sig_u))):
+        row(f"  phi_{axis}", float(r.misalignment_arcsec[i]), sig, mis_t[i])
     rows.append("deflection of the vertical, arcsec")
     errors: dict[str, tuple[float, float]] = {}
-    names = sorted({k.split()[1] for k in values if k.startswith("DOV ") and k.endswith("eta (arcsec)")
-                    and len(k.split()) == 4})
-    primary = values.get("DOV estimator", "")
-    for name in names:
-        eta, xi = _f(values, f"DOV {name} eta (arcsec)"), _f(values, f"DOV {name} xi (arcsec)")
-        tag = f"{name}{' (published)' if name == primary else ''}"
-        row(f"  eta  {tag}", eta, _f(values, f"DOV {name} eta 1-sigma (arcsec)"), tr.get("eta_arcsec"))
-        row(f"  xi   {tag}", xi, _f(values, f"DOV {name} xi 1-sigma (arcsec)"), tr.get("xi_arcsec"))
+    for name, (eta, xi, s_eta, s_xi) in r.estimators.items():
+        if name == r.dov_estimator and math.isfinite(r.dov_arcsec[0]):
+            eta, xi = r.dov_arcsec  # the published one, at full precision
+        tag = f"{name}{' (published)' if name == r.dov_estimator else ''}"
+        row(f"  eta  {tag}", eta, s_eta, tr.get("eta_arcsec"))
+        row(f"  xi   {tag}", xi, s_xi, tr.get("xi_arcsec"))
         if truth:
             errors[name] = (eta - truth["eta_arcsec"], xi - truth["xi_arcsec"])
-    rows.append(f"samples used {values.get('samples used')}, rejected {values.get('samples rejected')}, "
-                f"gaps {values.get('gaps')}, restarts {values.get('restarts')}")
+    c = r.counts
+    rows.append(f"samples used {c.get('samples used')}, rejected {c.get('samples rejected')}, "
+                f"gaps {c.get('gaps')}, restarts {c.get('restarts')}")
     return "\n".join(rows), errors
 
 
@@ -138,6 +191,9 @@ def main(argv: list[str] | None = None) -> int:
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
     state: dict = {"values": None, "level": "", "message": "", "att": None, "mis": None, "dov": None}
 
+    def readings(st: dict) -> Readings:
+        return readings_of(st["values"], st["level"], st["message"], st["att"], st["mis"], st["dov"])
+
     def on_diag(arr) -> None:
         for st in arr.status:
             if st.name == STATUS_NAME:
@@ -158,19 +214,19 @@ def main(argv: list[str] | None = None) -> int:
         while rclpy.ok():
             rclpy.spin_once(node, timeout_sec=0.1)
             now = time.monotonic() - t0
-            v = state["values"]
-            if v is not None:
-                if v.get("phase") != phase or now - last_print >= args.period:
-                    if v.get("phase") != phase and phase is not None:
-                        print(f"monitor: phase {phase} -> {v.get('phase')}", flush=True)
-                    phase = v.get("phase")
+            if state["values"] is not None:
+                r = readings(state)
+                if r.phase != phase or now - last_print >= args.period:
+                    if r.phase != phase and phase is not None:
+                        print(f"monitor: phase {phase} -> {r.phase}", flush=True)
+                    phase = r.phase
                     last_print = now
-                    print(progress_line(now, v, state["level"], state["message"]), flush=True)
+                    print(progress_line(now, r), flush=True)
                 if phase == "done":
                     end = time.monotonic() + 1.0  # the final values on the latched topics
                     while time.monotonic() < end:
                         rclpy.spin_once(node, timeout_sec=0.05)
-                    table, errors = final_report(state["values"], truth, state["att"], state["mis"])
+                    table, errors = final_report(readings(state), truth)
                     print("\nfinal alignment\n" + table, flush=True)
                     status = 0
                     if args.check_arcsec is not None and truth is not None:

@@ -45,7 +45,7 @@ def direct_result(sim_source, cfg: AlignmentConfig):
 
 
 def test_pipeline_answer_does_not_depend_on_the_push_split():
-    """The contract replay relies on (docs/internal-api.md): any split of the same samples gives the
+    """The contract replay relies on (docs/architecture.md): any split of the same samples gives the
     same numbers. Replay pushes about one second at a time, the node one sample at a time."""
     cfg = AlignmentConfig().replace(**SHORT_ALIGN)
     answers = []

@@ -1,6 +1,6 @@
 """Message <-> number conversions for the alignment node (no rclpy import: usable by tests and tools).
 
-Stamps cross every seam as int nanoseconds (``docs/internal-api.md``). Quaternions are ROS order
+Stamps cross every seam as int nanoseconds (``core.units.stamp_ns``). Quaternions are ROS order
 (x, y, z, w) rotating child-frame vectors into ENU.
 """
 

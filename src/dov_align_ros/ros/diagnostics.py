@@ -83,7 +83,7 @@ def build_status(result, stats, health: NodeHealth, hardware_id: str | None = No
     kv += [("samples used", str(stats.used)), ("samples rejected", str(stats.rejected))]
     for reason, n in sorted(stats.rejected_by_reason.items()):
         kv.append((f"rejected {reason}", str(n)))
-    kv += [("samples skipped", str(getattr(stats, "skipped", 0))), ("gaps", str(stats.gaps)),
+    kv += [("samples skipped", str(stats.skipped)), ("gaps", str(stats.gaps)),
            ("restarts", str(stats.restarts)),
            ("input rate (Hz)", _fmt(health.input_rate_hz, 1)),
            ("sample rate (Hz)", _fmt(health.sample_rate_hz, 2))]
@@ -110,8 +110,8 @@ def build_status(result, stats, health: NodeHealth, hardware_id: str | None = No
                    ("misalignment U (arcsec)", _fmt(float(m[2]), 3))]
         kv += [("heading (deg)", _fmt(result.heading_deg, 6)), ("pitch (deg)", _fmt(result.pitch_deg, 6)),
                ("roll (deg)", _fmt(result.roll_deg, 6)),
-               ("coarse time (s)", _fmt(float(getattr(result, "coarse_time_s", 0.0)), 1)),
-               ("fine time (s)", _fmt(float(getattr(result, "fine_time_s", 0.0)), 1))]
+               ("coarse time (s)", _fmt(float(result.coarse_time_s), 1)),
+               ("fine time (s)", _fmt(float(result.fine_time_s), 1))]
     kv += [("imu frame", health.imu_frame or "n/a"), ("imu messages", str(health.imu_messages)),
            ("frame changes", str(health.frame_changes)), ("imu stream lost", str(health.imu_lost)),
            ("stream restarts", str(health.stream_restarts)),

@@ -18,6 +18,8 @@ STAMP_SOURCES = ("header", "receive")
 
 @dataclass(frozen=True)
 class NodeParam:
+    """One node parameter: default (its type is the parameter's), description, range or choices."""
+
     name: str
     default: Any
     description: str

@@ -19,6 +19,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "src"))
+sys.path.insert(0, str(REPO / "test"))  # the node-test harness (test scaffolding, not shipped)
 
 
 def per_call_us(fn, n: int) -> float:
@@ -43,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     from sensor_msgs.msg import Imu, JointState
 
     from dov_align_ros.core import cdr
-    from dov_align_ros.ros.harness import pick_domain
+    from harness import pick_domain
 
     msg = Imu()
     msg.header.frame_id = "imu_link"

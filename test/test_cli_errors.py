@@ -125,7 +125,7 @@ def test_named_topic_missing(good, tmp_path):
 def test_wrong_joint_name(good, tmp_path):
     # the simulator's JointState has one joint (used whatever its name); with two joints and neither
     # named 'turntable' the table turns without an encoder angle: exit 3, JSON written with the reasons
-    from dov_align_ros.offline.synth import RecorderLayout, write_recorder_bag
+    from synth import RecorderLayout, write_recorder_bag
     sim = tiny_sim()
     write_recorder_bag(sim.blocks(), tmp_path / "two", sim.truth, "mcap",
                        RecorderLayout(joint_names=("a", "b"), extra_topics=False))
@@ -168,7 +168,7 @@ def test_params_file_is_a_folder(good, tmp_path):
 
 def test_no_site_anywhere(tmp_path):
     sim = tiny_sim()
-    from dov_align_ros.offline.synth import RecorderLayout, write_recorder_bag
+    from synth import RecorderLayout, write_recorder_bag
     write_recorder_bag(sim.blocks(), tmp_path / "nofix", sim.truth, "sqlite3",
                        RecorderLayout(with_fix=False, extra_topics=False))
     js = tmp_path / "out.json"

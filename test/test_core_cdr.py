@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from dov_align_ros.core import cdr
+from dov_align_ros.core.units import stamp_ns
 from dov_align_ros.offline import messages as m
 
 RNG = np.random.default_rng(11)
@@ -69,7 +70,7 @@ def test_orientation_rewrite_agrees_with_rosbags():
         assert [o.x, o.y, o.z, o.w] == q.tolist()
         assert out.orientation_covariance.tolist() == cov.tolist()
         assert _same(m.imu_sample(out)[1], w) and _same(m.imu_sample(out)[2], f)
-        assert out.header.frame_id == frame and m.stamp_ns(out.header) == stamp
+        assert out.header.frame_id == frame and stamp_ns(out.header.stamp) == stamp
         kept = m.deserialize(cdr.imu_with_orientation(raw, None, cov), m.IMU)
         assert [kept.orientation.x, kept.orientation.w] == [0.0, 1.0]  # imu_msg's identity
 

@@ -16,8 +16,8 @@ import pytest
 from dov_align_ros.core.config import AlignmentConfig
 from dov_align_ros.core.health import ERROR, OK, WARN, status_level
 from dov_align_ros.core.ingest import CONFIRM_SAMPLES, Ingest, StampSequence, pick_joint
-from dov_align_ros.core.rotations import ARCSEC
 from dov_align_ros.core.stream import AlignmentStream
+from dov_align_ros.core.units import ARCSEC
 from support import short_sim
 
 CFG = AlignmentConfig().replace(coarse_s=20.0, fine_s=30.0, reuse_s=10.0)

@@ -14,7 +14,8 @@ import pytest
 rclpy = pytest.importorskip("rclpy")
 
 from dov_align_ros.ros import input_pump  # noqa: E402
-from dov_align_ros.ros.harness import (  # noqa: E402
+from dov_align_ros.ros.qos_match import BEST_EFFORT, RELIABLE, matched_reliability  # noqa: E402
+from harness import (  # noqa: E402
     NodeProcess,
     RosSession,
     module_command,
@@ -22,7 +23,6 @@ from dov_align_ros.ros.harness import (  # noqa: E402
     ros_env,
     wait_until,
 )
-from dov_align_ros.ros.qos_match import BEST_EFFORT, RELIABLE, matched_reliability  # noqa: E402
 
 pytestmark = pytest.mark.ros
 DOMAIN = pick_domain(48)

@@ -22,6 +22,8 @@ from __future__ import annotations
 import struct
 from collections.abc import Sequence
 
+__all__ = ["CdrError", "decode_imu", "decode_joint_state", "imu_with_orientation", "little_endian"]
+
 Vec3 = tuple[float, float, float]
 
 _U32 = struct.Struct("<I")

@@ -23,6 +23,10 @@ import numpy as np
 
 from .earth import OMEGA_IE
 
+__all__ = [
+    "GyroEncoderCheck", "GyroEncoderSummary", "LATENCY_TOL_S", "ROTATING_RPS", "SCALE_TOL", "WINDOW_S"
+]
+
 WINDOW_S = 1.0
 SCALE_TOL = 2e-4
 LATENCY_TOL_S = 0.01

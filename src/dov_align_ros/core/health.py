@@ -35,6 +35,11 @@ from dataclasses import dataclass, field
 from .checks import GyroEncoderSummary
 from .result import AlignmentResult
 
+__all__ = [
+    "ERROR", "OK", "WARN", "AGREE_SIGMAS", "Evidence", "KALMAN_ENCODER_SPAN_S", "LOST_LIMIT", "LSQ_CHI2_LIMIT", "NIS_LIMIT",
+    "PREFERENCE", "REJECTED_LIMIT", "assess", "status_level"
+]
+
 LOST_LIMIT = 0.5
 REJECTED_LIMIT = 0.05
 LSQ_CHI2_LIMIT = 9.0
@@ -122,7 +127,9 @@ def assess(res: AlignmentResult, ev: Evidence, dov_estimator: str = "best") -> N
     res.invalid_reasons = reasons
 
 
-OK, WARN, ERROR = 0, 1, 2
+OK = 0
+WARN = 1
+ERROR = 2
 
 
 def status_level(res: AlignmentResult) -> tuple[int, str]:

@@ -34,6 +34,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+__all__ = [
+    "BACKJUMP_S", "CONFIRM_SAMPLES", "Ingest", "IngestStats", "LOST_FACTOR", "NOMINAL_FROM_INTERVALS",
+    "Released", "StampSequence", "pick_joint"
+]
+
 BACKJUMP_S = 0.5
 """A stamp stepping back by less than this is ``out_of_order``; by more, a ``stamp_outlier``."""
 CONFIRM_SAMPLES = 20

@@ -7,9 +7,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .earth import DPH, UG
 from .input_guard import InputStats
-from .rotations import ARCSEC
+from .units import ARCSEC, DPH, UG
+
+__all__ = ["ESTIMATOR_NAMES", "AlignmentResult", "DovEstimate"]
 
 ESTIMATOR_NAMES = ("kalman", "lsq")
 

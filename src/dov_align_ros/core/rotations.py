@@ -8,6 +8,12 @@ Conventions (``../shared/spec/interfaces.md``):
 - Euler angles of the base b (right-front-up, paper Sec. 2) in ENU:
   ``C_b^n = Rz(-heading) Rx(pitch) Ry(roll)``; heading clockwise from north (the b y axis, "front",
   points to azimuth ``heading``), pitch positive nose up, roll positive right wing down.
+
+Intentional twins: the simulator's ``imu_sim_ros.attitude`` has its own ``dcm_from_euler_deg``,
+``dcm_from_quat`` and ``quat_from_dcm`` (on ``scipy.spatial.transform.Rotation``) and ``rot_z_batch``
+(and ``imu_sim_ros.earth`` its own gravity and Earth rate), independent of these on purpose, so that a
+convention error cannot cancel between the truth and the estimator. The functions here are hand-written
+(the estimator's hot path); the tests check them against ``Rotation`` and against the simulator's.
 """
 
 from __future__ import annotations
@@ -16,8 +22,10 @@ import math
 
 import numpy as np
 
-ARCSEC = math.pi / 180.0 / 3600.0
-"""One arcsecond in radians."""
+__all__ = [
+    "dcm_to_euler", "dcm_to_quat", "dcm_to_rotvec", "euler_to_dcm", "misalignment", "orthonormalize",
+    "quat_to_dcm", "rot_x", "rot_y", "rot_z", "rot_z_many", "rotvec_to_dcm", "skew", "triad",
+]
 
 
 def skew(v: np.ndarray) -> np.ndarray:

@@ -26,6 +26,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
+__all__ = ["K_MAD", "MAD_TO_SIGMA", "MAX_TABLE_ACCEL_RPS2", "SampleScreen", "WINDOW"]
+
 WINDOW = 31
 K_MAD = 10.0
 MAD_TO_SIGMA = 1.4826

@@ -18,12 +18,14 @@ import numpy as np
 
 from .checks import GyroEncoderCheck
 from .config import AlignmentConfig
-from .earth import DPH, DPSH, UG
 from .health import Evidence, assess
 from .ingest import Ingest, Released
 from .pipeline import AlignmentPipeline
 from .result import AlignmentResult
 from .screen import SampleScreen
+from .units import DPH, DPSH, UG
+
+__all__ = ["AlignmentStream", "SampleEvidence"]
 
 
 @dataclass

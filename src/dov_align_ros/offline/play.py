@@ -22,8 +22,11 @@ from typing import Any
 
 from rosbags.interfaces import Qos, QosDurability, QosReliability
 
-from .errors import BagError
+from ..core.errors import BagError
+from ..core.units import NS_PER_S, sec_nanosec
 from .reader import BagReader, TopicInfo, name_matches
+
+__all__ = ["MIN_DEPTH", "message_class", "play_bag", "PlayStats", "rclpy_qos"]
 
 MIN_DEPTH = 1000  # publisher history: deep enough that a reliable subscriber catches up at rate 10
 
@@ -45,8 +48,8 @@ def message_class(msgtype: str) -> Any:
     try:
         pkg, kind, name = msgtype.split("/")
         return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
-    except (ValueError, ImportError, AttributeError):
-        raise BagError(f"message type {msgtype} is not installed") from None
+    except (ValueError, ImportError, AttributeError) as exc:
+        raise BagError(f"message type {msgtype} is not installed") from exc
 
 
 def rclpy_qos(profiles: tuple[Qos, ...], depth: int = MIN_DEPTH) -> Any:
@@ -163,12 +166,12 @@ def _play_once(bag: BagReader, playable: list[TopicInfo], pubs: dict[str, Any], 
     for topic, stamp, data in bag.messages(playable):
         if t0_bag is None:
             t0_bag, t0_wall = stamp, time.monotonic()
-        due = t0_wall + (stamp - t0_bag) / 1e9 / rate
+        due = t0_wall + (stamp - t0_bag) / NS_PER_S / rate
         wait = due - time.monotonic()
         if wait > 0.0:
             time.sleep(wait)
         if clock_pub is not None and stamp != last_clock:
-            sec, nsec = divmod(stamp, 1_000_000_000)
+            sec, nsec = sec_nanosec(stamp)
             clock_pub.publish(Clock(clock=Time(sec=sec, nanosec=nsec)))
             last_clock = stamp
         pubs[topic.name].publish(bytes(data))

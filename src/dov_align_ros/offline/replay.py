@@ -15,20 +15,28 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import yaml
 
 from ..core.config import AlignmentConfig
+from ..core.errors import BagError, UsageError
+from ..core.node_params import NODE_PARAM_NAMES
 from ..core.result import AlignmentResult
 from ..core.stream import AlignmentStream
-from ..ros.params import NODE_PARAM_NAMES
+from ..core.units import NS_PER_S, stamp_ns
 from . import messages as m
-from .errors import BagError, UsageError
 from .reader import BagReader, TopicInfo, find_topic
 
-NS_PER_S = 1_000_000_000
+if TYPE_CHECKING:
+    pass
+
+__all__ = [
+    "DEFAULT_TOPICS", "HISTORY_PERIOD_NS", "RELEASE_EVERY", "REPLAY_NODE_PARAMS", "SILENT_NODE_PARAMS",
+    "HistoryPoint", "load_params_file", "ParamsFile", "replay_bag", "ReplayOptions", "ReplayOutcome",
+]
+
 HISTORY_PERIOD_NS = NS_PER_S
 
 DEFAULT_TOPICS = {
@@ -92,15 +100,15 @@ def load_params_file(path: str | Path) -> ParamsFile:
     try:
         tree = yaml.safe_load(path.read_text(encoding="utf-8"))
     except OSError as exc:
-        raise UsageError(f"cannot read parameters file {path}: {exc.strerror or exc}") from None
+        raise UsageError(f"cannot read parameters file {path}: {exc.strerror or exc}") from exc
     except yaml.YAMLError as exc:
         where = getattr(exc, "problem_mark", None)
         at = f" (line {where.line + 1})" if where is not None else ""
-        raise UsageError(f"parameters file {path} is not valid YAML{at}") from None
+        raise UsageError(f"parameters file {path} is not valid YAML{at}") from exc
     try:
         sections = _param_sections(tree)
     except ValueError as exc:
-        raise UsageError(f"parameters file {path}: {exc}") from None
+        raise UsageError(f"parameters file {path}: {exc}") from exc
     if not sections:
         raise UsageError(f"parameters file {path} has no 'ros__parameters' section "
                          "(expected '/**: ros__parameters:' or '<node_name>: ros__parameters:')")
@@ -117,7 +125,7 @@ def load_params_file(path: str | Path) -> ParamsFile:
     try:
         AlignmentConfig.from_params(alignment)
     except ValueError as exc:
-        raise UsageError(f"parameters file {path}: {exc}") from None
+        raise UsageError(f"parameters file {path}: {exc}") from exc
     return ParamsFile(path, alignment, node, ignored)
 
 
@@ -146,7 +154,7 @@ class HistoryPoint:
     """One snapshot of the running alignment: seconds of data since the first IMU sample, result."""
 
     t_s: float
-    result: Any
+    result: AlignmentResult
 
 
 @dataclass
@@ -164,7 +172,7 @@ class ReplayOutcome:
     site_source: str
     reference_q_xyzw: np.ndarray | None
     config: AlignmentConfig
-    result: Any
+    result: AlignmentResult
     imu_messages: int = 0
     joint_messages: int = 0
     nan_samples: int = 0
@@ -216,7 +224,7 @@ def _first_messages(bag: BagReader, topics: list[TopicInfo]) -> dict[str, Any]:
         try:
             msg = m.deserialize(data, topic.msgtype)
         except Exception as exc:
-            raise BagError(f"cannot decode a {topic.msgtype} message on {topic.name}: {exc}") from None
+            raise BagError(f"cannot decode a {topic.msgtype} message on {topic.name}: {exc}") from exc
         if topic.msgtype == m.NAVSATFIX and not (
                 math.isfinite(msg.latitude) and math.isfinite(msg.longitude)
                 and int(msg.status.status) >= 0):
@@ -289,7 +297,7 @@ def replay_bag(path: str | Path, opts: ReplayOptions | None = None,
         try:
             cfg = cfg.replace(latitude_deg=site[0], longitude_deg=site[1], height_m=site[2])
         except ValueError as exc:
-            raise UsageError(f"site from {site_source}: {exc}") from None
+            raise UsageError(f"site from {site_source}: {exc}") from exc
 
         stream = AlignmentStream(cfg, joint)
         stream.set_site(*site)
@@ -302,7 +310,7 @@ def replay_bag(path: str | Path, opts: ReplayOptions | None = None,
             topics={"imu": imu.name, "turntable": table.name if table else None,
                     "reference": ref.name if ref else None, "fix": fix.name if fix else None},
             turntable_joint=joint if table else None, site=site, site_source=site_source,
-            reference_q_xyzw=q_ref, config=cfg, result=None, warnings=warnings)
+            reference_q_xyzw=q_ref, config=cfg, result=AlignmentResult("waiting"), warnings=warnings)
 
         show = sys.stderr.isatty() if opts.progress is None else opts.progress
         feeder = _Feeder(stream, opts.history, out)
@@ -318,7 +326,7 @@ def replay_bag(path: str | Path, opts: ReplayOptions | None = None,
                     if fast is None:  # big-endian or unusual: the general decoder
                         msg = _decode(topic, t_bag, data)
                         _, w_arr, f_arr = m.imu_sample(msg)
-                        fast = m.stamp_ns(msg.header), tuple(w_arr.tolist()), tuple(f_arr.tolist())
+                        fast = stamp_ns(msg.header.stamp), tuple(w_arr.tolist()), tuple(f_arr.tolist())
                     wv, fv = fast[1], fast[2]
                     if not all(map(math.isfinite, wv + fv)):
                         out.nan_samples += 1
@@ -332,7 +340,7 @@ def replay_bag(path: str | Path, opts: ReplayOptions | None = None,
                     fast = m.fast_joint_state(data)
                     if fast is None:
                         msg = _decode(topic, t_bag, data)
-                        fast = m.stamp_ns(msg.header), list(msg.name), msg.position
+                        fast = stamp_ns(msg.header.stamp), list(msg.name), msg.position
                     stream.add_joint(fast[0], fast[1], fast[2], recv_ns=t_bag)
                     out.joint_messages += 1
                 since_release += 1
@@ -373,7 +381,7 @@ def _decode(topic: TopicInfo, t_bag: int, data: bytes) -> Any:
         return m.deserialize(data, topic.msgtype)
     except Exception as exc:
         raise BagError(f"cannot decode a {topic.msgtype} message on {topic.name} "
-                       f"at bag time {t_bag} ns: {exc}") from None
+                       f"at bag time {t_bag} ns: {exc}") from exc
 
 
 class _Feeder:

@@ -1,26 +1,24 @@
 """Message <-> number conversions for the alignment node (no rclpy import: usable by tests and tools).
 
-Stamps cross every seam as int nanoseconds (``docs/internal-api.md``). Quaternions are ROS order
+Stamps cross every seam as int nanoseconds (``core.units.stamp_ns``). Quaternions are ROS order
 (x, y, z, w) rotating child-frame vectors into ENU.
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-NS_PER_S = 1_000_000_000
+from ..core.units import sec_nanosec, stamp_ns
 
-
-def stamp_ns(stamp) -> int:
-    """``builtin_interfaces/Time`` (or a Header's ``stamp``) -> int ns."""
-    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+__all__ = [
+    "UNKNOWN_COVARIANCE", "covariance_diag", "fill_vector3", "joint_position", "quat_times_rz", "set_stamp",
+    "stamp_ns", "unit_quaternion",
+]
 
 
 def set_stamp(stamp, ns: int) -> None:
     """Write int ns into a ``builtin_interfaces/Time`` in place (negative stamps are clamped to 0)."""
-    sec, nsec = divmod(max(0, int(ns)), NS_PER_S)
+    sec, nsec = sec_nanosec(max(0, int(ns)))
     stamp.sec = sec
     stamp.nanosec = nsec
 
@@ -82,7 +80,3 @@ UNKNOWN_COVARIANCE = np.array([-1.0, 0, 0, 0, 0, 0, 0, 0, 0])
 
 def fill_vector3(v, values) -> None:
     v.x, v.y, v.z = (float(a) for a in values)
-
-
-def finite3(values) -> bool:
-    return all(math.isfinite(float(a)) for a in values)

@@ -22,7 +22,11 @@ from dataclasses import dataclass
 from ..core.health import WARN, status_level
 from ..core.ingest import IngestStats
 from ..core.result import AlignmentResult
-from ..core.rotations import ARCSEC
+from ..core.units import ARCSEC
+
+__all__ = [
+    "LEVEL_NAMES", "STATUS_NAME", "NodeFacts", "build_status", "level_name", "level_value", "status_values",
+]
 
 LEVEL_NAMES = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 STATUS_NAME = "/alignment_node"

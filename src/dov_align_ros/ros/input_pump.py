@@ -36,6 +36,10 @@ from importlib import metadata
 
 from .qos_match import RELIABLE, QosMatcher, sensor_profile
 
+__all__ = [
+    "IMU_TOPIC", "JOINT_TOPIC", "MODES", "InputPump", "make_pump", "requested_mode", "waitset_supported",
+]
+
 MODE_ENV = "DOV_ALIGN_INPUT"
 MODES = ("auto", "waitset", "executor", "callbacks")
 WAITSET_RCLPY = ("7.1.",)  # rclpy versions whose private wait-set calls the fast path was written for
@@ -43,7 +47,8 @@ WAIT_TIMEOUT_S = 0.1  # the thread looks at its stop flag at least this often
 BATCH_PERIOD_S = 0.005  # shortest time between two deliveries
 QOS_CHECK_S = 1.0
 TAKE_LIMIT = 10_000  # messages taken from one subscription per wake-up
-IMU_TOPIC, JOINT_TOPIC = "imu/data_raw", "turntable/joint_states"
+IMU_TOPIC = "imu/data_raw"
+JOINT_TOPIC = "turntable/joint_states"
 
 
 def rclpy_version() -> str | None:

@@ -18,6 +18,8 @@ from ..core import cdr
 from .input_pump import IMU_TOPIC, JOINT_TOPIC, make_pump
 from .runtime import sensor_qos
 
+__all__ = ["InputStreams"]
+
 
 def _decode_imu(raw: bytes):
     got = cdr.decode_imu(raw)

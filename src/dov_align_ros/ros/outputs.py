@@ -10,6 +10,8 @@ from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 from ..core.result import AlignmentResult
 from .conversions import fill_vector3, set_stamp
 
+__all__ = ["NAN3", "result_messages"]
+
 NAN3 = (math.nan, math.nan, math.nan)
 
 

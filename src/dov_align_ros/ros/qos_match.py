@@ -16,6 +16,10 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
+__all__ = [
+    "DEFAULT_DEPTH", "DEPTH_S", "MAX_RATE_HZ", "QosMatcher", "matched_reliability", "sensor_profile"
+]
+
 MAX_RATE_HZ = 1000.0
 DEPTH_S = 2.0
 DEFAULT_DEPTH = int(MAX_RATE_HZ * DEPTH_S)  # 2000

@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ..core.units import NS_PER_S, sec_nanosec
 from .runtime import (
     StartupError,
     latched_qos,
@@ -136,7 +137,7 @@ def _make_node_class():
                         default = default_config_file()
                     self.declare_parameter(name, default, _descriptor(name, default, desc, rng, ro))
             except Exception as exc:  # out of range / wrong type on the command line or params file
-                raise StartupError(param_error_text(exc)) from None
+                raise StartupError(param_error_text(exc)) from exc
             values = {p[0]: self.get_parameter(p[0]).value for p in PARAMS}
             for name, value in values.items():
                 why = check_sim_param(name, value)
@@ -156,9 +157,9 @@ def _make_node_class():
                 seed = None if values["seed"] < 0 else int(values["seed"])
                 self.sim = Simulator(cfg, seed=seed)
             except ConfigError as exc:
-                raise StartupError(f"config {path}: {exc}") from None
+                raise StartupError(f"config {path}: {exc}") from exc
             except (OSError, ValueError) as exc:
-                raise StartupError(f"config {path}: {exc}") from None
+                raise StartupError(f"config {path}: {exc}") from exc
             self.config_path = path
             self.speed = float(values["speed_factor"])
             self.exit_when_done = bool(values["exit_when_done"])
@@ -300,7 +301,7 @@ def _make_node_class():
                 end = len(stamps)
                 while j < end and offsets[j] <= due_ns:
                     s = stamps[j] + off
-                    sec, nsec = divmod(s, 1_000_000_000)
+                    sec, nsec = divmod(s, NS_PER_S)
                     hdr_i.sec = sec
                     hdr_i.nanosec = nsec
                     w = omega[j]
@@ -324,13 +325,13 @@ def _make_node_class():
 
 
 def _set_stamp(stamp, ns: int) -> None:
-    stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)
+    stamp.sec, stamp.nanosec = sec_nanosec(ns)
 
 
 def _stamp_msg(ns: int):
     from builtin_interfaces.msg import Time
 
-    sec, nsec = divmod(int(ns), 1_000_000_000)
+    sec, nsec = sec_nanosec(ns)
     return Time(sec=sec, nanosec=nsec)
 
 

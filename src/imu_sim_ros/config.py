@@ -28,7 +28,9 @@ Schema (units in the key names):
   imu: {gyro_drift_dph, gyro_arw_dpsh, accel_bias_ug, accel_vrw_ug_rthz, gyro_scale_ppm, accel_scale_ppm
         (3 each, or a scalar for all axes), gyro_misalignment_arcsec, accel_misalignment_arcsec
         (6: [xy, xz, yx, yz, zx, zy]), accel_lever_arm_m (3x3, row i = position of accel axis i in p),
-        encoder_noise_arcsec, noise (bool)}
+        encoder_noise_arcsec, noise (bool), gyro_bias_instability_dph, accel_bias_instability_ug (3 each),
+        gyro_bias_corr_time_s, accel_bias_corr_time_s, mounting_misalignment_arcsec (3),
+        encoder_resolution_arcsec, encoder_time_offset_ms}  (imu_sim_ros.config_imu; new ones default 0)
   seed: int >= 0
 
 Ranges checked: latitude [-90, 90], longitude [-180, 360], height [-12000, 100000] m, pitch
@@ -50,11 +52,19 @@ from typing import Any
 
 from . import turntable as tt
 from .attitude import dcm_from_quat, euler_deg_from_dcm
+from .config_imu import IMU_DEFAULTS, ImuConfig, imu_to_dict, parse_imu
+from .config_values import (
+    ConfigError,
+    _check_keys,
+    _fmt,
+    _get_float,
+    _in_range,
+    _number,
+    _section,
+)
 from .earth import GRAVITY_MODELS
 
-
-class ConfigError(ValueError):
-    """An invalid simulator configuration value; the message names the (dotted) key."""
+__all__ = ["ConfigError", "ImuConfig", "SimConfig", "load_sim_config", "DEFAULTS"]
 
 
 DEFAULTS: dict[str, Any] = {
@@ -64,19 +74,7 @@ DEFAULTS: dict[str, Any] = {
     "dov": {"eta_arcsec": 5.0, "xi_arcsec": 18.0},
     "time": {"rate_hz": 100.0, "duration_s": 360.0, "start_time_s": 1700000000.0},
     "turntable": {"accel_deg_s2": 12.0, "profile": "static"},
-    "imu": {
-        "gyro_drift_dph": [0.01, 0.01, 0.01],
-        "gyro_arw_dpsh": [0.001, 0.001, 0.001],
-        "accel_bias_ug": [100.0, 100.0, 0.0],
-        "accel_vrw_ug_rthz": [10.0, 10.0, 10.0],
-        "gyro_scale_ppm": [0.0, 0.0, 0.0],
-        "accel_scale_ppm": [0.0, 0.0, 0.0],
-        "gyro_misalignment_arcsec": [0.0] * 6,
-        "accel_misalignment_arcsec": [0.0] * 6,
-        "accel_lever_arm_m": [[0.0] * 3, [0.0] * 3, [0.0] * 3],
-        "encoder_noise_arcsec": 0.0,
-        "noise": True,
-    },
+    "imu": IMU_DEFAULTS,
     "seed": 1,
 }
 
@@ -158,23 +156,6 @@ class TurntableConfig:
 
     accel_deg_s2: float
     sequence: tuple[tt.Segment, ...] = ()
-
-
-@dataclass(frozen=True)
-class ImuConfig:
-    """Sensor errors in config units (see imu_sim_ros.sensors for the model)."""
-
-    gyro_drift_dph: tuple[float, ...]
-    gyro_arw_dpsh: tuple[float, ...]
-    accel_bias_ug: tuple[float, ...]
-    accel_vrw_ug_rthz: tuple[float, ...]
-    gyro_scale_ppm: tuple[float, ...]
-    accel_scale_ppm: tuple[float, ...]
-    gyro_misalignment_arcsec: tuple[float, ...]
-    accel_misalignment_arcsec: tuple[float, ...]
-    accel_lever_arm_m: tuple[tuple[float, ...], ...]
-    encoder_noise_arcsec: float
-    noise: bool
 
 
 @dataclass(frozen=True)
@@ -279,80 +260,6 @@ def _deep_merge(old: Mapping[str, Any], new: Mapping[str, Any]) -> dict[str, Any
         else:
             res[k] = v
     return res
-
-
-# ----------------------------------------------------------------------------------------------
-# validation helpers
-
-
-def _fmt(v: Any) -> str:
-    return f"{v:g}" if isinstance(v, float) else repr(v) if isinstance(v, str) else str(v)
-
-
-def _section(data: Mapping[str, Any], name: str) -> dict[str, Any]:
-    sec = data.get(name)
-    if sec is None:
-        sec = {}
-    if not isinstance(sec, Mapping):
-        raise ConfigError(f"{name} must be a mapping, got {type(sec).__name__}")
-    return dict(sec)
-
-
-def _check_keys(sec: Mapping[str, Any], allowed: Sequence[str], prefix: str) -> None:
-    for k in sec:
-        if k not in allowed:
-            raise ConfigError(f"{prefix}.{k} is not a known key (allowed: {', '.join(allowed)})")
-
-
-def _number(value: Any, key: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"{key} must be a number, got {_fmt(value)}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ConfigError(f"{key} must be finite, got {_fmt(v)}")
-    return v
-
-
-def _in_range(
-    v: float, key: str, lo: float | None = None, hi: float | None = None, lo_open: bool = False
-) -> float:
-    bad = (lo is not None and (v < lo or (lo_open and v == lo))) or (hi is not None and v > hi)
-    if bad:
-        if lo is not None and hi is not None:
-            raise ConfigError(f"{key} must be in {'(' if lo_open else '['}{lo:g}, {hi:g}], got {v:g}")
-        if lo is not None:
-            raise ConfigError(f"{key} must be {'>' if lo_open else '>='} {lo:g}, got {v:g}")
-        raise ConfigError(f"{key} must be <= {hi:g}, got {v:g}")
-    return v
-
-
-def _get_float(
-    sec: Mapping[str, Any],
-    name: str,
-    prefix: str,
-    default: Any,
-    lo: float | None = None,
-    hi: float | None = None,
-    lo_open: bool = False,
-) -> float:
-    key = f"{prefix}.{name}"
-    return _in_range(_number(sec.get(name, default), key), key, lo, hi, lo_open)
-
-
-def _get_vec(
-    sec: Mapping[str, Any], name: str, prefix: str, n: int, nonneg: bool = False
-) -> tuple[float, ...]:
-    key = f"{prefix}.{name}"
-    raw = sec.get(name, DEFAULTS[prefix][name])
-    if isinstance(raw, (int, float)) and not isinstance(raw, bool) and n == 3:
-        raw = [raw] * 3
-    if isinstance(raw, (str, bytes)) or not isinstance(raw, Sequence) or len(raw) != n:
-        raise ConfigError(f"{key} must be a list of {n} numbers, got {_fmt(raw)}")
-    vals = tuple(_number(v, f"{key}[{i}]") for i, v in enumerate(raw))
-    if nonneg:
-        for i, v in enumerate(vals):
-            _in_range(v, f"{key}[{i}]", lo=0.0)
-    return vals
 
 
 # ----------------------------------------------------------------------------------------------
@@ -491,37 +398,6 @@ def _parse_turntable(data: Mapping[str, Any]) -> TurntableConfig:
     return TurntableConfig(accel_deg_s2=accel, sequence=seq)
 
 
-def _parse_imu(data: Mapping[str, Any]) -> ImuConfig:
-    sec, d = _section(data, "imu"), DEFAULTS["imu"]
-    _check_keys(sec, tuple(d), "imu")
-    arm_raw = sec.get("accel_lever_arm_m", d["accel_lever_arm_m"])
-    if isinstance(arm_raw, (str, bytes)) or not isinstance(arm_raw, Sequence) or len(arm_raw) != 3:
-        raise ConfigError(f"imu.accel_lever_arm_m must be 3 rows [x, y, z] (m), got {_fmt(arm_raw)}")
-    arm = tuple(_row3(row, f"imu.accel_lever_arm_m[{i}]") for i, row in enumerate(arm_raw))
-    noise = sec.get("noise", d["noise"])
-    if not isinstance(noise, bool):
-        raise ConfigError(f"imu.noise must be true or false, got {_fmt(noise)}")
-    return ImuConfig(
-        gyro_drift_dph=_get_vec(sec, "gyro_drift_dph", "imu", 3),
-        gyro_arw_dpsh=_get_vec(sec, "gyro_arw_dpsh", "imu", 3, nonneg=True),
-        accel_bias_ug=_get_vec(sec, "accel_bias_ug", "imu", 3),
-        accel_vrw_ug_rthz=_get_vec(sec, "accel_vrw_ug_rthz", "imu", 3, nonneg=True),
-        gyro_scale_ppm=_get_vec(sec, "gyro_scale_ppm", "imu", 3),
-        accel_scale_ppm=_get_vec(sec, "accel_scale_ppm", "imu", 3),
-        gyro_misalignment_arcsec=_get_vec(sec, "gyro_misalignment_arcsec", "imu", 6),
-        accel_misalignment_arcsec=_get_vec(sec, "accel_misalignment_arcsec", "imu", 6),
-        accel_lever_arm_m=arm,
-        encoder_noise_arcsec=_get_float(sec, "encoder_noise_arcsec", "imu", d["encoder_noise_arcsec"], 0.0),
-        noise=noise,
-    )
-
-
-def _row3(row: Any, key: str) -> tuple[float, ...]:
-    if isinstance(row, (str, bytes)) or not isinstance(row, Sequence) or len(row) != 3:
-        raise ConfigError(f"{key} must be a list of 3 numbers, got {_fmt(row)}")
-    return tuple(_number(v, f"{key}[{j}]") for j, v in enumerate(row))
-
-
 def _parse_seed(data: Mapping[str, Any]) -> int:
     seed = data.get("seed", DEFAULTS["seed"])
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -540,7 +416,7 @@ def _parse(data: Mapping[str, Any]) -> SimConfig:
         dov=_parse_dov(data),
         time=_parse_time(data),
         turntable=_parse_turntable(data),
-        imu=_parse_imu(data),
+        imu=parse_imu(data),
         seed=_parse_seed(data),
         extra={k: copy.deepcopy(v) for k, v in data.items() if k not in known},
     )
@@ -553,7 +429,6 @@ def _to_dict(cfg: SimConfig) -> dict[str, Any]:
         if a.q_bn_xyzw is not None
         else {"pitch_deg": a.pitch_deg, "roll_deg": a.roll_deg, "heading_deg": a.heading_deg}
     )
-    imu = cfg.imu
     out: dict[str, Any] = {
         "site": vars_dict(cfg.site),
         "attitude": att,
@@ -564,12 +439,7 @@ def _to_dict(cfg: SimConfig) -> dict[str, Any]:
             "accel_deg_s2": cfg.turntable.accel_deg_s2,
             "sequence": [s.to_dict() for s in cfg.turntable.sequence],
         },
-        "imu": {
-            **{k: list(v) for k, v in vars_dict(imu).items() if isinstance(v, tuple)},
-            "accel_lever_arm_m": [list(r) for r in imu.accel_lever_arm_m],
-            "encoder_noise_arcsec": imu.encoder_noise_arcsec,
-            "noise": imu.noise,
-        },
+        "imu": imu_to_dict(cfg.imu),
         "seed": cfg.seed,
     }
     out.update(copy.deepcopy(dict(cfg.extra)))

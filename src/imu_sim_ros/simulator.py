@@ -25,9 +25,12 @@ import numpy as np
 from .config import SimConfig
 from .sensors import (
     STREAM_ACCEL,
+    STREAM_ACCEL_GM,
     STREAM_ENCODER,
     STREAM_GYRO,
+    STREAM_GYRO_GM,
     ChunkedNormal,
+    GaussMarkov,
     SensorErrors,
     measure_accel,
     measure_gyro,
@@ -43,8 +46,8 @@ class SampleBlock:
     stamp_ns: np.ndarray  # (N,) int64
     omega_p: np.ndarray  # (N,3) rad/s, omega_ip^p as measured
     f_p: np.ndarray  # (N,3) m/s^2, specific force as measured
-    theta: np.ndarray  # (N,) rad, encoder reading (with encoder noise)
-    theta_dot: np.ndarray  # (N,) rad/s, true table rate
+    theta: np.ndarray  # (N,) rad, encoder reading (time offset, noise, quantization)
+    theta_dot: np.ndarray  # (N,) rad/s, true table rate at the encoder's (offset) time
     t_s: np.ndarray  # (N,) s since sample 0
 
     def __len__(self) -> int:
@@ -90,6 +93,11 @@ class Simulator:
         self._noise_gyro = ChunkedNormal(self.seed, STREAM_GYRO, 3)
         self._noise_accel = ChunkedNormal(self.seed, STREAM_ACCEL, 3)
         self._noise_enc = ChunkedNormal(self.seed, STREAM_ENCODER, 1)
+        e = self.errors
+        self._gm_gyro = GaussMarkov(self.seed, STREAM_GYRO_GM, e.gyro_gm_sigma_rps, e.gyro_gm_tau_s,
+                                    self.rate_hz) if np.any(e.gyro_gm_sigma_rps) else None
+        self._gm_accel = GaussMarkov(self.seed, STREAM_ACCEL_GM, e.accel_gm_sigma_mps2, e.accel_gm_tau_s,
+                                     self.rate_hz) if np.any(e.accel_gm_sigma_mps2) else None
 
     # --- time -----------------------------------------------------------------------------
     def offsets_ns(self, start: int = 0, stop: int | None = None) -> np.ndarray:
@@ -148,17 +156,33 @@ class Simulator:
         accel_n = self._noise_accel.draw(start, stop) if noisy else None
         omega = measure_gyro(ideal.omega_p, e, gyro_n, self.rate_hz)
         f = measure_accel(ideal.f_p, ideal.theta_dot, ideal.theta_ddot, e, accel_n, self.rate_hz)
-        theta = ideal.theta
-        if noisy and e.encoder_sigma_rad > 0.0:
-            theta = theta + e.encoder_sigma_rad * self._noise_enc.draw(start, stop)[:, 0]
+        if self._gm_gyro is not None:
+            omega = omega + self._gm_gyro.draw(start, stop)
+        if self._gm_accel is not None:
+            f = f + self._gm_accel.draw(start, stop)
+        theta, theta_dot = self._encoder(ideal, start, stop)
         return SampleBlock(
             stamp_ns=self.start_ns + off,
             omega_p=omega,
             f_p=f,
             theta=theta,
-            theta_dot=ideal.theta_dot,
+            theta_dot=theta_dot,
             t_s=ideal.t_s,
         )
+
+    def _encoder(self, ideal: IdealSamples, start: int, stop: int) -> tuple[np.ndarray, np.ndarray]:
+        """The encoder's angle and rate as stamped: true values at ``t - offset`` (the table is at its
+        start state before sample 0), plus noise, then quantization."""
+        e = self.errors
+        theta, theta_dot = ideal.theta, ideal.theta_dot
+        if e.encoder_offset_s != 0.0:
+            st = self.profile.evaluate(np.maximum(ideal.t_s - e.encoder_offset_s, 0.0))
+            theta, theta_dot = st.theta, st.theta_dot
+        if e.noise and e.encoder_sigma_rad > 0.0:
+            theta = theta + e.encoder_sigma_rad * self._noise_enc.draw(start, stop)[:, 0]
+        if e.encoder_resolution_rad > 0.0:
+            theta = np.round(theta / e.encoder_resolution_rad) * e.encoder_resolution_rad
+        return theta, theta_dot
 
     def blocks(self, size: int = 10000) -> Iterator[SampleBlock]:
         """All samples in order, in blocks of `size` (the last may be shorter)."""

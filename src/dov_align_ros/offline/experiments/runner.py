@@ -29,7 +29,7 @@ times smaller."""
 def config_path(name: str) -> Path:
     """A config file shipped with the package: the source tree's ``config/`` or the installed share."""
     here = Path(__file__).resolve()
-    for base in [here.parents[3] / "config"] + _share_dirs():
+    for base in [here.parents[4] / "config"] + _share_dirs():
         p = base / name
         if p.is_file():
             return p

@@ -38,9 +38,12 @@ class AlignmentConfig:
     # Timeline (paper 6.1): coarse 3 min, fine 5 min whose first 2 min reuse the end of the coarse data.
     wait_s: float = 0.0
     coarse_s: float = 180.0
-    fine_s: float = 300.0
+    fine_s: float = 300.0  # inf (`auto` in a parameters file): until the end of data or the target
     reuse_s: float = 120.0
     kf_interval_s: float = 0.1
+    target_dov_sigma_arcsec: float = 0.0  # > 0: stop once the primary DOV 1-sigma is this small
+    # Gyro/encoder pair (core/encoder_calib.py): encoder time offset, z-gyro scale and drift.
+    encoder_calibration: bool = False
     # Sensor model of the Kalman filter (eqs. 70-75); defaults = paper Table 1.
     gyro_drift_sigma_dph: float = 0.01
     gyro_arw_dpsh: float = 0.001
@@ -134,6 +137,8 @@ def _coerce(name: str, type_name: Any, value: Any) -> Any:
         if t == "float":
             if isinstance(value, bool):
                 raise ValueError
+            if name in _AUTO_ALLOWED and isinstance(value, str) and value.strip().lower() == "auto":
+                return math.inf
             return float(value)
         if t == "str":
             return str(value)
@@ -143,6 +148,7 @@ def _coerce(name: str, type_name: Any, value: Any) -> Any:
 
 
 _NAN_ALLOWED = {"latitude_deg", "longitude_deg"}
+_AUTO_ALLOWED = {"fine_s"}
 
 PARAM_SPECS: dict[str, ParamSpec] = {
     "latitude_deg": ParamSpec("geodetic latitude of the site, deg (NaN: from the fix topic)", -89.0, 89.0),
@@ -151,9 +157,16 @@ PARAM_SPECS: dict[str, ParamSpec] = {
     "gravity_model": ParamSpec("normal gravity: paper_eq2 or somigliana", choices=GRAVITY_MODELS),
     "wait_s": ParamSpec("samples skipped before coarse alignment starts, s", 0.0, 3600.0),
     "coarse_s": ParamSpec("inertial-frame coarse alignment duration, s", 10.0, 7200.0),
-    "fine_s": ParamSpec("Kalman fine alignment duration, s (includes reuse_s)", 0.0, 7200.0),
+    "fine_s": ParamSpec("Kalman fine alignment duration, s (includes reuse_s); auto or .inf: until the "
+                        "end of data or until target_dov_sigma_arcsec is reached", 0.0, math.inf),
     "reuse_s": ParamSpec("last seconds of coarse data replayed into the fine filter, s", 0.0, 7200.0),
     "kf_interval_s": ParamSpec("Kalman filter step, s", 0.005, 2.0),
+    "target_dov_sigma_arcsec": ParamSpec(
+        "stop the alignment once the published DOV estimator's 1-sigma (larger component) is at most "
+        "this, arcsec; reported as time_to_target_s (0: off)", 0.0, 3600.0),
+    "encoder_calibration": ParamSpec(
+        "estimate the encoder time offset, z-gyro scale and z drift from the gyro/encoder pair and "
+        "compensate them (offset in both estimators, z drift in the heading)"),
     "gyro_drift_sigma_dph": ParamSpec("initial 1-sigma of gyro constant drift, deg/h", 0.0, 100.0),
     "gyro_arw_dpsh": ParamSpec("gyro angle random walk, deg/sqrt(h)", 1e-6, 10.0),
     "accel_bias_sigma_ug": ParamSpec("initial 1-sigma of x/y accelerometer bias, ug", 0.0, 1e5),

@@ -26,8 +26,10 @@ from .coarse import CoarseAligner
 from .config import AlignmentConfig
 from .dov_lsq import EncoderLsq, dov_from_base_force
 from .earth import DPH, DPSH, MGAL, UG, EarthFrameRotation, normal_gravity, omega_ie_n, specific_force_n
+from .encoder_calib import EncoderCompensation
 from .input_guard import InputGuard, InputStats
 from .kalman import DG, EPS, NABLA, PHI, FilterNoise, FineAlignmentFilter
+from .pipeline_stages import StoppingAndCalibration
 from .result import AlignmentResult, DovEstimate
 from .revolution import RevolutionAverage
 from .rotations import (
@@ -63,7 +65,7 @@ class _Chunk:
     theta_end: float
 
 
-class AlignmentPipeline:
+class AlignmentPipeline(StoppingAndCalibration):
     """Feed with :meth:`push`; read with :meth:`result`; close with :meth:`finish`."""
 
     def __init__(self, cfg: AlignmentConfig | None = None):
@@ -123,6 +125,11 @@ class AlignmentPipeline:
         self._fine_t0 = 0.0
         self._revolution = RevolutionAverage()
         self._final: AlignmentResult | None = None
+        self._comp = EncoderCompensation(self.cfg.gyro_arw_dpsh * DPSH) if self.cfg.encoder_calibration \
+            else None
+        self._fine_mark: tuple[float, float] | None = None  # (t, theta) where the fine window starts
+        self._theta_lead = 0.0  # encoder offset compensation of the latest angle, rad
+        self._time_to_target: float | None = None
 
     # ------------------------------------------------------------------ input
     def push(self, stamp_ns, omega_p, f_p, theta=None) -> None:
@@ -216,6 +223,8 @@ class AlignmentPipeline:
         self._coarse = CoarseAligner(self._earth, self._f_n_model)
         self._lsq.add_sums(EncoderLsq.terms(np.array([theta0]), np.asarray(f0, dtype=float)[None])[0])
         self._last = (0.0, np.eye(3), np.asarray(f0, dtype=float).copy(), theta0)
+        if self._comp is not None:
+            self._comp.add_first(0.0, float(w0[2]), theta0)
         self.phase = "coarse"
 
     def _process(self, stamps, w, f, th, step) -> None:
@@ -235,12 +244,18 @@ class AlignmentPipeline:
         C_sum = np.add.reduceat(C, starts, axis=0)
         lsq_sums = np.add.reduceat(EncoderLsq.terms(th, f), starts, axis=0)
         counts = (ends - starts + 1).astype(float)
+        comp = self._comp
+        if comp is not None:
+            comp_sums = np.add.reduceat(comp.sample_terms(th, f, w[:, 2]), starts, axis=0)
         prev = t_prev
         for j, k1 in enumerate(ends.tolist()):
             chunk = _Chunk(prev, float(t[k1]), S[j], C_sum[j] / counts[j], C[k1], float(th[k1]))
             prev = chunk.t_end
             self._last = (chunk.t_end, chunk.C_last, f_ip0[k1], chunk.theta_end)
             self._lsq.add_sums(lsq_sums[j])
+            if comp is not None:
+                k0 = starts[j]
+                comp.add_chunk(t[k0:k1 + 1], w[k0:k1 + 1, 2], th[k0:k1 + 1], comp_sums[j])
             self._stage(chunk)
             if self.phase == "done":
                 dropped = len(t) - 1 - k1
@@ -258,6 +273,12 @@ class AlignmentPipeline:
                 self._end_coarse()
         elif self.phase == "fine":
             self._fine_step(chunk)
+        if self.cfg.target_dov_sigma_arcsec > 0.0 and self.phase != "done" and self._target_reached():
+            self._time_to_target = chunk.t_end
+            if self.phase == "coarse":
+                self._end_coarse()
+            if self.phase != "done":
+                self._freeze()
 
     def _end_coarse(self) -> None:
         self._A = self._coarse.solve()
@@ -268,6 +289,8 @@ class AlignmentPipeline:
         replay = [c for c in self._reuse if c.t_prev >= t_end - self.cfg.reuse_s - 1e-9]
         self._reuse.clear()
         self._fine_t0 = replay[0].t_prev if replay else t_end
+        first = replay[0] if replay else None
+        self._fine_mark = (first.t_end, first.theta_end) if first else (t_end, self._last[3])
         if self.cfg.fine_s <= 0.0:
             self._freeze()
             return
@@ -304,6 +327,8 @@ class AlignmentPipeline:
 
     def _freeze(self) -> None:
         self.phase = "done"
+        if self._comp is not None:
+            self._apply_encoder_calibration()
         self._final = self._compute_result()
 
     def _filter_noise(self) -> FilterNoise:
@@ -349,11 +374,15 @@ class AlignmentPipeline:
         res.stamp_ns = self._t0_ns + int(round(t_last * 1e9))
         res.theta_rad = theta
         res.coarse_time_s = self._coarse.duration
+        res.time_to_target_s = self._time_to_target
+        if self._comp is not None and self._comp.calibration is not None:
+            res.encoder_calibration = self._comp.calibration.as_dict()
         A = self._A
         if A is None:
             if self._coarse.duration < MIN_COARSE_S:
                 return res
             A = self._coarse.solve()  # provisional: the coarse solution from the data so far
+        theta = theta + self._theta_lead
         C_b_n = self._earth.C_in0_n(t_last) @ A @ C_ip0 @ rot_z(theta).T
         if self._kf is not None:
             # Under rotation the computed frame wobbles at the table period (modulated gyro drift and
@@ -418,7 +447,8 @@ class AlignmentPipeline:
             res.dov["kalman"] = DovEstimate(float(phi[1]) + eta_c, float(-phi[0]) + xi_c,
                                             float(sig[1]), float(sig[0]))
         dt_nom = self.nominal_dt or 0.01
-        sol = self._lsq.solve(cfg.accel_vrw_ug_rthz * UG / math.sqrt(dt_nom))
+        lsq = self._lsq if self._comp is None else self._comp.lsq(self._lsq)
+        sol = lsq.solve(cfg.accel_vrw_ug_rthz * UG / math.sqrt(dt_nom))
         if sol is not None:
             eta, xi, s_eta, s_xi = dov_from_base_force(sol.f_b, sol.cov_xy, self._C_b_n_ref)
             res.dov["lsq"] = DovEstimate(eta, xi, s_eta, s_xi)

@@ -54,6 +54,8 @@ class AlignmentResult:
     theta_rad: float = 0.0
     fine_time_s: float = 0.0
     coarse_time_s: float = 0.0
+    time_to_target_s: float | None = None  # when target_dov_sigma_arcsec was reached (s from coarse start)
+    encoder_calibration: dict | None = None  # core.encoder_calib.EncoderCalibration.as_dict()
 
     @property
     def primary_dov(self) -> DovEstimate | None:
@@ -93,7 +95,19 @@ class AlignmentResult:
             "phase": self.phase,
             "coarse_time_s": self.coarse_time_s,
             "fine_time_s": self.fine_time_s,
+            "time_to_target_s": self.time_to_target_s,
+            **_calibration_keys(self.encoder_calibration),
         }
+
+
+def _calibration_keys(cal: dict | None) -> dict:
+    """``encoder_offset_ms`` (None without the gyro/encoder calibration) and its details."""
+    if cal is None:
+        return {"encoder_offset_ms": None}
+    return {"encoder_offset_ms": cal["encoder_offset_ms"],
+            "encoder_offset_sigma_ms": cal["encoder_offset_sigma_ms"],
+            "encoder_offset_observable": cal["encoder_offset_observable"],
+            "encoder_calibration": dict(cal)}
 
 
 def _num(v: float) -> float | None:

@@ -33,6 +33,14 @@ class RevolutionAverage:
         while len(h) > 2 and abs(theta - h[1][0]) >= FULL_TURN:
             h.popleft()
 
+    def transform(self, fn) -> None:
+        """Replace every stored ``C_b^n`` by ``fn(theta, dtheta, C_b^n)``; ``dtheta`` is the angle step
+        to that entry from the previous one (the first entry takes its successor's)."""
+        h = list(self._hist)
+        steps = [h[k][0] - h[k - 1][0] for k in range(1, len(h))]
+        steps = steps[:1] + steps if steps else [0.0] * len(h)
+        self._hist = deque((th, fn(th, d, C)) for (th, C), d in zip(h, steps))
+
     def mean(self, latest: np.ndarray) -> np.ndarray:
         """Angle-weighted mean over exactly the last revolution, or ``latest`` when there is none."""
         h = self._hist

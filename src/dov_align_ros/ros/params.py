@@ -68,7 +68,8 @@ def alignment_descriptor(name: str):
     d = ParameterDescriptor(description=desc)
     if spec.choices:
         d.additional_constraints = "one of: " + ", ".join(spec.choices)
-    elif spec.low is not None and spec.high is not None and ALIGNMENT_FIELD_TYPES[name] == "float":
+    elif spec.low is not None and spec.high is not None and ALIGNMENT_FIELD_TYPES[name] == "float" \
+            and math.isfinite(spec.high):  # fine_s may be .inf (auto): checked by the callback
         if name in ("latitude_deg", "longitude_deg"):  # NaN allowed: range checked by the callback
             d.additional_constraints = f"NaN or in [{spec.low:g}, {spec.high:g}]"
         else:

@@ -1,0 +1,261 @@
+"""Encoder time offset, z-gyro scale factor and z drift from the gyro/encoder pair (beyond the paper).
+
+The turntable axis is the z axis of both b and p, so the z gyro reads, exactly,
+``omega_z = (1 + s) theta_dot + c + noise`` with ``c = eps_z + omega_ie^n . u`` (``u`` the table axis
+in n): the Earth rate along the axis plus the z drift, constant on a static base. An encoder stamped
+``d`` late reports ``theta_enc(t) = theta(t - d) ~ theta(t) - d theta_dot(t)``. The integrated gyro
+``A(t)`` minus the encoder angle is therefore
+
+    r(t) = A(t) - theta_enc(t) = s theta(t) + d theta_dot(t) + c t + const,
+
+and, between consecutive filter-step ends ``j-1, j``, the increments obey the linear model
+``dr_j = s dtheta_j + d dtheta_dot_j + c dt_j + e_j`` with white ``e_j`` (gyro ARW over the step;
+encoder noise adds a small MA(1) part). The table rate ``theta_dot`` is taken from the z gyro sample.
+``d`` is observable only where the rate changes (start, stop, dual-position flips), ``s`` only where
+two different rates (rest and rotation) are seen, ``c`` always; each parameter has a broad prior so
+the normal matrix is never singular, and a parameter whose posterior 1-sigma is not much below its
+prior is reported as not observable (and not compensated).
+
+Compensation (see :class:`~dov_align_ros.core.pipeline.AlignmentPipeline`): the encoder angle at
+sample time is ``theta + d theta_dot``. For the encoder least squares that enters its normal
+equations through the derivative sums kept here (:class:`OffsetLsqSums`, exact to second order in
+``d theta_dot``); for the Kalman estimator it enters the output ``C_b^n = C_p^n Rz(theta)^T`` only.
+The drift the filter's ``eps_z`` state sees during the fine window is ``c + s theta_dot_mean`` minus
+the Earth rate along the axis; :func:`eps_z_observation` turns it into a scalar observation of the
+filter state.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .dov_lsq import EncoderLsq
+
+PRIOR_SIGMA = np.array([1e-2, 0.1, 1e-4])
+"""Priors of [s, d (s), c (rad/s)]: 10^4 ppm, 100 ms, ~20 deg/h (broad: they only keep N regular)."""
+OBSERVABLE_RATIO = 0.01
+"""A parameter counts as observable when its posterior 1-sigma is below this fraction of its prior."""
+
+
+@dataclass(frozen=True)
+class EncoderCalibration:
+    """Estimates with 1-sigma; ``*_observable`` says whether the data determined each one."""
+
+    scale_z: float
+    scale_z_sigma: float
+    offset_s: float
+    offset_sigma_s: float
+    drift_z_rps: float  # c: z drift plus the Earth rate along the table axis
+    drift_z_sigma_rps: float
+    scale_observable: bool
+    offset_observable: bool
+    cov: np.ndarray  # (3, 3) of [s, d, c]
+    n_steps: int
+
+    @property
+    def applied_offset_s(self) -> float:
+        """The offset to compensate: the estimate where observable, else 0."""
+        return self.offset_s if self.offset_observable else 0.0
+
+    @property
+    def applied_scale_z(self) -> float:
+        return self.scale_z if self.scale_observable else 0.0
+
+    def drift_during(self, mean_rate_rps: float) -> tuple[float, float]:
+        """The z-gyro excess over the encoder rate at a mean table rate: ``c + s rate`` and its 1-sigma.
+
+        Where ``s`` is not observable the data only ever saw one rate, which is then this one, and the
+        estimate of ``c`` already holds ``s rate``."""
+        g = np.array([mean_rate_rps if self.scale_observable else 0.0, 0.0, 1.0])
+        return float(self.drift_z_rps + g[0] * self.scale_z), float(math.sqrt(g @ self.cov @ g))
+
+    def as_dict(self) -> dict:
+        return {
+            "encoder_offset_ms": self.offset_s * 1e3,
+            "encoder_offset_sigma_ms": self.offset_sigma_s * 1e3,
+            "encoder_offset_observable": self.offset_observable,
+            "z_gyro_scale_ppm": self.scale_z * 1e6,
+            "z_gyro_scale_sigma_ppm": self.scale_z_sigma * 1e6,
+            "z_gyro_scale_observable": self.scale_observable,
+            "z_rate_excess_dph": self.drift_z_rps / (math.pi / 180 / 3600),
+            "z_rate_excess_sigma_dph": self.drift_z_sigma_rps / (math.pi / 180 / 3600),
+            "steps": self.n_steps,
+        }
+
+
+class GyroEncoderPair:
+    """Streams samples (``t`` s, z gyro rad/s, encoder angle rad) cut at filter-step ends."""
+
+    def __init__(self, gyro_arw_rad_rts: float) -> None:
+        self._arw = float(gyro_arw_rad_rts)
+        self._last: tuple[float, float, float] | None = None  # t, omega_z, theta of the last sample
+        self._A = 0.0  # integrated z gyro since the first sample (trapezoid)
+        self._node: tuple[float, float, float] | None = None  # A - theta, theta, omega_z at a step end
+        self._node_t = 0.0
+        self.XtX = np.zeros((3, 3))
+        self.Xty = np.zeros(3)
+        self.yty = 0.0
+        self.sum_dt = 0.0
+        self.n = 0
+
+    def add(self, t: np.ndarray, omega_z: np.ndarray, theta: np.ndarray, ends: np.ndarray) -> None:
+        """Samples in time order; ``ends`` the indices of the filter-step ends among them."""
+        t, wz, th = (np.asarray(a, dtype=float) for a in (t, omega_z, theta))
+        if not len(t):
+            return
+        if self._last is None:
+            self._last = (t[0], wz[0], th[0])
+            self._node, self._node_t = (-th[0], th[0], wz[0]), t[0]
+        tt = np.concatenate([[self._last[0]], t])
+        ww = np.concatenate([[self._last[1]], wz])
+        A = self._A + np.cumsum(0.5 * (ww[1:] + ww[:-1]) * np.diff(tt))
+        self._A = float(A[-1])
+        self._last = (t[-1], wz[-1], th[-1])
+        ends = np.asarray(ends, dtype=int)
+        if not len(ends):
+            return
+        r = A[ends] - th[ends]
+        nodes_r = np.concatenate([[self._node[0]], r])
+        nodes_th = np.concatenate([[self._node[1]], th[ends]])
+        nodes_w = np.concatenate([[self._node[2]], wz[ends]])
+        nodes_t = np.concatenate([[self._node_t], t[ends]])
+        y = np.diff(nodes_r)
+        X = np.column_stack([np.diff(nodes_th), np.diff(nodes_w), np.diff(nodes_t)])
+        keep = X[:, 2] > 0.0
+        X, y = X[keep], y[keep]
+        self.XtX += X.T @ X
+        self.Xty += X.T @ y
+        self.yty += float(y @ y)
+        self.sum_dt += float(X[:, 2].sum())
+        self.n += len(y)
+        k = ends[-1]
+        self._node, self._node_t = (float(r[-1]), float(th[k]), float(wz[k])), float(t[k])
+
+    def solve(self) -> EncoderCalibration | None:
+        """The estimate over everything so far (None before 10 steps)."""
+        if self.n < 10:
+            return None
+        model_var = self._arw**2 * self.sum_dt / self.n  # ARW over a mean step
+        prior_info = np.diag(1.0 / PRIOR_SIGMA**2)
+        u = np.linalg.solve(self.XtX / max(model_var, 1e-30) + prior_info,
+                            self.Xty / max(model_var, 1e-30))
+        rss = self.yty - 2.0 * u @ self.Xty + u @ self.XtX @ u
+        var = max(model_var, rss / max(self.n - 3, 1), 1e-30)
+        cov = np.linalg.inv(self.XtX / var + prior_info)
+        u = cov @ (self.Xty / var)
+        sig = np.sqrt(np.diag(cov))
+        obs = sig < OBSERVABLE_RATIO * PRIOR_SIGMA
+        return EncoderCalibration(
+            scale_z=float(u[0]), scale_z_sigma=float(sig[0]),
+            offset_s=float(u[1]), offset_sigma_s=float(sig[1]),
+            drift_z_rps=float(u[2]), drift_z_sigma_rps=float(sig[2]),
+            scale_observable=bool(obs[0]), offset_observable=bool(obs[1]),
+            cov=cov, n_steps=self.n,
+        )
+
+
+def _terms_d1(theta: np.ndarray, f_p: np.ndarray) -> np.ndarray:
+    """d/dtheta of :meth:`EncoderLsq.terms` (the constant and fz columns have none)."""
+    c, s = np.cos(theta), np.sin(theta)
+    fx, fy = f_p[:, 0], f_p[:, 1]
+    z = np.zeros_like(c)
+    return np.column_stack([z, -s, c, -s * fx - c * fy, c * fx - s * fy, z, z, z])
+
+
+def _terms_d2(theta: np.ndarray, f_p: np.ndarray) -> np.ndarray:
+    c, s = np.cos(theta), np.sin(theta)
+    fx, fy = f_p[:, 0], f_p[:, 1]
+    z = np.zeros_like(c)
+    return np.column_stack([z, -c, -s, -(c * fx - s * fy), -(s * fx + c * fy), z, z, z])
+
+
+class OffsetLsqSums:
+    """Derivative sums that move :class:`EncoderLsq` to the angle ``theta + d theta_dot``:
+    ``sums(d) = sums(0) + d S1 + d^2 / 2 S2`` with ``S1 = sum T' theta_dot``, ``S2 = sum T'' theta_dot^2``."""
+
+    def __init__(self) -> None:
+        self.d1 = EncoderLsq()
+        self.d2 = EncoderLsq()
+
+    @staticmethod
+    def terms(theta: np.ndarray, f_p: np.ndarray, rate: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return _terms_d1(theta, f_p) * rate[:, None], _terms_d2(theta, f_p) * (rate * rate)[:, None]
+
+    def add_sums(self, s1: np.ndarray, s2: np.ndarray) -> None:
+        self.d1.add_sums(s1)
+        self.d2.add_sums(s2)
+
+    def shifted(self, base: EncoderLsq, d_s: float) -> EncoderLsq:
+        """A copy of ``base`` whose sums are those of the angles shifted by ``d theta_dot``."""
+        out = EncoderLsq()
+        out.N = base.N + d_s * self.d1.N + 0.5 * d_s**2 * self.d2.N
+        out.b = base.b + d_s * self.d1.b + 0.5 * d_s**2 * self.d2.b
+        out.sum_fz, out.n = base.sum_fz, base.n
+        return out
+
+
+def eps_z_observation(x: np.ndarray, P: np.ndarray, u_n: np.ndarray, omega_ie_n: np.ndarray,
+                      excess_rps: float, excess_sigma_rps: float, phi: slice, eps_z: int
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Kalman update of the fine-alignment state with the z-gyro excess over the encoder rate.
+
+    The excess is ``eps_z + omega_ie^n . u_true``; with the computed axis ``u' = C_p^n' e_z`` and
+    ``C_p^n' = (I - [phi x]) C_p^n`` it is ``eps_z + omega_ie . u' + (u' x omega_ie) . phi``, so the
+    observation ``z = excess - omega_ie . u'`` has ``H = [(u' x omega_ie) on phi, 1 on eps_z]``.
+    Returns the updated ``(x, P)`` (Joseph form)."""
+    n = len(x)
+    H = np.zeros(n)
+    H[phi] = np.cross(u_n, omega_ie_n)
+    H[eps_z] = 1.0
+    z = excess_rps - float(omega_ie_n @ u_n)
+    R = excess_sigma_rps**2
+    PHt = P @ H
+    S = float(H @ PHt) + R
+    K = PHt / S
+    x = x + K * (z - float(H @ x))
+    IKH = np.eye(n) - np.outer(K, H)
+    P = IKH @ P @ IKH.T + R * np.outer(K, K)
+    return x, 0.5 * (P + P.T)
+
+
+class EncoderCompensation:
+    """What the pipeline keeps for the pair: the calibration sums and the lsq derivative sums."""
+
+    def __init__(self, gyro_arw_rad_rts: float) -> None:
+        self.pair = GyroEncoderPair(gyro_arw_rad_rts)
+        self.offset_sums = OffsetLsqSums()
+        self.calibration: EncoderCalibration | None = None
+
+    def add_first(self, t: float, omega_z: float, theta: float) -> None:
+        self.pair.add(np.array([t]), np.array([omega_z]), np.array([theta]), np.zeros(0, dtype=int))
+
+    @staticmethod
+    def sample_terms(theta: np.ndarray, f_p: np.ndarray, omega_z: np.ndarray) -> np.ndarray:
+        """Per-sample derivative terms (N, 16) for ``np.add.reduceat``; rate from the z gyro."""
+        s1, s2 = OffsetLsqSums.terms(theta, f_p, omega_z)
+        return np.hstack([s1, s2])
+
+    def add_chunk(self, t: np.ndarray, omega_z: np.ndarray, theta: np.ndarray, sums16: np.ndarray) -> None:
+        """One filter step's samples (its last sample ends the step) and its summed derivative terms."""
+        self.pair.add(t, omega_z, theta, np.array([len(t) - 1]))
+        self.offset_sums.add_sums(sums16[:8], sums16[8:])
+
+    def solve(self) -> EncoderCalibration | None:
+        self.calibration = self.pair.solve()
+        return self.calibration
+
+    def lsq(self, base: EncoderLsq) -> EncoderLsq:
+        """``base`` with the observed encoder offset compensated (``base`` itself when there is none)."""
+        cal = self.calibration
+        if cal is None or cal.applied_offset_s == 0.0:
+            return base
+        return self.offset_sums.shifted(base, cal.applied_offset_s)
+
+    @property
+    def last_rate_rps(self) -> float:
+        """The z-gyro rate of the last sample (the table rate to within the Earth rate and drift)."""
+        last = self.pair._last
+        return 0.0 if last is None else float(last[1])

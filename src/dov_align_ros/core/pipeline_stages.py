@@ -1,0 +1,59 @@
+"""Two end-of-alignment stages of :class:`~dov_align_ros.core.pipeline.AlignmentPipeline` (beyond the
+paper), kept apart from the streaming code: the stopping rule of ``target_dov_sigma_arcsec`` and the
+compensation from the gyro/encoder pair (:mod:`dov_align_ros.core.encoder_calib`) at freeze.
+
+A mixin: the methods use the pipeline's state (``_lsq``, ``_kf``, ``_A``, ``_earth``, ``_last``,
+``_revolution``, ``_comp``, ``_fine_mark``) and set ``_theta_lead``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .dov_lsq import dov_from_base_force
+from .earth import UG
+from .encoder_calib import eps_z_observation
+from .kalman import EPS, PHI
+from .rotations import ARCSEC, rot_z, rotvec_to_dcm
+
+
+class StoppingAndCalibration:
+    def _target_reached(self) -> bool:
+        """Whether the published estimator's DOV 1-sigma (larger component) is at the target."""
+        target = self.cfg.target_dov_sigma_arcsec * ARCSEC
+        if self.cfg.dov_estimator != "kalman":
+            sol = self._lsq.solve(self.cfg.accel_vrw_ug_rthz * UG / math.sqrt(self.nominal_dt or 0.01))
+            if sol is not None:
+                C = self._C_b_n_ref if self._C_b_n_ref is not None else np.eye(3)
+                return max(dov_from_base_force(sol.f_b, sol.cov_xy, C)[2:]) <= target
+        if self._kf is not None and self.cfg.dov_estimator != "lsq":
+            return float(np.max(self._level_sigma()[:2])) <= target
+        return False
+
+    def _apply_encoder_calibration(self) -> None:
+        """At the end: solve the gyro/encoder pair; feed the z drift it measured over the fine window to
+        the filter (frees the heading of the ``eps_z sin(tilt)`` leak); compensate the encoder offset in
+        the stored base attitudes (``theta + d theta_dot``). The lsq estimator takes it at solve time."""
+        cal = self._comp.solve()
+        if cal is None:
+            return
+        t_last, C_ip0, _, theta = self._last
+        if self._kf is not None and self._fine_mark is not None and t_last > self._fine_mark[0]:
+            rate = (theta - self._fine_mark[1]) / (t_last - self._fine_mark[0])
+            excess, sigma = cal.drift_during(rate)
+            kf = self._kf
+            u_n = (self._earth.C_in0_n(t_last) @ self._A @ C_ip0)[:, 2]
+            kf.x, kf.P = eps_z_observation(kf.x, kf.P, u_n, self._omega_ie_n, excess, sigma,
+                                           PHI, EPS.start + 2)
+            phi, _ = kf.take_feedback()
+            C_n_in0 = self._earth.C_n_in0(t_last)
+            self._A = C_n_in0 @ rotvec_to_dcm(phi) @ C_n_in0.T @ self._A
+            R = rotvec_to_dcm(phi)
+            self._revolution.transform(lambda th, dth, C: R @ C)
+        d = cal.applied_offset_s
+        if d != 0.0:
+            self._theta_lead = d * self._comp.last_rate_rps
+            rate_per_step = d / self.cfg.kf_interval_s
+            self._revolution.transform(lambda th, dth, C: C @ rot_z(rate_per_step * dth).T)

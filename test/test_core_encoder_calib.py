@@ -1,0 +1,176 @@
+"""Gyro/encoder pair (dov_align_ros.core.encoder_calib): encoder time offset, z-gyro scale and drift,
+their use in both estimators, and the stopping rules of the pipeline (fine_s auto, target sigma).
+
+Expected values come from the synthetic model written here or from the simulator's truth."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dov_align_ros.core.config import AlignmentConfig
+from dov_align_ros.core.dov_lsq import EncoderLsq
+from dov_align_ros.core.encoder_calib import GyroEncoderPair, OffsetLsqSums, eps_z_observation
+from dov_align_ros.core.pipeline import AlignmentPipeline
+from dov_align_ros.core.rotations import ARCSEC
+from imu_sim_ros.config import load_sim_config
+from imu_sim_ros.simulator import Simulator
+
+ROOT = Path(__file__).resolve().parents[1]
+TABLE1 = ROOT / "config" / "sim_table1.yaml"
+DPH = ARCSEC
+ARW = 0.001 * math.pi / 180 / 60  # 0.001 deg/sqrt(h) in rad/sqrt(s)
+
+
+def synthetic(d_s, s, c, rest_s=5.0, rate=0.2, ramp_s=1.0, total_s=40.0, fs=100.0, seed=3, arw=ARW):
+    """Rest, ramp, constant rate: gyro z = (1 + s) theta_dot + c + ARW noise; encoder = theta(t - d)."""
+    t = np.arange(int(total_s * fs)) / fs
+
+    def theta_of(tt):
+        tau = np.clip(tt - rest_s, 0.0, None)
+        a = rate / ramp_s
+        return np.where(tau < ramp_s, 0.5 * a * tau**2, 0.5 * a * ramp_s**2 + rate * (tau - ramp_s))
+
+    def rate_of(tt):
+        tau = np.clip(tt - rest_s, 0.0, None)
+        return np.minimum(tau / ramp_s, 1.0) * rate
+
+    rng = np.random.default_rng(seed)
+    wz = (1 + s) * rate_of(t) + c + rng.standard_normal(len(t)) * arw * math.sqrt(fs)
+    return t, wz, theta_of(t - d_s)
+
+
+def feed(pair, t, wz, th, step=10, block=None):
+    ends_all = np.arange(step - 1, len(t), step)
+    block = block or len(t)
+    for a in range(0, len(t), block):
+        b = min(a + block, len(t))
+        ends = ends_all[(ends_all >= a) & (ends_all < b)] - a
+        pair.add(t[a:b], wz[a:b], th[a:b], ends)
+    return pair.solve()
+
+
+def test_pair_recovers_offset_scale_and_drift():
+    d, s, c = 4e-3, 50e-6, 3e-5
+    cal = feed(GyroEncoderPair(ARW), *synthetic(d, s, c))
+    assert cal.offset_observable and cal.scale_observable
+    assert abs(cal.offset_s - d) < 5 * cal.offset_sigma_s + 2e-6 and cal.offset_sigma_s < 1e-5
+    assert abs(cal.scale_z - s) < 5 * cal.scale_z_sigma + 1e-7
+    assert abs(cal.drift_z_rps - c) < 5 * cal.drift_z_sigma_rps
+    assert cal.applied_offset_s == cal.offset_s
+
+
+def test_pair_does_not_depend_on_blocks():
+    data = synthetic(2e-3, 0.0, 1e-5)
+    a = feed(GyroEncoderPair(ARW), *data)
+    b = feed(GyroEncoderPair(ARW), *data, block=37)
+    np.testing.assert_allclose([a.offset_s, a.scale_z, a.drift_z_rps], [b.offset_s, b.scale_z, b.drift_z_rps],
+                               rtol=1e-6, atol=1e-12)
+
+
+def test_offset_is_not_observable_at_constant_rate():
+    cal = feed(GyroEncoderPair(ARW), *synthetic(3e-3, 0.0, 1e-5, rest_s=-10.0))  # rotating throughout
+    assert not cal.offset_observable and not cal.scale_observable
+    assert cal.applied_offset_s == 0.0
+    excess, sigma = cal.drift_during(0.2)
+    assert abs(excess - (1e-5 + 0.2 * 0.0 + 3e-3 * 0)) < 5 * sigma + 1e-9  # c + s rate still measured
+
+
+def test_shifted_lsq_sums_equal_the_sums_of_shifted_angles():
+    rng = np.random.default_rng(1)
+    th = np.cumsum(np.full(500, 0.002))
+    f = rng.standard_normal((500, 3))
+    rate = np.full(500, 0.2) + 0.01 * rng.standard_normal(500)
+    d = 5e-3
+    exact = EncoderLsq()
+    exact.add(th + d * rate, f)
+    base = EncoderLsq()
+    base.add(th, f)
+    sums = OffsetLsqSums()
+    s1, s2 = OffsetLsqSums.terms(th, f, rate)
+    sums.add_sums(s1.sum(axis=0), s2.sum(axis=0))
+    moved = sums.shifted(base, d)
+    np.testing.assert_allclose(moved.N, exact.N, atol=1e-6)  # third order: (d rate)^3 ~ 1e-9 per sample
+    np.testing.assert_allclose(moved.b, exact.b, atol=1e-6)
+    assert np.max(np.abs(base.b - exact.b)) > 1e-2
+
+
+def test_eps_z_observation_moves_the_correlated_heading():
+    n = 15
+    x = np.zeros(n)
+    P = np.eye(n) * 1e-12
+    P[8, 8] = (0.01 * DPH) ** 2
+    P[2, 2] = (60 * ARCSEC) ** 2
+    P[2, 8] = P[8, 2] = 0.9 * math.sqrt(P[2, 2] * P[8, 8])
+    u = np.array([0.0, 0.0, 1.0])
+    w = np.array([0.0, 6e-5, 4e-5])
+    x2, P2 = eps_z_observation(x, P, u, w, 4e-5 + 0.01 * DPH, 1e-4 * DPH, slice(0, 3), 8)
+    assert x2[8] == pytest.approx(0.01 * DPH, rel=1e-3)
+    assert x2[2] == pytest.approx(0.9 * 60 * ARCSEC, rel=1e-2)  # regression of phi_U on eps_z
+    assert P2[8, 8] < 1e-3 * P[8, 8]
+
+
+# ------------------------------------------------------------------------------------------ pipeline
+SHORT = {"time.duration_s": 100.0,
+         "turntable.sequence": [{"rest_s": 10.0}, {"move_deg": 1000.0, "duration_s": 200.0}]}
+
+
+def run_pipeline(imu=None, **cfg_changes):
+    sim = Simulator(load_sim_config(TABLE1, {**SHORT, "imu": imu or {}}))
+    blk = sim.all_samples()
+    tr = sim.truth
+    cfg = AlignmentConfig(latitude_deg=tr.lat_deg, longitude_deg=tr.lon_deg, height_m=tr.h_m,
+                          coarse_s=30.0, reuse_s=20.0, fine_s=math.inf, **cfg_changes)
+    p = AlignmentPipeline(cfg)
+    p.set_reference(tr.q_bn_xyzw)
+    for a in range(0, len(blk), 3000):
+        p.push(blk.stamp_ns[a:a + 3000], blk.omega_p[a:a + 3000], blk.f_p[a:a + 3000], blk.theta[a:a + 3000])
+    res = p.finish()
+    err = {n: (res.dov[n].eta_rad - tr.eta_rad, res.dov[n].xi_rad - tr.xi_rad) for n in res.dov}
+    return res, {n: np.array(e) / ARCSEC for n, e in err.items()}
+
+
+def test_offset_is_estimated_and_compensated_in_both_estimators():
+    imu = {"encoder_time_offset_ms": 3.0, "noise": False}
+    plain, err_plain = run_pipeline(imu)
+    res, err = run_pipeline(imu, encoder_calibration=True)
+    _, err_none = run_pipeline({"noise": False}, encoder_calibration=True)  # no offset
+    for name in ("kalman", "lsq"):
+        # 3 ms at 5 deg/s on a 10 deg tilt turns the base by ~54", i.e. ~9" of DOV
+        assert np.max(np.abs(err_plain[name] - err_none[name])) > 5.0
+        assert np.max(np.abs(err[name] - err_none[name])) < 0.1
+    cal = res.to_json_dict()
+    assert abs(cal["encoder_offset_ms"] - 3.0) < 0.05 and cal["encoder_offset_observable"]
+    assert plain.to_json_dict()["encoder_offset_ms"] is None
+
+
+def test_calibration_is_neutral_without_offset():
+    _, base = run_pipeline({"noise": False, "gyro_drift_dph": [0.0, 0.0, 0.0]})
+    res, cal = run_pipeline({"noise": False, "gyro_drift_dph": [0.0, 0.0, 0.0]}, encoder_calibration=True)
+    # The trapezoid integral of the gyro errs at the kinks of the rate ramps (<= a dt^2 / 8): a few us of
+    # apparent offset, a few hundredths of an arcsecond of DOV.
+    np.testing.assert_allclose(cal["lsq"], base["lsq"], atol=0.03)
+    np.testing.assert_allclose(cal["kalman"], base["kalman"], atol=0.05)
+    assert abs(res.to_json_dict()["encoder_offset_ms"]) < 0.02
+
+
+def test_fine_auto_runs_to_the_end_and_target_stops_early():
+    res, _ = run_pipeline()
+    assert res.fine_time_s == pytest.approx(100.0 - 30.0 + 20.0, abs=0.2) and res.time_to_target_s is None
+    target = 1.0
+    res_t, err = run_pipeline(target_dov_sigma_arcsec=target)
+    ttt = res_t.time_to_target_s
+    assert ttt is not None and ttt < 95.0
+    lsq = res_t.dov["lsq"]
+    assert max(lsq.eta_sigma_rad, lsq.xi_sigma_rad) / ARCSEC <= target
+    assert res_t.stats.skipped > 0  # the samples after the stop are not used
+    assert res_t.to_json_dict()["time_to_target_s"] == ttt
+
+
+def test_fine_s_auto_in_a_parameters_file():
+    assert AlignmentConfig.from_params({"fine_s": "auto"}).fine_s == math.inf
+    with pytest.raises(ValueError, match="fine_s"):
+        AlignmentConfig.from_params({"fine_s": "abc"})

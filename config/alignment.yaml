@@ -10,9 +10,13 @@
     # --- timeline, s
     wait_s: 0.0
     coarse_s: 180.0
-    fine_s: 300.0                     # includes the reused tail of the coarse data
+    fine_s: 300.0                     # includes the reused tail of the coarse data; auto (node: .inf):
+                                      #   until the end of data or the target below
     reuse_s: 120.0
     kf_interval_s: 0.1
+    target_dov_sigma_arcsec: 0.0      # > 0: stop once the published DOV 1-sigma is this small (time_to_target_s)
+    # --- gyro/encoder pair: encoder time offset, z-gyro scale and z drift (heading), compensated
+    encoder_calibration: false
     # --- Kalman filter sensor model (paper Table 1)
     gyro_drift_sigma_dph: 0.01
     gyro_arw_dpsh: 0.001

@@ -174,3 +174,17 @@ def test_fine_s_auto_in_a_parameters_file():
     assert AlignmentConfig.from_params({"fine_s": "auto"}).fine_s == math.inf
     with pytest.raises(ValueError, match="fine_s"):
         AlignmentConfig.from_params({"fine_s": "abc"})
+
+
+def test_convergence_history_follows_the_averaging_limit():
+    from dov_align_ros.offline.experiments.convergence import history
+    from dov_align_ros.offline.experiments.runner import alignment_config_for
+
+    sim = Simulator(load_sim_config(TABLE1, {
+        "time.duration_s": 60.0,
+        "turntable.sequence": [{"rest_s": 2.0}, {"move_deg": 720.0, "duration_s": 60.0}]}))
+    h = history(sim, alignment_config_for(sim, coarse_s=30.0, reuse_s=20.0, fine_s=math.inf))
+    vrw_over_g = 10.0 * 9.80665e-6 / 9.79
+    limit = vrw_over_g / np.sqrt(h["t"][-1]) / ARCSEC
+    assert h["lsq_sigma"][-1] == pytest.approx(limit, rel=0.1)
+    assert np.isfinite(h["kalman_sigma"][-1]) and np.isnan(h["kalman_sigma"][0])

@@ -1,0 +1,106 @@
+"""``dov-align experiment robustness``: the error sources beyond Table 1, each alone and all together.
+
+Table 1 conditions (as ``table2``, accelerometer z bias 0), N noise draws shared by every case, both
+estimators with the gyro/encoder calibration on (``encoder_calibration``) and, for the cases it
+changes, off. Reported: DOV RMSE (eta, xi) and heading error (mean, RMS) beside the averaging limit
+``VRW / (g sqrt(T))`` and the heading limit ``ARW / (omega_ie cos L sqrt(T))``.
+
+Case values: encoder 5 ms late; encoder quantized to 5"; gyro scale factors 10-100 ppm, accelerometer
+10-50 ppm; non-orthogonality 10-30" on both triads and a 30"/-20" tilt of the IMU on the table
+(mounting x, y; its z part is an encoder zero offset that nothing here observes, see README); bias
+instability 0.01 deg/h (gyro, Table 1's drift) and 10 ug (accelerometer), correlation time 300 s.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from ...core import theory
+from ...core.earth import DPSH, UG
+from ...core.rotations import ARCSEC
+from .runner import load_scenario, rms, run_alignment
+
+NAME = "robustness"
+SCENARIO = "sim_table1.yaml"
+CASES: dict[str, dict[str, Any]] = {
+    "clean": {},
+    "encoder_offset_5ms": {"encoder_time_offset_ms": 5.0},
+    "encoder_quantized_5arcsec": {"encoder_resolution_arcsec": 5.0},
+    "scale_factors": {"gyro_scale_ppm": [30.0, 60.0, 100.0], "accel_scale_ppm": [50.0, 30.0, 10.0]},
+    "misalignments": {"gyro_misalignment_arcsec": [10.0, -20.0, 30.0, -10.0, 20.0, -30.0],
+                      "accel_misalignment_arcsec": [-30.0, 20.0, -10.0, 30.0, -20.0, 10.0],
+                      "mounting_misalignment_arcsec": [30.0, -20.0, 0.0]},
+    "bias_instability": {"gyro_bias_instability_dph": [0.01] * 3, "accel_bias_instability_ug": [10.0] * 3,
+                         "gyro_bias_corr_time_s": 300.0, "accel_bias_corr_time_s": 300.0},
+}
+CASES["all"] = {k: v for case in CASES.values() for k, v in case.items()}
+CALIBRATION = (False, True)
+
+
+def run_case(imu: dict[str, Any], calibrate: bool, runs: int, seed: int, progress) -> dict[str, Any]:
+    sc = load_scenario(SCENARIO, {"imu": {"accel_bias_ug": [100.0, 100.0, 0.0], **imu}})
+    truth = np.array([sc.dov.eta_arcsec, sc.dov.xi_arcsec])
+    err: dict[str, list] = {"kalman": [], "lsq": []}
+    heading, offsets = [], []
+    for k in range(runs):
+        run = run_alignment(sc, seed + k, encoder_calibration=calibrate)
+        for name in err:
+            err[name].append(np.array(run.dov_arcsec(name)) - truth)
+        heading.append(float(run.attitude_errors_arcsec()[2]))
+        cal = run.result.encoder_calibration
+        if cal is not None:
+            offsets.append(cal["encoder_offset_ms"])
+        progress()
+    out: dict[str, Any] = {"calibration": calibrate}
+    for name, e in err.items():
+        e = np.array(e)
+        out[name] = {"rmse_eta_arcsec": rms(e[:, 0]), "rmse_xi_arcsec": rms(e[:, 1])}
+    h = np.array(heading)
+    out["heading"] = {"mean_arcsec": float(h.mean()), "rms_arcsec": rms(h), "runs": heading}
+    if offsets:
+        out["encoder_offset_ms"] = {"mean": float(np.mean(offsets)), "max_abs_error": float(
+            np.max(np.abs(np.array(offsets) - imu.get("encoder_time_offset_ms", 0.0))))}
+    return out
+
+
+def limits(sc) -> dict[str, float]:
+    arw = float(np.mean(sc.imu.gyro_arw_dpsh)) * DPSH
+    vrw = float(np.mean(sc.imu.accel_vrw_ug_rthz)) * UG
+    return {
+        "accel_average_floor_arcsec": theory.accel_average_floor(vrw, 9.79, sc.time.duration_s) / ARCSEC,
+        "heading_floor_arcsec": theory.heading_floor(arw, math.radians(sc.site.latitude_deg), 300.0) / ARCSEC,
+    }
+
+
+def run(runs: int, seed: int, progress) -> dict[str, Any]:
+    cases = {name: [run_case(imu, cal, runs, seed, progress) for cal in CALIBRATION]
+             for name, imu in CASES.items()}
+    return {"cases": cases, "case_values": CASES, "runs": runs, "seed": seed,
+            "theory": limits(load_scenario(SCENARIO))}
+
+
+def steps(runs: int) -> int:
+    return runs * len(CASES) * len(CALIBRATION)
+
+
+def report(res: dict[str, Any]) -> str:
+    th = res["theory"]
+    lines = [f"Robustness: Table 1 scenario, {res['runs']} noise draws per case (seeds {res['seed']}..), "
+             "RMSE against the truth, arcsec", "",
+             f"{'case':>26} {'calib':>5} | {'kalman eta':>10} {'xi':>6} | {'lsq eta':>7} {'xi':>6} | "
+             f"{'heading mean':>12} {'rms':>6} | offset err ms"]
+    for name, rows in res["cases"].items():
+        for r in rows:
+            off = r.get("encoder_offset_ms")
+            k, q, h = r["kalman"], r["lsq"], r["heading"]
+            lines.append(
+                f"{name:>26} {'on' if r['calibration'] else 'off':>5} | {k['rmse_eta_arcsec']:10.3f} "
+                f"{k['rmse_xi_arcsec']:6.3f} | {q['rmse_eta_arcsec']:7.3f} {q['rmse_xi_arcsec']:6.3f} | "
+                f"{h['mean_arcsec']:12.1f} {h['rms_arcsec']:6.1f} | "
+                + ("" if off is None else f"{off['max_abs_error']:.4f}"))
+    lines += ["", f"  limits: DOV averaging VRW/(g sqrt(T)) = {th['accel_average_floor_arcsec']:.3f}\", "
+              f"heading ARW/(omega_ie cos L sqrt(300 s)) = {th['heading_floor_arcsec']:.1f}\""]
+    return "\n".join(lines)

@@ -153,7 +153,11 @@ def test_calibration_is_neutral_without_offset():
     # The trapezoid integral of the gyro errs at the kinks of the rate ramps (<= a dt^2 / 8): a few us of
     # apparent offset, a few hundredths of an arcsecond of DOV.
     np.testing.assert_allclose(cal["lsq"], base["lsq"], atol=0.03)
-    np.testing.assert_allclose(cal["kalman"], base["kalman"], atol=0.05)
+    # The filter starts its z drift from the pair's measurement instead of its prior: a different but
+    # equally valid start: within twice the Kalman estimate's own 1-sigma after this short run.
+    k = res.dov["kalman"]
+    sigma = np.array([k.eta_sigma_rad, k.xi_sigma_rad]) / ARCSEC
+    assert np.all(np.abs(cal["kalman"] - base["kalman"]) < 2.0 * sigma)
     assert abs(res.to_json_dict()["encoder_offset_ms"]) < 0.02
 
 

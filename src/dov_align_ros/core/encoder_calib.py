@@ -38,6 +38,8 @@ PRIOR_SIGMA = np.array([1e-2, 0.1, 1e-4])
 """Priors of [s, d (s), c (rad/s)]: 10^4 ppm, 100 ms, ~20 deg/h (broad: they only keep N regular)."""
 OBSERVABLE_RATIO = 0.01
 """A parameter counts as observable when its posterior 1-sigma is below this fraction of its prior."""
+SIGNIFICANCE = 3.0
+"""An observable offset is compensated only when it exceeds this many sigma."""
 
 
 @dataclass(frozen=True)
@@ -57,8 +59,10 @@ class EncoderCalibration:
 
     @property
     def applied_offset_s(self) -> float:
-        """The offset to compensate: the estimate where observable, else 0."""
-        return self.offset_s if self.offset_observable else 0.0
+        """The offset to compensate: the estimate where observable and significant (beyond
+        ``SIGNIFICANCE`` sigma), else 0, so that an encoder without offset is left alone."""
+        significant = abs(self.offset_s) > SIGNIFICANCE * self.offset_sigma_s
+        return self.offset_s if self.offset_observable and significant else 0.0
 
     @property
     def applied_scale_z(self) -> float:
@@ -221,6 +225,23 @@ def eps_z_observation(x: np.ndarray, P: np.ndarray, u_n: np.ndarray, omega_ie_n:
     return x, 0.5 * (P + P.T)
 
 
+def eps_z_initial(x: np.ndarray, P: np.ndarray, u_n: np.ndarray, omega_ie_n: np.ndarray,
+                  excess_rps: float, excess_sigma_rps: float, phi: slice, eps_z: int
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Start the filter's ``eps_z`` from the measurement instead of its prior: ``eps_z = excess -
+    omega_ie . u'``, uncorrelated, with the measurement's variance plus that of the initial attitude
+    error through ``(u' x omega_ie) . phi``. (A Bayesian update would be wrong here: a z-gyro scale
+    error makes the excess hundreds of prior sigmas, which the update would put into the heading.)"""
+    x, P = x.copy(), P.copy()
+    h_phi = np.cross(u_n, omega_ie_n)
+    var = excess_sigma_rps**2 + float(h_phi @ P[phi, phi] @ h_phi)
+    x[eps_z] = excess_rps - float(omega_ie_n @ u_n)
+    P[eps_z, :] = 0.0
+    P[:, eps_z] = 0.0
+    P[eps_z, eps_z] = var
+    return x, P
+
+
 class EncoderCompensation:
     """What the pipeline keeps for the pair: the calibration sums and the lsq derivative sums."""
 
@@ -228,6 +249,16 @@ class EncoderCompensation:
         self.pair = GyroEncoderPair(gyro_arw_rad_rts)
         self.offset_sums = OffsetLsqSums()
         self.calibration: EncoderCalibration | None = None
+        self.pair_post: GyroEncoderPair | None = None  # the same, from the end of the coarse alignment on
+        self.post_mark: tuple[float, float] | None = None  # (t, theta) where pair_post starts
+
+    def start_post(self) -> None:
+        """Open a second accumulator from the last sample on (data independent of what came before)."""
+        post = GyroEncoderPair(self.pair._arw)
+        post._last, post._A = self.pair._last, self.pair._A
+        post._node, post._node_t = self.pair._node, self.pair._node_t
+        self.pair_post = post
+        self.post_mark = None if self.pair._last is None else (self.pair._last[0], self.pair._last[2])
 
     def add_first(self, t: float, omega_z: float, theta: float) -> None:
         self.pair.add(np.array([t]), np.array([omega_z]), np.array([theta]), np.zeros(0, dtype=int))
@@ -241,6 +272,8 @@ class EncoderCompensation:
     def add_chunk(self, t: np.ndarray, omega_z: np.ndarray, theta: np.ndarray, sums16: np.ndarray) -> None:
         """One filter step's samples (its last sample ends the step) and its summed derivative terms."""
         self.pair.add(t, omega_z, theta, np.array([len(t) - 1]))
+        if self.pair_post is not None:
+            self.pair_post.add(t, omega_z, theta, np.array([len(t) - 1]))
         self.offset_sums.add_sums(sums16[:8], sums16[8:])
 
     def solve(self) -> EncoderCalibration | None:

@@ -291,6 +291,8 @@ class AlignmentPipeline(StoppingAndCalibration):
         self._fine_t0 = replay[0].t_prev if replay else t_end
         first = replay[0] if replay else None
         self._fine_mark = (first.t_end, first.theta_end) if first else (t_end, self._last[3])
+        if self._comp is not None:
+            self._calibrate_filter_start()
         if self.cfg.fine_s <= 0.0:
             self._freeze()
             return

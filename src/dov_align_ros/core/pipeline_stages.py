@@ -14,7 +14,7 @@ import numpy as np
 
 from .dov_lsq import dov_from_base_force
 from .earth import UG
-from .encoder_calib import eps_z_observation
+from .encoder_calib import eps_z_initial, eps_z_observation
 from .kalman import EPS, PHI
 from .rotations import ARCSEC, rot_z, rotvec_to_dcm
 
@@ -32,28 +32,47 @@ class StoppingAndCalibration:
             return float(np.max(self._level_sigma()[:2])) <= target
         return False
 
+    def _observe_eps_z(self, cal, rate_rps: float, initial: bool = False) -> None:
+        """Kalman update (or, ``initial``, start) of ``eps_z`` with the z drift the pair measured at
+        ``rate_rps``."""
+        t_last, C_ip0 = self._last[0], self._last[1]
+        excess, sigma = cal.drift_during(rate_rps)
+        kf = self._kf
+        u_n = (self._earth.C_in0_n(t_last) @ self._A @ C_ip0)[:, 2]
+        fn = eps_z_initial if initial else eps_z_observation
+        kf.x, kf.P = fn(kf.x, kf.P, u_n, self._omega_ie_n, excess, sigma, PHI, EPS.start + 2)
+
+    def _calibrate_filter_start(self) -> None:
+        """At the end of the coarse alignment: give the fresh filter the z drift measured so far (with a
+        z-gyro scale error at constant rate it is ``eps_z + s theta_dot``, far beyond the drift prior),
+        then measure the rest independently for the end (:meth:`_apply_encoder_calibration`)."""
+        cal = self._comp.pair.solve()
+        t0, theta0 = self._fine_mark
+        t_last, theta = self._last[0], self._last[3]
+        self._comp.start_post()
+        if cal is not None:
+            rate = (theta - theta0) / (t_last - t0) if t_last > t0 else self._comp.last_rate_rps
+            self._observe_eps_z(cal, rate, initial=True)
+
     def _apply_encoder_calibration(self) -> None:
-        """At the end: solve the gyro/encoder pair; feed the z drift it measured over the fine window to
+        """At the end: solve the gyro/encoder pair; feed the z drift it measured since the coarse end to
         the filter (frees the heading of the ``eps_z sin(tilt)`` leak); compensate the encoder offset in
         the stored base attitudes (``theta + d theta_dot``). The lsq estimator takes it at solve time."""
-        cal = self._comp.solve()
+        comp = self._comp
+        cal = comp.solve()
         if cal is None:
             return
-        t_last, C_ip0, _, theta = self._last
-        if self._kf is not None and self._fine_mark is not None and t_last > self._fine_mark[0]:
-            rate = (theta - self._fine_mark[1]) / (t_last - self._fine_mark[0])
-            excess, sigma = cal.drift_during(rate)
-            kf = self._kf
-            u_n = (self._earth.C_in0_n(t_last) @ self._A @ C_ip0)[:, 2]
-            kf.x, kf.P = eps_z_observation(kf.x, kf.P, u_n, self._omega_ie_n, excess, sigma,
-                                           PHI, EPS.start + 2)
-            phi, _ = kf.take_feedback()
+        t_last, theta = self._last[0], self._last[3]
+        post = comp.pair_post.solve() if comp.pair_post is not None else None
+        if self._kf is not None and post is not None and t_last > comp.post_mark[0]:
+            self._observe_eps_z(post, (theta - comp.post_mark[1]) / (t_last - comp.post_mark[0]))
+            phi, _ = self._kf.take_feedback()
             C_n_in0 = self._earth.C_n_in0(t_last)
             self._A = C_n_in0 @ rotvec_to_dcm(phi) @ C_n_in0.T @ self._A
             R = rotvec_to_dcm(phi)
             self._revolution.transform(lambda th, dth, C: R @ C)
         d = cal.applied_offset_s
         if d != 0.0:
-            self._theta_lead = d * self._comp.last_rate_rps
+            self._theta_lead = d * comp.last_rate_rps
             rate_per_step = d / self.cfg.kf_interval_s
             self._revolution.transform(lambda th, dth, C: C @ rot_z(rate_per_step * dth).T)

@@ -5,10 +5,12 @@ estimators with the gyro/encoder calibration on (``encoder_calibration``) and, f
 changes, off. Reported: DOV RMSE (eta, xi) and heading error (mean, RMS) beside the averaging limit
 ``VRW / (g sqrt(T))`` and the heading limit ``ARW / (omega_ie cos L sqrt(T))``.
 
-Case values: encoder 5 ms late; encoder quantized to 5"; gyro scale factors 10-100 ppm, accelerometer
-10-50 ppm; non-orthogonality 10-30" on both triads and a 30"/-20" tilt of the IMU on the table
-(mounting x, y; its z part is an encoder zero offset that nothing here observes, see README); bias
-instability 0.01 deg/h (gyro, Table 1's drift) and 10 ug (accelerometer), correlation time 300 s.
+Case values: encoder 5 ms late; encoder quantized to 5"; gyro scale factors 30-100 ppm; accelerometer
+scale factors 10-50 ppm; non-orthogonality 10-30" (the accelerometer pairs symmetric); a 30"/-20" tilt
+of the IMU on the table (mounting x, y); a 10" rotation of the accelerometer triad about z
+(antisymmetric xy/yx: an encoder zero offset for the accelerometers); bias instability 0.01 deg/h
+(gyro, Table 1's drift) and 10 ug (accelerometer), correlation time 300 s; ``all`` = every separable
+source together.
 """
 
 from __future__ import annotations
@@ -29,14 +31,21 @@ CASES: dict[str, dict[str, Any]] = {
     "clean": {},
     "encoder_offset_5ms": {"encoder_time_offset_ms": 5.0},
     "encoder_quantized_5arcsec": {"encoder_resolution_arcsec": 5.0},
-    "scale_factors": {"gyro_scale_ppm": [30.0, 60.0, 100.0], "accel_scale_ppm": [50.0, 30.0, 10.0]},
-    "misalignments": {"gyro_misalignment_arcsec": [10.0, -20.0, 30.0, -10.0, 20.0, -30.0],
-                      "accel_misalignment_arcsec": [-30.0, 20.0, -10.0, 30.0, -20.0, 10.0],
-                      "mounting_misalignment_arcsec": [30.0, -20.0, 0.0]},
-    "bias_instability": {"gyro_bias_instability_dph": [0.01] * 3, "accel_bias_instability_ug": [10.0] * 3,
-                         "gyro_bias_corr_time_s": 300.0, "accel_bias_corr_time_s": 300.0},
+    "gyro_scale_30_60_100ppm": {"gyro_scale_ppm": [30.0, 60.0, 100.0]},
+    "accel_scale_50_30_10ppm": {"accel_scale_ppm": [50.0, 30.0, 10.0]},
+    "nonorthogonality_10_30": {"gyro_misalignment_arcsec": [10.0, -20.0, 30.0, -10.0, 20.0, -30.0],
+                               "accel_misalignment_arcsec": [20.0, -30.0, 20.0, 10.0, -30.0, 10.0]},
+    "mounting_tilt_30_20": {"mounting_misalignment_arcsec": [30.0, -20.0, 0.0]},
+    "accel_triad_z_rot_10": {"accel_misalignment_arcsec": [-10.0, 0.0, 10.0, 0.0, 0.0, 0.0]},
+    "gyro_instability_0.01dph": {"gyro_bias_instability_dph": [0.01] * 3, "gyro_bias_corr_time_s": 300.0},
+    "accel_instability_10ug": {"accel_bias_instability_ug": [10.0] * 3, "accel_bias_corr_time_s": 300.0},
 }
-CASES["all"] = {k: v for case in CASES.values() for k, v in case.items()}
+SEPARABLE = ("encoder_offset_5ms", "encoder_quantized_5arcsec", "gyro_scale_30_60_100ppm",
+             "nonorthogonality_10_30", "mounting_tilt_30_20", "gyro_instability_0.01dph",
+             "accel_instability_10ug")
+"""The sources together in ``all``; the two left out (common accelerometer scale, z rotation of the
+accelerometer triad) are inseparable from the DOV on a single-axis table (README, error budget)."""
+CASES["all"] = {k: v for name in SEPARABLE for k, v in CASES[name].items()}
 CALIBRATION = (False, True)
 
 

@@ -150,15 +150,15 @@ def test_offset_is_estimated_and_compensated_in_both_estimators():
 def test_calibration_is_neutral_without_offset():
     _, base = run_pipeline({"noise": False, "gyro_drift_dph": [0.0, 0.0, 0.0]})
     res, cal = run_pipeline({"noise": False, "gyro_drift_dph": [0.0, 0.0, 0.0]}, encoder_calibration=True)
-    # The trapezoid integral of the gyro errs at the kinks of the rate ramps (<= a dt^2 / 8): a few us of
-    # apparent offset, a few hundredths of an arcsecond of DOV.
-    np.testing.assert_allclose(cal["lsq"], base["lsq"], atol=0.03)
+    # The trapezoid integral of the gyro errs at the kinks of the rate ramps (<= a dt^2 / 8 per kink):
+    # at 100 Hz some 10 us of apparent offset, a few hundredths of an arcsecond of DOV.
+    np.testing.assert_allclose(cal["lsq"], base["lsq"], atol=0.05)
     # The filter starts its z drift from the pair's measurement instead of its prior: a different but
     # equally valid start: within twice the Kalman estimate's own 1-sigma after this short run.
     k = res.dov["kalman"]
     sigma = np.array([k.eta_sigma_rad, k.xi_sigma_rad]) / ARCSEC
     assert np.all(np.abs(cal["kalman"] - base["kalman"]) < 2.0 * sigma)
-    assert abs(res.to_json_dict()["encoder_offset_ms"]) < 0.02
+    assert abs(res.to_json_dict()["encoder_offset_ms"]) < 0.03
 
 
 def test_fine_auto_runs_to_the_end_and_target_stops_early():

@@ -91,43 +91,57 @@ class EncoderCalibration:
 
 
 class GyroEncoderPair:
-    """Streams samples (``t`` s, z gyro rad/s, encoder angle rad) cut at filter-step ends."""
+    """Streams samples (``t`` s, z gyro rad/s, encoder angle rad) cut at filter-step ends.
+
+    Each step is one node: the means over its samples of ``r = A - theta_enc``, ``theta``, ``omega_z``
+    and ``t`` (the model is linear, so it holds for the means). Averaging the samples of a step brings
+    encoder noise and quantization down by ``sqrt(samples per step)`` while the table turns."""
 
     def __init__(self, gyro_arw_rad_rts: float) -> None:
         self._arw = float(gyro_arw_rad_rts)
         self._last: tuple[float, float, float] | None = None  # t, omega_z, theta of the last sample
         self._A = 0.0  # integrated z gyro since the first sample (trapezoid)
-        self._node: tuple[float, float, float] | None = None  # A - theta, theta, omega_z at a step end
-        self._node_t = 0.0
+        self._carry = np.zeros(5)  # sums of r, theta, omega_z, t and the count of an unfinished step
+        self._node: np.ndarray | None = None  # mean r, theta, omega_z, t of the last finished step
         self.XtX = np.zeros((3, 3))
         self.Xty = np.zeros(3)
         self.yty = 0.0
         self.sum_dt = 0.0
         self.n = 0
 
+    def copy_state(self, other: GyroEncoderPair) -> None:
+        """Continue from ``other``'s last sample and step (not its sums)."""
+        self._last, self._A, self._carry = other._last, other._A, other._carry.copy()
+        self._node = None if other._node is None else other._node.copy()
+
     def add(self, t: np.ndarray, omega_z: np.ndarray, theta: np.ndarray, ends: np.ndarray) -> None:
         """Samples in time order; ``ends`` the indices of the filter-step ends among them."""
         t, wz, th = (np.asarray(a, dtype=float) for a in (t, omega_z, theta))
         if not len(t):
             return
-        if self._last is None:
-            self._last = (t[0], wz[0], th[0])
-            self._node, self._node_t = (-th[0], th[0], wz[0]), t[0]
-        tt = np.concatenate([[self._last[0]], t])
-        ww = np.concatenate([[self._last[1]], wz])
+        prev = self._last if self._last is not None else (t[0], wz[0], th[0])
+        tt = np.concatenate([[prev[0]], t])
+        ww = np.concatenate([[prev[1]], wz])
         A = self._A + np.cumsum(0.5 * (ww[1:] + ww[:-1]) * np.diff(tt))
         self._A = float(A[-1])
         self._last = (t[-1], wz[-1], th[-1])
+        vals = np.column_stack([A - th, th, wz, t, np.ones_like(t)])
         ends = np.asarray(ends, dtype=int)
         if not len(ends):
+            self._carry += vals.sum(axis=0)
             return
-        r = A[ends] - th[ends]
-        nodes_r = np.concatenate([[self._node[0]], r])
-        nodes_th = np.concatenate([[self._node[1]], th[ends]])
-        nodes_w = np.concatenate([[self._node[2]], wz[ends]])
-        nodes_t = np.concatenate([[self._node_t], t[ends]])
-        y = np.diff(nodes_r)
-        X = np.column_stack([np.diff(nodes_th), np.diff(nodes_w), np.diff(nodes_t)])
+        starts = np.concatenate([[0], ends[:-1] + 1])
+        sums = np.add.reduceat(vals[: ends[-1] + 1], starts, axis=0)
+        sums[0] += self._carry
+        self._carry = vals[ends[-1] + 1:].sum(axis=0)
+        nodes = sums[:, :4] / sums[:, 4:5]
+        if self._node is not None:
+            nodes = np.vstack([self._node[None], nodes])
+        self._node = nodes[-1].copy()
+        if len(nodes) < 2:
+            return
+        d = np.diff(nodes, axis=0)
+        y, X = d[:, 0], d[:, 1:4]
         keep = X[:, 2] > 0.0
         X, y = X[keep], y[keep]
         self.XtX += X.T @ X
@@ -135,8 +149,6 @@ class GyroEncoderPair:
         self.yty += float(y @ y)
         self.sum_dt += float(X[:, 2].sum())
         self.n += len(y)
-        k = ends[-1]
-        self._node, self._node_t = (float(r[-1]), float(th[k]), float(wz[k])), float(t[k])
 
     def solve(self) -> EncoderCalibration | None:
         """The estimate over everything so far (None before 10 steps)."""
@@ -255,8 +267,7 @@ class EncoderCompensation:
     def start_post(self) -> None:
         """Open a second accumulator from the last sample on (data independent of what came before)."""
         post = GyroEncoderPair(self.pair._arw)
-        post._last, post._A = self.pair._last, self.pair._A
-        post._node, post._node_t = self.pair._node, self.pair._node_t
+        post.copy_state(self.pair)
         self.pair_post = post
         self.post_mark = None if self.pair._last is None else (self.pair._last[0], self.pair._last[2])
 

@@ -9,8 +9,8 @@ Case values: encoder 5 ms late; encoder quantized to 5"; gyro scale factors 30-1
 scale factors 10-50 ppm; non-orthogonality 10-30" (the accelerometer pairs symmetric); a 30"/-20" tilt
 of the IMU on the table (mounting x, y); a 10" rotation of the accelerometer triad about z
 (antisymmetric xy/yx: an encoder zero offset for the accelerometers); bias instability 0.01 deg/h
-(gyro, Table 1's drift) and 10 ug (accelerometer), correlation time 300 s; ``all`` = every separable
-source together.
+(gyro, Table 1's drift) and 10 ug (accelerometer x, y; z apart: like any z bias it is not modulated),
+correlation time 300 s; ``all`` = every separable source together.
 """
 
 from __future__ import annotations
@@ -38,19 +38,26 @@ CASES: dict[str, dict[str, Any]] = {
     "mounting_tilt_30_20": {"mounting_misalignment_arcsec": [30.0, -20.0, 0.0]},
     "accel_triad_z_rot_10": {"accel_misalignment_arcsec": [-10.0, 0.0, 10.0, 0.0, 0.0, 0.0]},
     "gyro_instability_0.01dph": {"gyro_bias_instability_dph": [0.01] * 3, "gyro_bias_corr_time_s": 300.0},
-    "accel_instability_10ug": {"accel_bias_instability_ug": [10.0] * 3, "accel_bias_corr_time_s": 300.0},
+    "accel_instability_10ug": {"accel_bias_instability_ug": [10.0, 10.0, 0.0],
+                               "accel_bias_corr_time_s": 300.0},
+    "accel_z_instability_10ug": {"accel_bias_instability_ug": [0.0, 0.0, 10.0],
+                                 "accel_bias_corr_time_s": 300.0},
 }
 SEPARABLE = ("encoder_offset_5ms", "encoder_quantized_5arcsec", "gyro_scale_30_60_100ppm",
              "nonorthogonality_10_30", "mounting_tilt_30_20", "gyro_instability_0.01dph",
              "accel_instability_10ug")
-"""The sources together in ``all``; the two left out (common accelerometer scale, z rotation of the
-accelerometer triad) are inseparable from the DOV on a single-axis table (README, error budget)."""
+"""The sources together in ``all``; those left out (accelerometer scale, z rotation of the accelerometer
+triad, z accelerometer instability) are inseparable from the DOV on a single-axis table (README)."""
 CASES["all"] = {k: v for name in SEPARABLE for k, v in CASES[name].items()}
 CALIBRATION = (False, True)
+EARLY_ROTATION = {"turntable": {"sequence": [{"rest_s": 2.0}, {"move_deg": 4320.0, "duration_s": 360.0}]}}
+"""Second profile (calibration on only): the table turns from 2 s, so no 60 s of data sit at one angle."""
+EARLY_CASES = ("clean", "nonorthogonality_10_30", "accel_instability_10ug", "all")
 
 
-def run_case(imu: dict[str, Any], calibrate: bool, runs: int, seed: int, progress) -> dict[str, Any]:
-    sc = load_scenario(SCENARIO, {"imu": {"accel_bias_ug": [100.0, 100.0, 0.0], **imu}})
+def run_case(imu: dict[str, Any], calibrate: bool, runs: int, seed: int, progress,
+             profile: dict[str, Any] | None = None) -> dict[str, Any]:
+    sc = load_scenario(SCENARIO, {"imu": {"accel_bias_ug": [100.0, 100.0, 0.0], **imu}, **(profile or {})})
     truth = np.array([sc.dov.eta_arcsec, sc.dov.xi_arcsec])
     err: dict[str, list] = {"kalman": [], "lsq": []}
     heading, offsets = [], []
@@ -87,26 +94,28 @@ def limits(sc) -> dict[str, float]:
 def run(runs: int, seed: int, progress) -> dict[str, Any]:
     cases = {name: [run_case(imu, cal, runs, seed, progress) for cal in CALIBRATION]
              for name, imu in CASES.items()}
+    for name in EARLY_CASES:
+        cases[f"{name} (rot. from 2 s)"] = [run_case(CASES[name], True, runs, seed, progress, EARLY_ROTATION)]
     return {"cases": cases, "case_values": CASES, "runs": runs, "seed": seed,
             "theory": limits(load_scenario(SCENARIO))}
 
 
 def steps(runs: int) -> int:
-    return runs * len(CASES) * len(CALIBRATION)
+    return runs * (len(CASES) * len(CALIBRATION) + len(EARLY_CASES))
 
 
 def report(res: dict[str, Any]) -> str:
     th = res["theory"]
     lines = [f"Robustness: Table 1 scenario, {res['runs']} noise draws per case (seeds {res['seed']}..), "
              "RMSE against the truth, arcsec", "",
-             f"{'case':>26} {'calib':>5} | {'kalman eta':>10} {'xi':>6} | {'lsq eta':>7} {'xi':>6} | "
+             f"{'case':>37} {'calib':>5} | {'kalman eta':>10} {'xi':>6} | {'lsq eta':>7} {'xi':>6} | "
              f"{'heading mean':>12} {'rms':>6} | offset err ms"]
     for name, rows in res["cases"].items():
         for r in rows:
             off = r.get("encoder_offset_ms")
             k, q, h = r["kalman"], r["lsq"], r["heading"]
             lines.append(
-                f"{name:>26} {'on' if r['calibration'] else 'off':>5} | {k['rmse_eta_arcsec']:10.3f} "
+                f"{name:>37} {'on' if r['calibration'] else 'off':>5} | {k['rmse_eta_arcsec']:10.3f} "
                 f"{k['rmse_xi_arcsec']:6.3f} | {q['rmse_eta_arcsec']:7.3f} {q['rmse_xi_arcsec']:6.3f} | "
                 f"{h['mean_arcsec']:12.1f} {h['rms_arcsec']:6.1f} | "
                 + ("" if off is None else f"{off['max_abs_error']:.4f}"))

@@ -17,6 +17,7 @@
     target_dov_sigma_arcsec: 0.0      # > 0: stop once the published DOV 1-sigma is this small (time_to_target_s)
     # --- gyro/encoder pair: encoder time offset, z-gyro scale and z drift (heading), compensated
     encoder_calibration: false
+    lsq_turning_only: false           # lsq from turning samples only (robust to triad errors, 10% noisier)
     # --- Kalman filter sensor model (paper Table 1)
     gyro_drift_sigma_dph: 0.01
     gyro_arw_dpsh: 0.001

@@ -192,3 +192,13 @@ def test_convergence_history_follows_the_averaging_limit():
     limit = vrw_over_g / np.sqrt(h["t"][-1]) / ARCSEC
     assert h["lsq_sigma"][-1] == pytest.approx(limit, rel=0.1)
     assert np.isfinite(h["kalman_sigma"][-1]) and np.isnan(h["kalman_sigma"][0])
+
+
+def test_lsq_turning_only_drops_the_unbalanced_rest():
+    # z accelerometer axis picking up the horizontal force: averages out over whole turns, not over
+    # the 10 s at theta = 0 before the rotation.
+    imu = {"noise": False, "accel_misalignment_arcsec": [0.0, 0.0, 0.0, 0.0, -60.0, 60.0]}
+    _, err_all = run_pipeline(imu)
+    res, err_turning = run_pipeline(imu, lsq_turning_only=True)
+    assert np.max(np.abs(err_all["lsq"])) > 0.05
+    assert np.max(np.abs(err_turning["lsq"])) < 0.3 * np.max(np.abs(err_all["lsq"]))

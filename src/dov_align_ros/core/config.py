@@ -44,6 +44,7 @@ class AlignmentConfig:
     target_dov_sigma_arcsec: float = 0.0  # > 0: stop once the primary DOV 1-sigma is this small
     # Gyro/encoder pair (core/encoder_calib.py): encoder time offset, z-gyro scale and drift.
     encoder_calibration: bool = False
+    lsq_turning_only: bool = False
     # Sensor model of the Kalman filter (eqs. 70-75); defaults = paper Table 1.
     gyro_drift_sigma_dph: float = 0.01
     gyro_arw_dpsh: float = 0.001
@@ -167,6 +168,10 @@ PARAM_SPECS: dict[str, ParamSpec] = {
     "encoder_calibration": ParamSpec(
         "estimate the encoder time offset, z-gyro scale and z drift from the gyro/encoder pair and "
         "compensate them (offset in both estimators, z drift in the heading)"),
+    "lsq_turning_only": ParamSpec(
+        "lsq DOV from the samples taken while the table turns, when they alone separate the biases: "
+        "robust to accelerometer triad errors and bias instability on a rest-then-rotate timeline "
+        "(pitfall 5); on Table 1's timeline 10% noisier"),
     "gyro_drift_sigma_dph": ParamSpec("initial 1-sigma of gyro constant drift, deg/h", 0.0, 100.0),
     "gyro_arw_dpsh": ParamSpec("gyro angle random walk, deg/sqrt(h)", 1e-6, 10.0),
     "accel_bias_sigma_ug": ParamSpec("initial 1-sigma of x/y accelerometer bias, ug", 0.0, 1e5),

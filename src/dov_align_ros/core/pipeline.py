@@ -46,6 +46,8 @@ from .strapdown import InertialAttitude
 MIN_COARSE_S = 10.0
 """At end of data, a coarse alignment shorter than this gives no attitude."""
 DG_CORRELATION_TIME_S = 3600.0
+TURNING_RPS = math.radians(0.1)
+"""|omega_z| above this (0.1 deg/s, ~25x the Earth rate) counts as turning (``lsq_turning_only``)."""
 
 
 @dataclass
@@ -117,6 +119,7 @@ class AlignmentPipeline(StoppingAndCalibration):
         self._att: InertialAttitude | None = None
         self._coarse: CoarseAligner | None = None
         self._lsq = EncoderLsq()
+        self._lsq_turning = EncoderLsq() if self.cfg.lsq_turning_only else None
         self._A: np.ndarray | None = None
         self._kf: FineAlignmentFilter | None = None
         self._v = np.zeros(3)
@@ -244,6 +247,9 @@ class AlignmentPipeline(StoppingAndCalibration):
         C_sum = np.add.reduceat(C, starts, axis=0)
         lsq_sums = np.add.reduceat(EncoderLsq.terms(th, f), starts, axis=0)
         counts = (ends - starts + 1).astype(float)
+        if self._lsq_turning is not None:
+            turning = (np.abs(w[:, 2]) > TURNING_RPS).astype(float)[:, None]
+            turning_sums = np.add.reduceat(EncoderLsq.terms(th, f) * turning, starts, axis=0)
         comp = self._comp
         if comp is not None:
             comp_sums = np.add.reduceat(comp.sample_terms(th, f, w[:, 2]), starts, axis=0)
@@ -253,6 +259,8 @@ class AlignmentPipeline(StoppingAndCalibration):
             prev = chunk.t_end
             self._last = (chunk.t_end, chunk.C_last, f_ip0[k1], chunk.theta_end)
             self._lsq.add_sums(lsq_sums[j])
+            if self._lsq_turning is not None:
+                self._lsq_turning.add_sums(turning_sums[j])
             if comp is not None:
                 k0 = starts[j]
                 comp.add_chunk(t[k0:k1 + 1], w[k0:k1 + 1, 2], th[k0:k1 + 1], comp_sums[j])
@@ -449,8 +457,7 @@ class AlignmentPipeline(StoppingAndCalibration):
             res.dov["kalman"] = DovEstimate(float(phi[1]) + eta_c, float(-phi[0]) + xi_c,
                                             float(sig[1]), float(sig[0]))
         dt_nom = self.nominal_dt or 0.01
-        lsq = self._lsq if self._comp is None else self._comp.lsq(self._lsq)
-        sol = lsq.solve(cfg.accel_vrw_ug_rthz * UG / math.sqrt(dt_nom))
+        sol = self._lsq_for_dov().solve(cfg.accel_vrw_ug_rthz * UG / math.sqrt(dt_nom))
         if sol is not None:
             eta, xi, s_eta, s_xi = dov_from_base_force(sol.f_b, sol.cov_xy, self._C_b_n_ref)
             res.dov["lsq"] = DovEstimate(eta, xi, s_eta, s_xi)

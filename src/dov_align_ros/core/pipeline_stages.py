@@ -24,13 +24,23 @@ class StoppingAndCalibration:
         """Whether the published estimator's DOV 1-sigma (larger component) is at the target."""
         target = self.cfg.target_dov_sigma_arcsec * ARCSEC
         if self.cfg.dov_estimator != "kalman":
-            sol = self._lsq.solve(self.cfg.accel_vrw_ug_rthz * UG / math.sqrt(self.nominal_dt or 0.01))
+            sample_sigma = self.cfg.accel_vrw_ug_rthz * UG / math.sqrt(self.nominal_dt or 0.01)
+            sol = self._lsq_for_dov().solve(sample_sigma)
             if sol is not None:
                 C = self._C_b_n_ref if self._C_b_n_ref is not None else np.eye(3)
                 return max(dov_from_base_force(sol.f_b, sol.cov_xy, C)[2:]) <= target
         if self._kf is not None and self.cfg.dov_estimator != "lsq":
             return float(np.max(self._level_sigma()[:2])) <= target
         return False
+
+    def _lsq_for_dov(self):
+        """The normal equations behind the lsq DOV: those of the turning samples with
+        ``lsq_turning_only`` once they separate the biases (else all samples), moved by the encoder
+        offset where the pair observed one."""
+        lsq = self._lsq
+        if self._lsq_turning is not None and self._lsq_turning.solve(1.0) is not None:
+            lsq = self._lsq_turning
+        return lsq if self._comp is None else self._comp.lsq(lsq)
 
     def _observe_eps_z(self, cal, rate_rps: float, initial: bool = False) -> None:
         """Kalman update (or, ``initial``, start) of ``eps_z`` with the z drift the pair measured at

@@ -62,7 +62,7 @@ def run_case(imu: dict[str, Any], calibrate: bool, runs: int, seed: int, progres
     err: dict[str, list] = {"kalman": [], "lsq": []}
     heading, offsets = [], []
     for k in range(runs):
-        run = run_alignment(sc, seed + k, encoder_calibration=calibrate)
+        run = run_alignment(sc, seed + k, encoder_calibration=calibrate, lsq_turning_only=calibrate)
         for name in err:
             err[name].append(np.array(run.dov_arcsec(name)) - truth)
         heading.append(float(run.attitude_errors_arcsec()[2]))

@@ -36,8 +36,8 @@ from .checks import GyroEncoderSummary
 from .result import AlignmentResult
 
 __all__ = [
-    "ERROR", "OK", "WARN", "AGREE_SIGMAS", "Evidence", "KALMAN_ENCODER_SPAN_S", "LOST_LIMIT", "LSQ_CHI2_LIMIT", "NIS_LIMIT",
-    "PREFERENCE", "REJECTED_LIMIT", "assess", "status_level"
+    "ERROR", "OK", "WARN", "AGREE_SIGMAS", "Evidence", "KALMAN_ENCODER_SPAN_S", "LOST_LIMIT",
+    "LSQ_CHI2_LIMIT", "NIS_LIMIT", "PREFERENCE", "REJECTED_LIMIT", "assess", "status_level",
 ]
 
 LOST_LIMIT = 0.5

@@ -26,8 +26,10 @@ from .coarse import CoarseAligner
 from .config import AlignmentConfig
 from .dov_lsq import EncoderLsq, dov_from_base_force
 from .earth import EarthFrameRotation, normal_gravity, omega_ie_n, specific_force_n
+from .encoder_calib import EncoderCompensation
 from .input_guard import InputGuard, InputStats
 from .kalman import DG, EPS, NABLA, PHI, FilterNoise, FineAlignmentFilter
+from .pipeline_stages import StoppingAndCalibration
 from .result import AlignmentResult, DovEstimate
 from .revolution import RevolutionAverage
 from .rotations import (
@@ -47,6 +49,8 @@ __all__ = ["DG_CORRELATION_TIME_S", "MIN_COARSE_S", "AlignmentPipeline"]
 MIN_COARSE_S = 10.0
 """At end of data, a coarse alignment shorter than this gives no attitude."""
 DG_CORRELATION_TIME_S = 3600.0
+TURNING_RPS = math.radians(0.1)
+"""|omega_z| above this (0.1 deg/s, ~25x the Earth rate) counts as turning (``lsq_turning_only``)."""
 
 
 @dataclass
@@ -66,7 +70,7 @@ class _Chunk:
     theta_end: float
 
 
-class AlignmentPipeline:
+class AlignmentPipeline(StoppingAndCalibration):
     """Feed with :meth:`push`; read with :meth:`result`; close with :meth:`finish`."""
 
     def __init__(self, cfg: AlignmentConfig | None = None):
@@ -118,6 +122,7 @@ class AlignmentPipeline:
         self._att: InertialAttitude | None = None
         self._coarse: CoarseAligner | None = None
         self._lsq = EncoderLsq()
+        self._lsq_turning = EncoderLsq() if self.cfg.lsq_turning_only else None
         self._A: np.ndarray | None = None
         self._kf: FineAlignmentFilter | None = None
         self._v = np.zeros(3)
@@ -126,6 +131,11 @@ class AlignmentPipeline:
         self._fine_t0 = 0.0
         self._revolution = RevolutionAverage()
         self._final: AlignmentResult | None = None
+        self._comp = EncoderCompensation(self.cfg.gyro_arw_dpsh * DPSH) if self.cfg.encoder_calibration \
+            else None
+        self._fine_mark: tuple[float, float] | None = None  # (t, theta) where the fine window starts
+        self._theta_lead = 0.0  # encoder offset compensation of the latest angle, rad
+        self._time_to_target: float | None = None
 
     # ------------------------------------------------------------------ input
     def push_limit(self, stamp_ns: np.ndarray) -> int:
@@ -141,11 +151,14 @@ class AlignmentPipeline:
                 return min(n, 1)
             start = self._start_ns + int(self.cfg.wait_s * 1e9)
             return min(n, int(np.searchsorted(stamp_ns, start)) + 1)
-        end_s = self.cfg.coarse_s if self.phase == "coarse" else self._fine_t0 + self.cfg.fine_s
-        t = (stamp_ns - self._t0_ns) * 1e-9
-        k = int(np.searchsorted(t >= end_s - 1e-9, True))  # first sample at or past the phase end
-        if k >= n:
-            return n
+        if self.cfg.target_dov_sigma_arcsec > 0.0:
+            k = 0  # any filter step may reach the target and end the alignment: one step at a time
+        else:
+            end_s = self.cfg.coarse_s if self.phase == "coarse" else self._fine_t0 + self.cfg.fine_s
+            t = (stamp_ns - self._t0_ns) * 1e-9
+            k = int(np.searchsorted(t >= end_s - 1e-9, True))  # first sample at or past the phase end
+            if k >= n:
+                return n
         step = -((self._t0_ns - int(stamp_ns[k])) // self._interval_ns)
         grid_end = self._t0_ns + step * self._interval_ns
         m = int(np.searchsorted(stamp_ns, grid_end, side="right"))
@@ -242,6 +255,8 @@ class AlignmentPipeline:
         self._coarse = CoarseAligner(self._earth, self._f_n_model)
         self._lsq.add_sums(EncoderLsq.terms(np.array([theta0]), np.asarray(f0, dtype=float)[None])[0])
         self._last = (0.0, np.eye(3), np.asarray(f0, dtype=float).copy(), theta0)
+        if self._comp is not None:
+            self._comp.add_first(0.0, float(w0[2]), theta0)
         self.phase = "coarse"
 
     def _process(self, stamps, w, f, th, step) -> None:
@@ -261,12 +276,23 @@ class AlignmentPipeline:
         C_sum = np.add.reduceat(C, starts, axis=0)
         lsq_sums = np.add.reduceat(EncoderLsq.terms(th, f), starts, axis=0)
         counts = (ends - starts + 1).astype(float)
+        if self._lsq_turning is not None:
+            turning = (np.abs(w[:, 2]) > TURNING_RPS).astype(float)[:, None]
+            turning_sums = np.add.reduceat(EncoderLsq.terms(th, f) * turning, starts, axis=0)
+        comp = self._comp
+        if comp is not None:
+            comp_sums = np.add.reduceat(comp.sample_terms(th, f, w[:, 2]), starts, axis=0)
         prev = t_prev
         for j, k1 in enumerate(ends.tolist()):
             chunk = _Chunk(prev, float(t[k1]), S[j], C_sum[j] / counts[j], C[k1], float(th[k1]))
             prev = chunk.t_end
             self._last = (chunk.t_end, chunk.C_last, f_ip0[k1], chunk.theta_end)
             self._lsq.add_sums(lsq_sums[j])
+            if self._lsq_turning is not None:
+                self._lsq_turning.add_sums(turning_sums[j])
+            if comp is not None:
+                k0 = starts[j]
+                comp.add_chunk(t[k0:k1 + 1], w[k0:k1 + 1, 2], th[k0:k1 + 1], comp_sums[j])
             self._stage(chunk)
             if self.phase == "done":
                 dropped = len(t) - 1 - k1
@@ -284,6 +310,12 @@ class AlignmentPipeline:
                 self._end_coarse()
         elif self.phase == "fine":
             self._fine_step(chunk)
+        if self.cfg.target_dov_sigma_arcsec > 0.0 and self.phase != "done" and self._target_reached():
+            self._time_to_target = chunk.t_end
+            if self.phase == "coarse":
+                self._end_coarse()
+            if self.phase != "done":
+                self._freeze()
 
     def _end_coarse(self) -> None:
         self._A = self._coarse.solve()
@@ -294,6 +326,10 @@ class AlignmentPipeline:
         replay = [c for c in self._reuse if c.t_prev >= t_end - self.cfg.reuse_s - 1e-9]
         self._reuse.clear()
         self._fine_t0 = replay[0].t_prev if replay else t_end
+        first = replay[0] if replay else None
+        self._fine_mark = (first.t_end, first.theta_end) if first else (t_end, self._last[3])
+        if self._comp is not None:
+            self._calibrate_filter_start()
         if self.cfg.fine_s <= 0.0:
             self._freeze()
             return
@@ -330,6 +366,8 @@ class AlignmentPipeline:
 
     def _freeze(self) -> None:
         self.phase = "done"
+        if self._comp is not None:
+            self._apply_encoder_calibration()
         self._final = self._compute_result()
 
     def _filter_noise(self) -> FilterNoise:
@@ -375,11 +413,15 @@ class AlignmentPipeline:
         res.stamp_ns = self._t0_ns + int(round(t_last * 1e9))
         res.theta_rad = theta
         res.coarse_time_s = self._coarse.duration
+        res.time_to_target_s = self._time_to_target
+        if self._comp is not None and self._comp.calibration is not None:
+            res.encoder_calibration = self._comp.calibration.as_dict()
         A = self._A
         if A is None:
             if self._coarse.duration < MIN_COARSE_S:
                 return res
             A = self._coarse.solve()  # provisional: the coarse solution from the data so far
+        theta = theta + self._theta_lead
         C_b_n = self._earth.C_in0_n(t_last) @ A @ C_ip0 @ rot_z(theta).T
         if self._kf is not None:
             # Under rotation the computed frame wobbles at the table period (modulated gyro drift and
@@ -446,7 +488,7 @@ class AlignmentPipeline:
             eta, xi = dov_from_misalignment(phi)
             res.dov["kalman"] = DovEstimate(eta + eta_c, xi + xi_c, float(sig[1]), float(sig[0]))
         dt_nom = self.nominal_dt or 0.01
-        sol = self._lsq.solve(cfg.accel_vrw_ug_rthz * UG / math.sqrt(dt_nom))
+        sol = self._lsq_for_dov().solve(cfg.accel_vrw_ug_rthz * UG / math.sqrt(dt_nom))
         if sol is not None:
             # Residuals larger than the configured noise widen the 1-sigma (never narrow it).
             inflate = math.sqrt(max(1.0, sol.chi2_dof))

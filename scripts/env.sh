@@ -22,6 +22,12 @@ if [ "${DOV_ALIGN_ENV_READY:-0}" != 1 ]; then
       "$ROOT[ros,test]"
     echo "$want" > "$stamp"
   fi
+  # The ros2 CLI and launch (not on PyPI) from ../shared/ros2cli when it is beside the repository:
+  # its install.sh keeps a stamp in the venv (.ros2cli_installed) and returns at once when it is there.
+  ROS2CLI="$ROOT/../shared/ros2cli"
+  if [ -x "$ROS2CLI/install.sh" ] && [ "${DOV_ALIGN_NO_ROS2CLI:-0}" != 1 ]; then
+    "$ROS2CLI/install.sh" "$VENV"
+  fi
   # The package itself, every time (non-editable: data_files such as the ament marker need a real install).
   "$VENV/bin/python" -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation \
     --force-reinstall "$ROOT" >/dev/null

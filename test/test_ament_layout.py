@@ -3,8 +3,8 @@
 After `pip install .` (non-editable, as scripts/test.sh does) the ament index in the venv's prefix knows
 `dov_align_ros`, `<prefix>/lib/dov_align_ros/{imu_sim_node,alignment_node,dov-align}` are executables,
 and share/dov_align_ros holds package.xml and the config files. A colcon build of a copy of the
-repository puts the same executables under install/dov_align_ros/lib/dov_align_ros (skipped when
-colcon is not installed).
+repository as a clean clone holds it puts the same executables under install/dov_align_ros/lib/dov_align_ros
+and the launch files under share/dov_align_ros/launch (skipped when colcon is not installed).
 """
 
 from __future__ import annotations
@@ -67,6 +67,9 @@ def test_ament_index_finds_package(prefix):
     want = sorted(p.name for p in (REPO / "config").glob("*.yaml"))
     have = sorted(p.name for p in (share / "config").glob("*.yaml"))
     assert want and set(want) <= set(have), f"installed config {have}, source tree {want}"
+    want = sorted(p.name for p in (REPO / "launch").glob("*.launch.py"))
+    have = sorted(p.name for p in (share / "launch").glob("*.launch.py"))
+    assert {"alignment.launch.py", "demo.launch.py"} <= set(want) and want == have, (want, have)
 
 
 @pytest.mark.parametrize("exe", EXECUTABLES)
@@ -110,15 +113,34 @@ def _colcon() -> list[str] | None:
     return [sys.executable, "-c", "import sys; from colcon_core.command import main; sys.exit(main())"]
 
 
+def _clean_clone(dest: Path) -> None:
+    """What a fresh clone holds: the files git tracks plus new ones it does not ignore, as they are in
+    the working tree now (so uncommitted edits are built too); no venv, no build output, no caches.
+    Without git: a copy of the tree without those."""
+    r = subprocess.run(["git", "-C", str(REPO), "ls-files", "-z", "--cached", "--others",
+                        "--exclude-standard"],
+                       capture_output=True, timeout=60) if shutil.which("git") else None
+    if r is None or r.returncode != 0:
+        ignore = shutil.ignore_patterns(".venv", ".git", "build", "install", "log", "__pycache__",
+                                        "*.egg-info", ".pytest_cache", ".ruff_cache", "out")
+        shutil.copytree(REPO, dest, ignore=ignore, symlinks=True)
+        return
+    for rel in sorted(set(r.stdout.decode().split("\0")) - {""}):
+        src = REPO / rel
+        if not src.exists() and not src.is_symlink():
+            continue  # deleted in the working tree
+        (dest / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(src, dest / rel, follow_symlinks=False)
+    assert not (dest / ".venv").exists() and (dest / "setup.py").is_file()
+
+
 def test_colcon_build(tmp_path):
     cmd = _colcon()
     if cmd is None:
         pytest.skip("colcon is not installed (colcon-core + colcon-ros are in the test extras; "
                     "pip install -e '.[test]' or scripts/test.sh on a fresh venv)")
     src = tmp_path / "src" / "dov_align_ros"
-    ignore = shutil.ignore_patterns(".venv", ".git", "build", "install", "log", "__pycache__", "*.egg-info",
-                                    ".pytest_cache", ".ruff_cache", "out")
-    shutil.copytree(REPO, src, ignore=ignore, symlinks=True)
+    _clean_clone(src)
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     r = subprocess.run(cmd + ["build", "--base-paths", str(tmp_path / "src"),
@@ -132,6 +154,8 @@ def test_colcon_build(tmp_path):
     share = tmp_path / "install" / "dov_align_ros" / "share"
     assert (share / "ament_index" / "resource_index" / "packages" / "dov_align_ros").is_file()
     assert (share / "dov_align_ros" / "package.xml").is_file()
+    launch = sorted(p.name for p in (share / "dov_align_ros" / "launch").glob("*.launch.py"))
+    assert launch == ["alignment.launch.py", "demo.launch.py"], launch
     # What `source install/setup.sh; ros2 run dov_align_ros dov-align --help` does.
     pkg_prefix = tmp_path / "install" / "dov_align_ros"
     site = next(pkg_prefix.glob("lib/python3*/site-packages"))

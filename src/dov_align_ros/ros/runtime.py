@@ -75,6 +75,7 @@ def run_node(name: str, make_node: Callable[[], Any], args: list[str] | None = N
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
+    _interrupt_once()
     rclpy.init(args=args)  # keyword-only in Jazzy
     node = None
     try:
@@ -99,3 +100,26 @@ def run_node(name: str, make_node: Callable[[], Any], args: list[str] | None = N
             except Exception:
                 pass
         rclpy.try_shutdown()
+
+
+
+def _interrupt_once() -> None:
+    """SIGINT raises KeyboardInterrupt the first time only.
+
+    Ctrl-C under ``ros2 launch`` signals each node twice within milliseconds (the terminal's process
+    group, then launch forwarding it); the second must not interrupt the clean-up. rclpy's own handler
+    (installed by ``rclpy.init``) shuts the context down and chains to this one.
+    """
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return
+    seen = []
+
+    def handler(signum, frame):
+        if not seen:
+            seen.append(signum)
+            raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, handler)

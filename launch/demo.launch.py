@@ -1,0 +1,52 @@
+"""The main job as a launch file: ``imu_sim_node`` (paper Table 1 run) + ``alignment_node``.
+
+    ros2 launch dov_align_ros demo.launch.py [speed:=8] [config:=SIM_YAML] [params_file:=FILE]
+        [monitor:=true|false]
+
+The simulator runs ``config`` (default: the installed ``config/sim_table1.yaml``, 360 s) at ``speed``
+times real time; its timeline starts once the alignment node listens, and it exits when every sample
+is out. The alignment node logs each phase change and, at ``done``, attitude and DOV with their
+1-sigma; ``monitor:=true`` (the default) adds the demo monitor, which prints the result beside the
+simulated truth. Ctrl-C (SIGINT) stops every process cleanly.
+"""
+
+import sys
+from pathlib import Path
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, ExecuteProcess
+from launch.conditions import IfCondition
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
+
+PACKAGE = "dov_align_ros"
+
+
+def generate_launch_description() -> LaunchDescription:
+    share = Path(get_package_share_directory(PACKAGE))
+    speed, config = LaunchConfiguration("speed"), LaunchConfiguration("config")
+    args = [
+        DeclareLaunchArgument("speed", default_value="8.0",
+                              description="simulated seconds per wall-clock second (0.1-100)"),
+        DeclareLaunchArgument("config", default_value=str(share / "config" / "sim_table1.yaml"),
+                              description="simulator YAML (schema of config/sim_table1.yaml)"),
+        DeclareLaunchArgument("params_file", default_value=str(share / "config" / "alignment.yaml"),
+                              description="ROS 2 parameters YAML of alignment_node"),
+        DeclareLaunchArgument("monitor", default_value="true", choices=["true", "false"],
+                              description="print the result beside the simulated truth"),
+    ]
+    aligner = Node(
+        package=PACKAGE, executable="alignment_node", name="alignment_node",
+        parameters=[LaunchConfiguration("params_file")], output="screen", emulate_tty=True)
+    simulator = Node(
+        package=PACKAGE, executable="imu_sim_node", name="imu_sim_node",
+        parameters=[{"config_file": config,
+                     "speed_factor": ParameterValue(speed, value_type=float),
+                     "exit_when_done": True, "wait_for_subscribers": 1}],
+        output="screen", emulate_tty=True)
+    monitor = ExecuteProcess(  # the venv's (or the system's) interpreter that runs the launch
+        cmd=[sys.executable, "-m", "dov_align_ros.ros.monitor", "--sim-config", config],
+        name="monitor", output="screen", condition=IfCondition(LaunchConfiguration("monitor")))
+    return LaunchDescription(args + [monitor, aligner, simulator])

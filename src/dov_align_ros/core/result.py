@@ -103,3 +103,14 @@ def _num(v: float) -> float | None:
 
 def _clean(d: dict[str, float]) -> dict[str, float | None]:
     return {k: _num(v) for k, v in d.items()}
+
+
+def covariance_diag(sigmas) -> np.ndarray:
+    """A 3x3 row-major covariance (9,) with ``sigmas**2`` on the diagonal; NaN sigmas give -1 (unknown)."""
+    out = np.zeros(9)
+    s = np.asarray(sigmas, dtype=float)
+    if s.shape != (3,) or not np.isfinite(s).all():
+        out[0] = -1.0
+        return out
+    out[0], out[4], out[8] = s * s
+    return out

@@ -149,3 +149,17 @@ def triad(v1_a: np.ndarray, v2_a: np.ndarray, v1_b: np.ndarray, v2_b: np.ndarray
         return np.vstack([r1, r2, r3])
 
     return frame(v1_a, v2_a).T @ frame(v1_b, v2_b)
+
+
+def quat_times_rz(q_bn_xyzw, theta) -> np.ndarray:
+    """``q_bn (x) q_z(theta)``: orientation of p in ENU from the base attitude and the table angle(s).
+
+    ``C_p^n = C_b^n Rz(theta)``, so ``q_pn = q_bn * (0, 0, sin(theta/2), cos(theta/2))``. ``theta`` is a
+    scalar or an (N,) array; returns (4,) or (N, 4) in (x, y, z, w), ``w >= 0``.
+    """
+    x, y, z, w = (float(v) for v in q_bn_xyzw)
+    th = np.asarray(theta, dtype=float)
+    s, c = np.sin(0.5 * th), np.cos(0.5 * th)
+    out = np.stack([x * c + y * s, y * c - x * s, z * c + w * s, w * c - z * s], axis=-1)
+    sign = np.where(out[..., 3] < 0.0, -1.0, 1.0)
+    return out * sign[..., None] if out.ndim == 2 else out * sign

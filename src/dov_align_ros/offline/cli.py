@@ -154,6 +154,12 @@ def _add_replay(sub: Any) -> None:
     p.add_argument("--plot", metavar="DIR",
                    help="write PNG figures into DIR: attitude, misalignment, DOV, gyro and "
                         "accelerometer bias vs time")
+    p.add_argument("--out-bag", metavar="OUT",
+                   help="write what alignment_node would have published (imu/data, alignment/*, "
+                        "/diagnostics) as a new rosbag2 OUT, with the input stamps, for ros2 bag play, "
+                        "Foxglove or PlotJuggler")
+    p.add_argument("--out-bag-storage", choices=("mcap", "sqlite3"), default="mcap",
+                   help="storage plugin of --out-bag (default: %(default)s)")
     p.add_argument("--truth", metavar="FILE",
                    help="truth json (eta_arcsec, xi_arcsec) to compare with (default: BAG.truth.json "
                         "if present)")
@@ -185,13 +191,22 @@ def _run_replay(args: argparse.Namespace) -> int:
         raise CliError("--latitude and --longitude go together")
     if args.params_file and not Path(args.params_file).is_file():
         raise CliError(f"parameters file {args.params_file} does not exist")
+    if args.out_bag:
+        out_bag = Path(args.out_bag)
+        if out_bag.exists() or out_bag.is_symlink():
+            raise CliError(f"--out-bag {out_bag} exists already; not overwriting")
+        if not out_bag.parent.is_dir():
+            raise CliError(f"folder of --out-bag {out_bag} does not exist")
     truth = resolve_truth(args.bag, args.truth, args.eta, args.xi)
     opts = ReplayOptions(
         params_file=args.params_file, latitude=args.latitude, longitude=args.longitude,
         height=args.height, imu_topic=args.imu_topic, turntable_topic=args.turntable_topic,
         reference_topic=args.reference_topic, fix_topic=args.fix_topic,
-        turntable_joint=args.turntable_joint, history=bool(args.plot))
+        turntable_joint=args.turntable_joint, history=bool(args.plot or args.out_bag))
     outcome = replay_bag(args.bag, opts)
+    if args.out_bag:
+        from .result_bag import write_result_bag
+        written = write_result_bag(outcome, args.out_bag, storage=args.out_bag_storage)
     if args.plot:
         from .plots import write_plots
         write_plots(outcome.history, args.plot, truth=truth, reference_q_xyzw=outcome.reference_q_xyzw,
@@ -207,6 +222,9 @@ def _run_replay(args: argparse.Namespace) -> int:
             print(f"plots     {args.plot}")
         if args.json:
             print(f"json      {args.json}")
+        if args.out_bag:
+            print(f"out bag   {args.out_bag} ({args.out_bag_storage}, "
+                  f"{sum(written.counts.values())} messages on {len(written.counts)} topics)")
     return 0
 
 

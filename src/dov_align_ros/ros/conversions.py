@@ -10,6 +10,9 @@ import math
 
 import numpy as np
 
+from ..core.result import covariance_diag  # noqa: F401 - re-exported for the node
+from ..core.rotations import quat_times_rz  # noqa: F401 - re-exported for the node
+
 NS_PER_S = 1_000_000_000
 
 
@@ -23,20 +26,6 @@ def set_stamp(stamp, ns: int) -> None:
     sec, nsec = divmod(max(0, int(ns)), NS_PER_S)
     stamp.sec = sec
     stamp.nanosec = nsec
-
-
-def quat_times_rz(q_bn_xyzw, theta) -> np.ndarray:
-    """``q_bn (x) q_z(theta)``: orientation of p in ENU from the base attitude and the table angle(s).
-
-    ``C_p^n = C_b^n Rz(theta)``, so ``q_pn = q_bn * (0, 0, sin(theta/2), cos(theta/2))``. ``theta`` is a
-    scalar or an (N,) array; returns (4,) or (N, 4) in (x, y, z, w), ``w >= 0``.
-    """
-    x, y, z, w = (float(v) for v in q_bn_xyzw)
-    th = np.asarray(theta, dtype=float)
-    s, c = np.sin(0.5 * th), np.cos(0.5 * th)
-    out = np.stack([x * c + y * s, y * c - x * s, z * c + w * s, w * c - z * s], axis=-1)
-    sign = np.where(out[..., 3] < 0.0, -1.0, 1.0)
-    return out * sign[..., None] if out.ndim == 2 else out * sign
 
 
 def unit_quaternion(values, tol: float = 1e-3) -> np.ndarray | None:
@@ -64,17 +53,6 @@ def joint_position(msg, joint: str) -> float | None:
             return None
         return float(pos[i]) if i < len(pos) else None
     return float(pos[0]) if len(pos) == 1 else None
-
-
-def covariance_diag(sigmas) -> np.ndarray:
-    """A 3x3 row-major covariance (9,) with ``sigmas**2`` on the diagonal; NaN sigmas give -1 (unknown)."""
-    out = np.zeros(9)
-    s = np.asarray(sigmas, dtype=float)
-    if s.shape != (3,) or not np.isfinite(s).all():
-        out[0] = -1.0
-        return out
-    out[0], out[4], out[8] = s * s
-    return out
 
 
 UNKNOWN_COVARIANCE = np.array([-1.0, 0, 0, 0, 0, 0, 0, 0, 0])

@@ -1,0 +1,268 @@
+"""A replay's results as a rosbag2: what ``alignment_node`` would have published, with the input stamps.
+
+``dov-align replay BAG --out-bag OUT`` writes (names under the IMU topic's namespace, as the node
+publishes them):
+
+* ``imu/data`` (sensor_msgs/Imu, reliable): every finite input sample, the input message unchanged but
+  for ``orientation`` = ``C_b^n Rz(theta)`` (the orientation of p in ENU, theta the turntable angle
+  interpolated to the sample stamp exactly as the node pairs it) and ``orientation_covariance`` (the
+  attitude variances from the fine alignment on; ``[0] = -1`` before). Attitude and variances are those
+  of the latest result at or before the sample, as on the node;
+* ``alignment/attitude``, ``alignment/misalignment``, ``alignment/dov``, ``alignment/gyro_bias``,
+  ``alignment/accel_bias`` (transient-local, depth 1, as the node offers them) and ``/diagnostics``: one
+  message per result snapshot (one per second of data,
+  :data:`~dov_align_ros.offline.replay.HISTORY_PERIOD_NS`, and the final one), stamped and timed at
+  the stamp of the last sample the result includes.
+
+Bag time equals the header stamp everywhere, so ``ros2 bag play``, Foxglove or PlotJuggler show a replay
+on the time axis of the recording. The input bag is read a second time (the replay keeps no messages).
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..core.result import covariance_diag
+from ..core.rotations import ARCSEC, quat_times_rz
+from . import messages as m
+from .errors import BagError
+from .reader import BagReader
+from .writer import LATCHED, RELIABLE, BagWriter
+
+DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
+VECTOR3_STAMPED = "geometry_msgs/msg/Vector3Stamped"
+ENU_FRAME = "enu"
+OUTPUTS = ("alignment/attitude", "alignment/misalignment", "alignment/dov", "alignment/gyro_bias",
+           "alignment/accel_bias")
+LEVEL_OK, LEVEL_WARN, LEVEL_ERROR = 0, 1, 2
+UNKNOWN_COVARIANCE = np.array([-1.0, 0, 0, 0, 0, 0, 0, 0, 0])
+
+_T = m.TYPESTORE.types
+_Vector3 = _T["geometry_msgs/msg/Vector3"]
+_Vector3Stamped = _T[VECTOR3_STAMPED]
+_DiagnosticArray = _T[DIAGNOSTIC_ARRAY]
+_DiagnosticStatus = _T["diagnostic_msgs/msg/DiagnosticStatus"]
+_KeyValue = _T["diagnostic_msgs/msg/KeyValue"]
+_ORIENTATION = struct.Struct("<13d")  # quaternion (4) + its covariance (9), little-endian CDR
+
+
+@dataclass
+class ResultBagInfo:
+    """What :func:`write_result_bag` wrote: message count per topic."""
+
+    path: Path
+    storage: str
+    counts: dict[str, int] = field(default_factory=dict)
+
+
+def namespace_of(imu_topic: str) -> str:
+    """``/robot1/imu/data_raw`` -> ``/robot1/``; a name not ending in ``imu/data_raw`` -> ``/``."""
+    name = "/" + imu_topic.strip("/")
+    tail = "/imu/data_raw"
+    return name[: -len(tail)] + "/" if name.endswith(tail) else "/"
+
+
+# ------------------------------------------------------------------------------------------------
+# messages of one result
+def _vector3_stamped(stamp: int, values: Any, frame_id: str) -> Any:
+    x, y, z = (float(v) for v in values)
+    return _Vector3Stamped(header=m.header(stamp, frame_id), vector=_Vector3(x=x, y=y, z=z))
+
+
+def _fmt(value: float | None, digits: int) -> str:
+    return "n/a" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
+
+
+def result_outputs(result: Any, imu_frame: str) -> dict[str, Any]:
+    """The ``alignment/*`` messages the node publishes for ``result`` (topic -> rosbags message).
+
+    A result marked invalid (``valid`` False) carries NaN in the attitude, misalignment and DOV, as the
+    node does; sensor biases come from the fine alignment on only.
+    """
+    stamp = int(result.stamp_ns or 0)
+    out: dict[str, Any] = {}
+    if result.q_bn_xyzw is None:
+        return out
+    invalid = getattr(result, "valid", True) is False
+    q = [math.nan] * 4 if invalid else [float(v) for v in result.q_bn_xyzw]
+    out["alignment/attitude"] = m.quaternion_stamped_msg(stamp, q, ENU_FRAME)
+    if result.misalignment_rad is not None:
+        mis = [math.nan] * 3 if invalid else result.misalignment_rad
+        out["alignment/misalignment"] = _vector3_stamped(stamp, mis, ENU_FRAME)
+    prim = result.primary_dov
+    if prim is not None:
+        dov = [math.nan] * 3 if invalid else (prim.eta_rad, prim.xi_rad, 0.0)
+        out["alignment/dov"] = _vector3_stamped(stamp, dov, ENU_FRAME)
+    if result.phase in ("fine", "done"):
+        out["alignment/gyro_bias"] = _vector3_stamped(stamp, result.gyro_bias_rps, imu_frame)
+        out["alignment/accel_bias"] = _vector3_stamped(stamp, result.accel_bias_mps2, imu_frame)
+    return out
+
+
+def diagnostics_msg(result: Any, status_name: str, hardware_id: str) -> Any:
+    """``/diagnostics`` for ``result``: phase, samples, every DOV estimate with 1-sigma, attitude.
+
+    Level OK in fine and done, WARN while waiting or coarse, ERROR when the result is invalid.
+    """
+    stats = result.stats
+    kv = [("phase", result.phase), ("samples used", str(stats.used)),
+          ("samples rejected", str(stats.rejected)), ("gaps", str(stats.gaps)),
+          ("restarts", str(stats.restarts)), ("DOV estimator", str(result.dov_primary or "n/a"))]
+    prim = result.primary_dov
+    for label, est in [("DOV", prim)] + [(f"DOV {n}", e) for n, e in sorted(result.dov.items())]:
+        vals = (None,) * 4 if est is None else (est.eta_rad, est.xi_rad, est.eta_sigma_rad, est.xi_sigma_rad)
+        for key, v in zip(("eta", "xi", "eta 1-sigma", "xi 1-sigma"), vals):
+            kv.append((f"{label} {key} (arcsec)", _fmt(None if v is None else v / ARCSEC, 3)))
+    sig = np.asarray(result.attitude_sigma_rad, dtype=float) / ARCSEC
+    kv += [("heading 1-sigma (arcsec)", _fmt(float(sig[2]), 2)),
+           ("level E 1-sigma (arcsec)", _fmt(float(sig[0]), 3)),
+           ("level N 1-sigma (arcsec)", _fmt(float(sig[1]), 3)),
+           ("heading (deg)", _fmt(result.heading_deg, 6)), ("pitch (deg)", _fmt(result.pitch_deg, 6)),
+           ("roll (deg)", _fmt(result.roll_deg, 6))]
+    valid = getattr(result, "valid", None)
+    reasons = list(getattr(result, "invalid_reasons", None) or [])
+    if valid is not None:
+        kv.append(("valid", "true" if valid else "false"))
+    if valid is False:
+        level, message = LEVEL_ERROR, "invalid: " + "; ".join(reasons or ["no reason given"])
+    elif result.phase in ("waiting", "coarse"):
+        level, message = LEVEL_WARN, result.phase
+    else:
+        level, message = LEVEL_OK, result.phase
+    status = _DiagnosticStatus(level=level, name=status_name, message=message, hardware_id=hardware_id,
+                               values=[_KeyValue(key=k, value=v) for k, v in kv])
+    return _DiagnosticArray(header=m.header(int(result.stamp_ns or 0), ""), status=[status])
+
+
+# ------------------------------------------------------------------------------------------------
+def _with_orientation(data: bytes, topic: Any, q_xyzw: Any, cov: np.ndarray) -> bytes:
+    """The CDR ``Imu`` ``data`` with orientation and its covariance replaced (the rest untouched)."""
+    if len(data) >= 16 and data[1] == 1:  # little-endian CDR: patch the 13 doubles in place
+        (n,) = struct.unpack_from("<I", data, 12)
+        base = 4 + ((12 + n + 7) & ~7)  # after the header, aligned for float64 (as messages.fast_imu)
+        if len(data) >= base + _ORIENTATION.size:
+            buf = bytearray(data)
+            _ORIENTATION.pack_into(buf, base, *(float(v) for v in q_xyzw), *(float(v) for v in cov))
+            return bytes(buf)
+    msg = m.deserialize(data, topic.msgtype)
+    o = msg.orientation
+    o.x, o.y, o.z, o.w = (float(v) for v in q_xyzw)
+    msg.orientation_covariance = np.asarray(cov, dtype=np.float64).copy()
+    return m.serialize(msg)
+
+
+class _ResultStream:
+    """The result snapshots in stamp order; :meth:`advance` writes those up to a stamp."""
+
+    def __init__(self, bag: BagWriter, results: list[Any], ns: str, status_name: str,
+                 counts: dict[str, int]) -> None:
+        self.bag, self.ns, self.status_name, self.counts = bag, ns, status_name, counts
+        self.results = sorted((r for r in results if r.stamp_ns is not None), key=lambda r: int(r.stamp_ns))
+        self.next = 0
+        self.q_bn: np.ndarray | None = None
+        self.cov = UNKNOWN_COVARIANCE.copy()
+        self.imu_frame = "imu_link"
+
+    def advance(self, stamp: int | None) -> None:
+        while self.next < len(self.results):
+            res = self.results[self.next]
+            if stamp is not None and int(res.stamp_ns) > stamp:
+                return
+            self.next += 1
+            t = int(res.stamp_ns)
+            for topic, msg in result_outputs(res, self.imu_frame).items():
+                self._write(self.ns + topic, t, msg)
+            self._write("/diagnostics", t, diagnostics_msg(res, self.status_name, self.imu_frame))
+            if res.q_bn_xyzw is not None:
+                self.q_bn = np.asarray(res.q_bn_xyzw, dtype=float)
+                fine = res.phase in ("fine", "done")
+                self.cov = covariance_diag(res.attitude_sigma_rad) if fine else UNKNOWN_COVARIANCE.copy()
+
+    def _write(self, topic: str, t: int, msg: Any) -> None:
+        self.bag.write(topic, t, msg)
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+
+
+def write_result_bag(outcome: Any, out: str | Path, storage: str = "mcap",
+                     status_name: str = "/alignment_node") -> ResultBagInfo:
+    """Write the node's outputs for a finished replay (``ReplayOptions(history=True)``) into a new bag.
+
+    ``outcome`` is the :class:`~dov_align_ros.offline.replay.ReplayOutcome` of ``outcome.bag``; its
+    ``history`` snapshots (and final ``result``) give the ``alignment/*`` and ``/diagnostics`` messages,
+    and the input bag is read again for ``imu/data``. Raises :class:`BagError`; leaves no half bag.
+    """
+    from ..core.turntable_sync import TurntableSync
+
+    results = [p.result for p in outcome.history]
+    if outcome.result is not None and (not results or results[-1] is not outcome.result):
+        results.append(outcome.result)
+    ns = namespace_of(outcome.topics["imu"])
+    info = ResultBagInfo(Path(out), storage)
+    with BagReader(outcome.bag) as src, BagWriter(out, storage) as bag:
+        by_name = {t.name: t for t in src.topics()}
+        imu = by_name[outcome.topics["imu"]]
+        table = by_name.get(outcome.topics.get("turntable") or "")
+        bag.add_topic(ns + "imu/data", m.IMU, RELIABLE)
+        for topic in OUTPUTS:
+            bag.add_topic(ns + topic, m.QUATERNION_STAMPED if topic.endswith("attitude") else VECTOR3_STAMPED,
+                          LATCHED)
+        bag.add_topic("/diagnostics", DIAGNOSTIC_ARRAY, RELIABLE)
+        stream = _ResultStream(bag, results, ns, status_name, info.counts)
+        sync = TurntableSync(expect_turntable=table is not None)
+        pending: deque[bytes] = deque()
+        joint = outcome.turntable_joint or "turntable"
+
+        def release(batch: Any) -> None:
+            if batch is None or not len(batch):
+                return
+            ok = (np.isfinite(batch.omega_p).all(axis=1) & np.isfinite(batch.f_p).all(axis=1)).tolist()
+            stamps = batch.stamp_ns.tolist()
+            thetas = batch.theta.tolist() if batch.theta is not None else None
+            for k in range(min(len(batch), len(pending))):
+                data = pending.popleft()
+                if not ok[k]:
+                    continue
+                stream.advance(stamps[k])
+                if stream.q_bn is None:
+                    q = (0.0, 0.0, 0.0, 1.0)
+                else:
+                    q = quat_times_rz(stream.q_bn, thetas[k]) if thetas is not None else stream.q_bn
+                bag.write_raw(ns + "imu/data", stamps[k], _with_orientation(data, imu, q, stream.cov))
+                info.counts[ns + "imu/data"] = info.counts.get(ns + "imu/data", 0) + 1
+
+        first = True
+        streams = [imu] + ([table] if table is not None else [])
+        for topic, t_bag, data in src.messages(streams):
+            if topic is imu:
+                if first:  # the frame of the bias vectors, as the node takes it from the input
+                    stream.imu_frame = m.deserialize(data, topic.msgtype).header.frame_id or "imu_link"
+                    first = False
+                fast = m.fast_imu(data)
+                if fast is None:
+                    stamp, w, f = m.imu_sample(m.deserialize(data, topic.msgtype))
+                    fast = (stamp, tuple(w.tolist()), tuple(f.tolist()))
+                stamp = fast[0] or t_bag
+                sync.add_imu(stamp, fast[1], fast[2])
+                pending.append(bytes(data))
+            else:
+                fast = m.fast_joint_state(data)
+                if fast is None:
+                    msg = m.deserialize(data, topic.msgtype)
+                    fast = (m.stamp_ns(msg.header), list(msg.name), msg.position)
+                theta = m.pick_joint(fast[1], fast[2], joint)
+                if theta is None:
+                    raise BagError(f"joint {joint!r} is not in the JointState names {fast[1]} "
+                                   f"on {topic.name}")
+                sync.add_joint(fast[0] or t_bag, theta)
+            if len(pending) >= 500:
+                release(sync.ready())
+        release(sync.flush())
+        stream.advance(None)
+    return info

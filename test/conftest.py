@@ -1,12 +1,44 @@
-"""Test session set-up: the source tree is imported (``src/`` first on ``sys.path``), and ``support``
-(shared helpers) is importable from every test module."""
+"""Test session set-up: the source tree is imported (``src/`` first on ``sys.path``), ``support``
+(shared helpers) is importable from every test module, and the ``ros2_cli`` fixture."""
 
 from __future__ import annotations
 
+import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 HERE = Path(__file__).resolve().parent
 for p in (HERE.parent / "src", HERE):
     if str(p) not in sys.path:
         sys.path.insert(0, str(p))
+
+ROS2CLI_INSTALLER = HERE.parent.parent / "shared" / "ros2cli" / "install.sh"
+
+
+def _ros2_cli_ready(prefix: Path) -> bool:
+    if not (prefix / "bin" / "ros2").is_file():
+        return False
+    r = subprocess.run([sys.executable, "-c", "import launch_ros, ros2cli, ros2launch"], capture_output=True,
+                       timeout=120)
+    return r.returncode == 0
+
+
+@pytest.fixture(scope="session")
+def ros2_cli() -> Path:
+    """The ``ros2`` executable of this venv, installed from ``../shared/ros2cli`` when missing
+    (scripts/env.sh normally did it already); skips where neither exists."""
+    pytest.importorskip("rclpy")
+    prefix = Path(sys.prefix)
+    if sys.prefix == sys.base_prefix:
+        pytest.skip("not running in a venv: the ros2 CLI is only installed into the project's .venv")
+    if not _ros2_cli_ready(prefix):
+        if not ROS2CLI_INSTALLER.is_file():
+            pytest.skip(f"the ros2 CLI and launch are not in this venv and {ROS2CLI_INSTALLER} is absent "
+                        "(clone the repository beside shared/, or install ros2cli/launch_ros yourself)")
+        r = subprocess.run(["bash", str(ROS2CLI_INSTALLER), str(prefix)], capture_output=True, text=True,
+                           timeout=1200)
+        assert r.returncode == 0, f"{ROS2CLI_INSTALLER} failed:\n{r.stderr[-3000:]}"
+        assert _ros2_cli_ready(prefix), "ros2 CLI installed but launch_ros/ros2cli do not import"
+    return prefix / "bin" / "ros2"

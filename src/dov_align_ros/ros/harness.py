@@ -74,15 +74,42 @@ def module_command(module_main: str, ros_args: Sequence[str] = ()) -> list[str]:
 
 
 class NodeProcess:
-    """A child process with its output in a log file; :meth:`stop` sends SIGINT to its pid."""
+    """A child process with its output in a log file; :meth:`stop` sends SIGINT to its pid.
 
-    def __init__(self, cmd: Sequence[str], env: dict[str, str], log_path: str | Path, name: str = ""):
+    ``group=True`` starts it in a process group of its own and :meth:`stop` signals that group, as a
+    terminal's Ctrl-C does (``ros2 run`` and ``ros2 launch`` start the nodes as their children);
+    :meth:`group_alive` tells whether any process of the group is left.
+    """
+
+    def __init__(self, cmd: Sequence[str], env: dict[str, str], log_path: str | Path, name: str = "",
+                 group: bool = False):
         self.name = name or Path(cmd[0]).name
         self.log_path = Path(log_path)
+        self.group = group
         self._log = open(self.log_path, "w", encoding="utf-8")  # noqa: SIM115 - closed in stop()
         self.proc = subprocess.Popen(list(cmd), env=env, stdout=self._log, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL)
+                                     stdin=subprocess.DEVNULL, start_new_session=group)
         self.pid = self.proc.pid
+
+    def signal(self, sig: int, whole_group: bool | None = None) -> None:
+        """Send ``sig`` to the process (or to its group: default when started with ``group=True``)."""
+        try:
+            if self.group if whole_group is None else whole_group:
+                os.killpg(self.pid, sig)
+            else:
+                self.proc.send_signal(sig)
+        except ProcessLookupError:
+            pass
+
+    def group_alive(self) -> bool:
+        """Whether a process of this one's group (its own pid as group id) still exists."""
+        try:
+            os.killpg(self.pid, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:
+            return True
+        return True
 
     def alive(self) -> bool:
         return self.proc.poll() is None
@@ -94,17 +121,20 @@ class NodeProcess:
             return None
 
     def stop(self, timeout: float = 10.0) -> int:
-        """SIGINT, wait; SIGKILL (this pid only) if it does not exit. Returns the exit status."""
+        """SIGINT, wait; SIGKILL (this pid, or its group) if it does not exit. Returns the exit status."""
         if self.proc.poll() is None:
-            try:
-                self.proc.send_signal(signal.SIGINT)
-            except ProcessLookupError:
-                pass
+            self.signal(signal.SIGINT)
             try:
                 self.proc.wait(timeout=timeout)
             except subprocess.TimeoutExpired:
-                self.proc.kill()
+                self.signal(signal.SIGKILL)
                 self.proc.wait(timeout=5.0)
+        if self.group and self.group_alive():  # children left behind: wait, then kill the group
+            deadline = time.monotonic() + timeout
+            while self.group_alive() and time.monotonic() < deadline:
+                time.sleep(0.1)
+            if self.group_alive():
+                self.signal(signal.SIGKILL, whole_group=True)
         if not self._log.closed:
             self._log.close()
         return self.proc.returncode

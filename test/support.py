@@ -58,3 +58,27 @@ def short_sim_dict(duration_s: float = 40.0, rest_s: float = 10.0, move_deg: flo
 
 def short_sim(**kw: float) -> Simulator:
     return Simulator(load_sim_config(short_sim_dict(**kw)))
+
+
+def direct_result(sim_config, params_file, seed: int | None = None):
+    """The pipeline fed directly with the simulator's samples, as ``dov-align replay`` feeds it: what a
+    node on one host gives for the same run (test_node_alignment checks that to 1e-6 arcsec).
+    Returns (simulator, final AlignmentResult)."""
+    from dov_align_ros.core.config import AlignmentConfig
+    from dov_align_ros.core.pipeline import AlignmentPipeline
+    from dov_align_ros.core.turntable_sync import TurntableSync
+    from dov_align_ros.offline.replay import load_params_file
+
+    sim = Simulator(load_sim_config(sim_config), seed=seed)
+    pipe = AlignmentPipeline(AlignmentConfig.from_params(load_params_file(params_file).alignment))
+    tr = sim.truth
+    pipe.set_site(tr.lat_deg, tr.lon_deg, tr.h_m)
+    pipe.set_reference(tr.q_bn_xyzw)
+    sync = TurntableSync(expect_turntable=None, timeout_s=1.0)
+    blk = sim.all_samples()
+    sync.add_joint(blk.stamp_ns, blk.theta)
+    sync.add_imu(blk.stamp_ns, blk.omega_p, blk.f_p)
+    for batch in (sync.ready(), sync.flush()):
+        if batch is not None and len(batch):
+            pipe.push(batch.stamp_ns, batch.omega_p, batch.f_p, batch.theta)
+    return sim, pipe.finish()

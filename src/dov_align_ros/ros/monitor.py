@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import signal
 import sys
+import threading
 import time
 
 ARCSEC = math.pi / 180.0 / 3600.0
@@ -171,8 +173,8 @@ def main(argv: list[str] | None = None) -> int:
                     while time.monotonic() < end:
                         rclpy.spin_once(node, timeout_sec=0.05)
                     table, errors = final_report(state["values"], truth, state["att"], state["mis"])
+                    status = 0  # before the print: a Ctrl-C once the report is out is not a failure
                     print("\nfinal alignment\n" + table, flush=True)
-                    status = 0
                     if args.check_arcsec is not None and truth is not None:
                         bad = {n: e for n, e in errors.items()
                                if not (abs(e[0]) <= args.check_arcsec and abs(e[1]) <= args.check_arcsec)}
@@ -189,8 +191,10 @@ def main(argv: list[str] | None = None) -> int:
                       f"(last phase {phase})", flush=True)
                 break
     except (KeyboardInterrupt, ExternalShutdownException):
-        status = 1
+        pass  # status stays 1 unless the final report was out (then 0: Ctrl-C after the job is done)
     finally:
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not break the clean-up
         node.destroy_node()
         rclpy.try_shutdown()
     return status

@@ -198,7 +198,7 @@ def test_topic_hz_of_imu_data_raw(live):
 def test_node_list(live):
     want = {f"/{NS}/alignment_node", f"/{NS}/imu_sim_node"}
     for _ in range(4):  # discovery within the spin time is not guaranteed on a loaded machine
-        r = ros2(live.exe, "node", "list", "--no-daemon", "--spin-time", "5")
+        r = ros2(live.exe, "node", "list", "--no-daemon", "--spin-time", "3")
         assert r.returncode == 0, r.stderr
         if want <= set(r.stdout.split()):
             break
@@ -208,7 +208,7 @@ def test_node_list(live):
 def _param(lv: Live, *args: str) -> str:
     """``ros2 param ARGS`` on the live node (retried while discovery has not found the node yet)."""
     for _ in range(4):
-        r = ros2(lv.exe, "param", args[0], "--no-daemon", "--spin-time", "5", f"/{NS}/alignment_node",
+        r = ros2(lv.exe, "param", args[0], "--no-daemon", "--spin-time", "2", f"/{NS}/alignment_node",
                  *args[1:])
         out = r.stdout + r.stderr
         if "Node not found" not in out:

@@ -32,8 +32,11 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
 export PYTHONUNBUFFERED=1
 
 # The executables: `ros2 run` when the ROS CLI exists, else <prefix>/lib/dov_align_ros/ (ament index).
+# Each node runs in a session (process group) of its own, led by $! (setsid without a fork, as the
+# background subshell is no group leader): `ros2 run` starts the node as its child and does not pass
+# SIGINT on, so SIGINT goes to the whole group.
 if command -v ros2 >/dev/null 2>&1; then
-  run_exe() { exec ros2 run dov_align_ros "$@"; }  # exec: $! is the process SIGINT goes to
+  run_exe() { exec setsid ros2 run dov_align_ros "$@"; }  # exec: $! is the group SIGINT goes to
   where="ros2 run dov_align_ros"
 else
   LIBDIR="$("$VENV/bin/python" -c 'from ament_index_python.packages import get_package_prefix as p
@@ -41,7 +44,7 @@ print(p("dov_align_ros"))')/lib/dov_align_ros"
   for exe in imu_sim_node alignment_node; do
     [ -x "$LIBDIR/$exe" ] || { echo "demo: $LIBDIR/$exe is missing: the package is not installed" >&2; exit 1; }
   done
-  run_exe() { exe=$1; shift; exec "$LIBDIR/$exe" "$@"; }
+  run_exe() { exe=$1; shift; exec setsid "$LIBDIR/$exe" "$@"; }
   where="$LIBDIR"
 fi
 
@@ -56,14 +59,16 @@ echo "[demo] $SIM_CONFIG: ${DURATION} s at speed x$SPEED; ROS_DOMAIN_ID=$ROS_DOM
 SIM_PID=""; NODE_PID=""; MON_PID=""
 failed=0
 stop_pid() {  # SIGINT, wait up to 10 s, then SIGKILL: only the processes this script started
-  local pid=$1 name=$2 rc
+  # $3 = group: $1 leads a process group of its own (run_exe); signal and watch the whole group.
+  local pid=$1 name=$2 rc target
   [ -n "$pid" ] || return 0
-  if kill -0 "$pid" 2>/dev/null; then
-    kill -INT "$pid" 2>/dev/null || true
-    for _ in $(seq 100); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
-    if kill -0 "$pid" 2>/dev/null; then
+  target=$pid; [ "${3:-}" = group ] && target=-$pid
+  if kill -0 -- "$target" 2>/dev/null; then
+    kill -INT -- "$target" 2>/dev/null || true
+    for _ in $(seq 100); do kill -0 -- "$target" 2>/dev/null || break; sleep 0.1; done
+    if kill -0 -- "$target" 2>/dev/null; then
       echo "[demo] $name did not stop on SIGINT: killing it" >&2
-      kill -KILL "$pid" 2>/dev/null || true
+      kill -KILL -- "$target" 2>/dev/null || true
     fi
   fi
   rc=0; wait "$pid" 2>/dev/null || rc=$?
@@ -75,8 +80,8 @@ stop_pid() {  # SIGINT, wait up to 10 s, then SIGKILL: only the processes this s
 cleanup() {
   trap - EXIT INT TERM
   stop_pid "$MON_PID" monitor
-  stop_pid "$SIM_PID" imu_sim_node
-  stop_pid "$NODE_PID" alignment_node
+  stop_pid "$SIM_PID" imu_sim_node group
+  stop_pid "$NODE_PID" alignment_node group
   if [ "$failed" -ne 0 ]; then
     for f in alignment_node imu_sim_node; do
       [ -s "$LOG_DIR/$f.log" ] && { echo "--- $f (last lines)"; tail -n 20 "$LOG_DIR/$f.log"; } >&2

@@ -58,3 +58,31 @@ def short_sim_dict(duration_s: float = 40.0, rest_s: float = 10.0, move_deg: flo
 
 def short_sim(**kw: float) -> Simulator:
     return Simulator(load_sim_config(short_sim_dict(**kw)))
+
+
+def direct_result(sim_config, params_file, seed: int | None = None):
+    """The stream fed directly with the simulator's samples (joint k, then IMU k), as ``dov-align replay``
+    feeds a bag: what a node on one host gives for the same run. Returns (simulator, final result)."""
+    from dov_align_ros.core.config import AlignmentConfig
+    from dov_align_ros.offline.replay import load_params_file
+
+    sim = Simulator(load_sim_config(sim_config), seed=seed)
+    return sim, stream_result(sim, AlignmentConfig.from_params(load_params_file(params_file).alignment))
+
+
+def stream_result(sim: Simulator, cfg):
+    """The final result of core.stream fed the simulator's samples one message at a time, joint k
+    then IMU k, site and reference from the truth."""
+    from dov_align_ros.core.stream import AlignmentStream
+
+    stream = AlignmentStream(cfg)
+    tr = sim.truth
+    stream.set_site(tr.lat_deg, tr.lon_deg, tr.h_m)
+    stream.set_reference(tr.q_bn_xyzw)
+    blk = sim.all_samples()
+    for k, t in enumerate(blk.stamp_ns.tolist()):
+        stream.add_joint(t, ["turntable"], [float(blk.theta[k])])
+        stream.add_imu(t, blk.omega_p[k].tolist(), blk.f_p[k].tolist(), "imu_link")
+        if k % 500 == 0:
+            stream.process()
+    return stream.finish()

@@ -14,14 +14,13 @@ import yaml
 
 from dov_align_ros.core.config import AlignmentConfig
 from dov_align_ros.core.pipeline import AlignmentPipeline
-from dov_align_ros.core.stream import AlignmentStream
 from dov_align_ros.offline import messages as m
 from dov_align_ros.offline.jsonio import to_jsonable
 from dov_align_ros.offline.reader import BagReader
 from dov_align_ros.offline.replay import ReplayOptions, replay_bag
 from imu_sim_ros.config import load_sim_config
 from imu_sim_ros.simulator import Simulator
-from support import ROOT, run_cli, short_sim_dict
+from support import ROOT, run_cli, short_sim_dict, stream_result
 
 ARCSEC = math.pi / 180.0 / 3600.0
 SHORT_ALIGN = {"coarse_s": 20.0, "fine_s": 20.0, "reuse_s": 10.0}
@@ -36,17 +35,7 @@ def write_params(path: Path, **params: float) -> Path:
 def direct_result(sim_source, cfg: AlignmentConfig):
     """The stream fed the simulator's samples directly (no bag), site and reference from the truth."""
     sim = Simulator(load_sim_config(sim_source))
-    truth = sim.truth
-    stream = AlignmentStream(cfg)
-    stream.set_site(truth.lat_deg, truth.lon_deg, truth.h_m)
-    stream.set_reference(truth.q_bn_xyzw)
-    for block in sim.blocks(3000):
-        for k in range(len(block)):
-            t = int(block.stamp_ns[k])
-            stream.add_joint(t, ["turntable"], [float(block.theta[k])])
-            stream.add_imu(t, block.omega_p[k].tolist(), block.f_p[k].tolist(), "imu_link")
-        stream.process()
-    return stream.finish(), sim
+    return stream_result(sim, cfg), sim
 
 
 def test_pipeline_answer_does_not_depend_on_the_push_split():

@@ -95,22 +95,14 @@ def run(tmp_path_factory):
 def direct():
     """The stream fed directly with the simulator's samples, as dov-align replay feeds it."""
     from dov_align_ros.core.config import AlignmentConfig
-    from dov_align_ros.core.stream import AlignmentStream
     from dov_align_ros.offline.replay import load_params_file
     from imu_sim_ros.config import load_sim_config
     from imu_sim_ros.simulator import Simulator
+    from support import stream_result
 
     sim = Simulator(load_sim_config(SIM_FILE), seed=SEED)
     cfg = AlignmentConfig.from_params(load_params_file(PARAMS_FILE).alignment)
-    stream = AlignmentStream(cfg)
-    tr = sim.truth
-    stream.set_site(tr.lat_deg, tr.lon_deg, tr.h_m)
-    stream.set_reference(tr.q_bn_xyzw)
-    blk = sim.all_samples()
-    for k, t in enumerate(blk.stamp_ns.tolist()):
-        stream.add_joint(t, ["turntable"], [float(blk.theta[k])])
-        stream.add_imu(t, blk.omega_p[k].tolist(), blk.f_p[k].tolist(), "imu_link")
-    return sim, stream.finish(), blk
+    return sim, stream_result(sim, cfg), sim.all_samples()
 
 
 def _last(box, lock):

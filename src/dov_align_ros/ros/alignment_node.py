@@ -56,6 +56,7 @@ from .runtime import StartupError, latched_qos, param_error_text, reliable_qos, 
 NODE_NAME = "alignment_node"
 ENU_FRAME = "enu"
 PUBLISHERS_GONE_CHECKS = 2  # diagnostics periods without IMU publishers before end of data
+STALL_S = 1.0  # wall seconds without IMU data, while aligning, that /diagnostics reports as a stall
 HOLD_WALL_S = 1.0
 """Wall time a sample waits, beside turntable_timeout_s of stamp time, before its angle is held: the
 streams of one run may arrive that far apart on a loaded machine (core.ingest.Ingest.release)."""
@@ -290,6 +291,10 @@ class AlignmentNode(Node):
         with self._lock:
             self._end_of_data()
             facts = self.facts
+            idle = 0.0 if self._last_imu_wall is None else time.monotonic() - self._last_imu_wall
+            stalled = idle >= STALL_S and self.stream.phase in ("coarse", "fine")
+            facts.imu_stalls += stalled and not facts.imu_idle_s
+            facts.imu_idle_s = idle if stalled else 0.0
             facts.imu_publishers = self.inputs.imu_publishers()
             facts.dov_publishers = self.count_publishers(self.pub_dov.topic_name)
             if facts.dov_publishers > 1:

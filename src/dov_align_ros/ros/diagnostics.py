@@ -56,6 +56,8 @@ class NodeFacts:
     imu_publishers: int = 0
     dov_publishers: int = 0
     input_mode: str = ""
+    imu_stalls: int = 0  # times the IMU stream stopped for STALL_S of wall time while aligning
+    imu_idle_s: float = 0.0  # wall seconds since the last IMU message while stalled, else 0
 
 
 def _fmt(v, digits: int = 4) -> str:
@@ -111,7 +113,8 @@ def build_status(result: AlignmentResult, ing: IngestStats, facts: NodeFacts):
         kv.append((f"check {k}", _fmt(v, 4)))
     kv += [("imu frame", facts.imu_frame or "n/a"), ("site", facts.site), ("reference", facts.reference),
            ("reference rejected", str(facts.reference_rejected)),
-           ("imu publishers", str(facts.imu_publishers)), ("input", facts.input_mode)]
+           ("imu publishers", str(facts.imu_publishers)), ("input", facts.input_mode),
+           ("imu stream lost", str(facts.imu_stalls))]
     level, msg = status_level(result)
     if result.stamp_ns is None and facts.imu_publishers == 0:
         msg += " (waiting for imu/data_raw)"
@@ -119,6 +122,9 @@ def build_status(result: AlignmentResult, ing: IngestStats, facts: NodeFacts):
         msg += " (no site)"
     if facts.reference == "none":
         msg += " (no reference attitude: misalignment and DOV not computed)"
+    if facts.imu_idle_s > 0.0:
+        level = max(level, WARN)
+        msg += f" (no IMU data for {facts.imu_idle_s:.1f} s)"
     if facts.dov_publishers > 1:
         level = max(level, WARN)
         msg += f" ({facts.dov_publishers} publishers on alignment/dov: another alignment_node?)"

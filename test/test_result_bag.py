@@ -45,7 +45,8 @@ def _read(path) -> tuple[dict, dict[str, list], str]:
 @pytest.fixture(scope="module")
 def replayed(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("result_bag")
-    sim = Simulator(load_sim_config(short_sim_dict(duration_s=85.0, rest_s=5.0, move_deg=1200.0, move_s=80.0)))
+    sim = Simulator(load_sim_config(short_sim_dict(duration_s=85.0, rest_s=5.0, move_deg=1200.0,
+                                                   move_s=80.0)))
     write_simulation(sim, tmp / "in", "sqlite3", progress=False, namespace="robot1")
     params = tmp / "params.yaml"
     params.write_text(yaml.safe_dump({"/**": {"ros__parameters": SHORT}}))
@@ -101,10 +102,12 @@ def test_final_values_equal_the_replay_json(replayed):
 def test_imu_data_is_the_input_with_the_orientation_known_at_its_stamp(replayed):
     msgs, inputs = replayed["msgs"], replayed["inputs"]
     raw = inputs["/robot1/imu/data_raw"]
-    theta = {stamp_ns(j.header.stamp): float(j.position[0]) for _, j in inputs["/robot1/turntable/joint_states"]}
+    joints = inputs["/robot1/turntable/joint_states"]
+    theta = {stamp_ns(j.header.stamp): float(j.position[0]) for _, j in joints}
     out = msgs["/robot1/imu/data"]
     assert len(out) == len(raw)  # every sample is finite here
-    attitudes = [(stamp_ns(a.header.stamp), m.quaternion_xyzw(a)) for _, a in msgs["/robot1/alignment/attitude"]]
+    attitudes = [(stamp_ns(a.header.stamp), m.quaternion_xyzw(a))
+                 for _, a in msgs["/robot1/alignment/attitude"]]
     fine_from = min(stamp_ns(g.header.stamp) for _, g in msgs["/robot1/alignment/gyro_bias"])
     unknown = known = 0
     for (_, msg_in), (t_out, msg_out) in zip(raw, out):

@@ -50,15 +50,14 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from . import turntable as tt
 from .attitude import dcm_from_quat, euler_deg_from_dcm
 from .config_imu import IMU_DEFAULTS, ImuConfig, imu_to_dict, parse_imu
+from .config_turntable import TurntableConfig, parse_turntable
 from .config_values import (
     ConfigError,
     _check_keys,
     _fmt,
     _get_float,
-    _in_range,
     _number,
     _section,
 )
@@ -80,12 +79,6 @@ DEFAULTS: dict[str, Any] = {
 
 RATE_HZ_RANGE: tuple[float, float] = (1.0, 2000.0)
 EULER_KEYS: tuple[str, ...] = ("pitch_deg", "roll_deg", "heading_deg")
-PROFILE_KEYS: dict[str, tuple[str, ...]] = {
-    "static": (),
-    "sequence": ("sequence",),
-    "continuous": ("start_s", "duration_s", "angle_deg"),
-    "dual_position": ("rest_s", "move_s", "final_rest_s", "angle_deg"),
-}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -148,14 +141,6 @@ class TimeConfig:
         """Epoch of sample 0 in integer ns (integer seconds kept exact)."""
         sec = math.floor(self.start_time_s)
         return int(sec) * 1_000_000_000 + int(round((self.start_time_s - sec) * 1e9))
-
-
-@dataclass(frozen=True)
-class TurntableConfig:
-    """Turntable: acceleration of every move (deg/s^2) and the expanded segment sequence."""
-
-    accel_deg_s2: float
-    sequence: tuple[tt.Segment, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -337,67 +322,6 @@ def _parse_time(data: Mapping[str, Any]) -> TimeConfig:
     return cfg
 
 
-def _parse_segment(item: Any, key: str) -> tt.Segment:
-    if not isinstance(item, Mapping):
-        raise ConfigError(
-            f"{key} must be a mapping {{rest_s: T}} or {{move_deg: A, duration_s: T}}, got {_fmt(item)}"
-        )
-    keys = set(item)
-    if keys == {"rest_s"}:
-        return tt.rest(_in_range(_number(item["rest_s"], f"{key}.rest_s"), f"{key}.rest_s", 0.0))
-    if keys == {"move_deg", "duration_s"}:
-        ang = _number(item["move_deg"], f"{key}.move_deg")
-        dur = _in_range(
-            _number(item["duration_s"], f"{key}.duration_s"), f"{key}.duration_s", 0.0, lo_open=True
-        )
-        return tt.move(ang, dur)
-    raise ConfigError(
-        f"{key} must be {{rest_s: T}} or {{move_deg: A, duration_s: T}}, got keys {sorted(keys)}"
-    )
-
-
-def _expand_profile(sec: Mapping[str, Any]) -> tuple[str, tuple[tt.Segment, ...]]:
-    profile = sec.get("profile", "sequence" if "sequence" in sec else "static")
-    if profile not in PROFILE_KEYS:
-        raise ConfigError(f"turntable.profile must be one of {', '.join(PROFILE_KEYS)}, got {_fmt(profile)}")
-    _check_keys(sec, ("accel_deg_s2", "profile", *PROFILE_KEYS[profile]), "turntable")
-    if profile == "static":
-        return profile, tt.static_sequence()
-    if profile == "sequence":
-        seq = sec.get("sequence")
-        if isinstance(seq, (str, bytes)) or not isinstance(seq, Sequence):
-            raise ConfigError(f"turntable.sequence must be a list of segments, got {_fmt(seq)}")
-        return profile, tuple(_parse_segment(it, f"turntable.sequence[{i}]") for i, it in enumerate(seq))
-    if profile == "continuous":
-        start = _get_float(sec, "start_s", "turntable", 60.0, 0.0)
-        dur = _get_float(sec, "duration_s", "turntable", 300.0, 0.0, lo_open=True)
-        ang = _get_float(sec, "angle_deg", "turntable", 3600.0)
-        return profile, tt.continuous_sequence(start, dur, ang)
-    rest_s = _get_float(sec, "rest_s", "turntable", 140.0, 0.0)
-    move_s = _get_float(sec, "move_s", "turntable", 10.0, 0.0, lo_open=True)
-    final_s = _get_float(sec, "final_rest_s", "turntable", 30.0, 0.0)
-    ang = _get_float(sec, "angle_deg", "turntable", 180.0)
-    return profile, tt.dual_position_sequence(rest_s, move_s, final_s, ang)
-
-
-def _parse_turntable(data: Mapping[str, Any]) -> TurntableConfig:
-    sec = _section(data, "turntable")
-    accel = _get_float(
-        sec, "accel_deg_s2", "turntable", DEFAULTS["turntable"]["accel_deg_s2"], 0.0, lo_open=True
-    )
-    profile, seq = _expand_profile(sec)
-    for i, seg in enumerate(seq):
-        if seg.kind == "move" and seg.angle_deg != 0.0:
-            need = tt.min_accel_deg_s2(seg.angle_deg, seg.duration_s)
-            if accel < need * (1.0 - 1e-12):
-                src = "" if profile == "sequence" else f" (from profile {profile})"
-                raise ConfigError(
-                    f"turntable.sequence[{i}]{src}: move of {seg.angle_deg:g} deg in {seg.duration_s:g} s "
-                    f"needs T^2 >= 4|A|/a, i.e. turntable.accel_deg_s2 >= {need:g}, got {accel:g}"
-                )
-    return TurntableConfig(accel_deg_s2=accel, sequence=seq)
-
-
 def _parse_seed(data: Mapping[str, Any]) -> int:
     seed = data.get("seed", DEFAULTS["seed"])
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -415,7 +339,7 @@ def _parse(data: Mapping[str, Any]) -> SimConfig:
         gravity=_parse_gravity(data),
         dov=_parse_dov(data),
         time=_parse_time(data),
-        turntable=_parse_turntable(data),
+        turntable=parse_turntable(data, DEFAULTS["turntable"]["accel_deg_s2"]),
         imu=parse_imu(data),
         seed=_parse_seed(data),
         extra={k: copy.deepcopy(v) for k, v in data.items() if k not in known},

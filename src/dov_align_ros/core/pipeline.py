@@ -24,31 +24,25 @@ import numpy as np
 
 from .coarse import CoarseAligner
 from .config import AlignmentConfig
-from .dov_lsq import EncoderLsq, dov_from_base_force
+from .dov_lsq import EncoderLsq
 from .earth import EarthFrameRotation, normal_gravity, omega_ie_n, specific_force_n
 from .encoder_calib import EncoderCompensation
 from .input_guard import InputGuard, InputStats
-from .kalman import DG, EPS, NABLA, PHI, FilterNoise, FineAlignmentFilter
+from .kalman import FineAlignmentFilter
+from .pipeline_output import DG_CORRELATION_TIME_S, MIN_COARSE_S, ResultAssembly
 from .pipeline_stages import StoppingAndCalibration
-from .result import AlignmentResult, DovEstimate
+from .result import AlignmentResult
 from .revolution import RevolutionAverage
 from .rotations import (
-    dcm_to_euler,
-    dcm_to_quat,
-    misalignment,
     quat_to_dcm,
     rot_z,
     rotvec_to_dcm,
 )
 from .strapdown import InertialAttitude
-from .theory import dov_from_misalignment
-from .units import ARCSEC, DPH, DPSH, MGAL, UG, UGAL
+from .units import ARCSEC, DPSH, MGAL
 
 __all__ = ["DG_CORRELATION_TIME_S", "MIN_COARSE_S", "AlignmentPipeline"]
 
-MIN_COARSE_S = 10.0
-"""At end of data, a coarse alignment shorter than this gives no attitude."""
-DG_CORRELATION_TIME_S = 3600.0
 TURNING_RPS = math.radians(0.1)
 """|omega_z| above this (0.1 deg/s, ~25x the Earth rate) counts as turning (``lsq_turning_only``)."""
 
@@ -70,7 +64,7 @@ class _Chunk:
     theta_end: float
 
 
-class AlignmentPipeline(StoppingAndCalibration):
+class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
     """Feed with :meth:`push`; read with :meth:`result`; close with :meth:`finish`."""
 
     def __init__(self, cfg: AlignmentConfig | None = None):
@@ -370,23 +364,6 @@ class AlignmentPipeline(StoppingAndCalibration):
             self._apply_encoder_calibration()
         self._final = self._compute_result()
 
-    def _filter_noise(self) -> FilterNoise:
-        c = self.cfg
-        lvl, hdg = c.phi_level_sigma_arcsec * ARCSEC, c.phi_heading_sigma_arcsec * ARCSEC
-        eps = c.gyro_drift_sigma_dph * DPH
-        nab, nab_z = c.accel_bias_sigma_ug * UG, c.accel_bias_z_sigma_ug * UG
-        return FilterNoise(
-            arw_rad_rts=c.gyro_arw_dpsh * DPSH,
-            vrw_mps_rts=c.accel_vrw_ug_rthz * UG,
-            phi0_rad=(lvl, lvl, hdg),
-            dv0_mps=c.velocity_sigma_mps,
-            eps0_rps=(eps, eps, eps),
-            nabla0_mps2=(nab, nab, nab_z),
-            dg0_mps2=c.gravity_disturbance_sigma_ugal * UGAL,
-            dg_corr_time_s=DG_CORRELATION_TIME_S,
-            zupt_sigma_mps=c.zero_velocity_sigma_mps,
-        )
-
     # ------------------------------------------------------------------ output
     def finish(self) -> AlignmentResult:
         """End of data: process what is buffered, close the current phase and return the result."""
@@ -404,96 +381,3 @@ class AlignmentPipeline(StoppingAndCalibration):
             self._final.stats = self.stats
             return self._final
         return self._compute_result()
-
-    def _compute_result(self) -> AlignmentResult:
-        res = AlignmentResult(phase=self.phase, stats=self.stats)
-        if self._last is None:
-            return res
-        t_last, C_ip0, _, theta = self._last
-        res.stamp_ns = self._t0_ns + int(round(t_last * 1e9))
-        res.theta_rad = theta
-        res.coarse_time_s = self._coarse.duration
-        res.time_to_target_s = self._time_to_target
-        if self._comp is not None and self._comp.calibration is not None:
-            res.encoder_calibration = self._comp.calibration.as_dict()
-        A = self._A
-        if A is None:
-            if self._coarse.duration < MIN_COARSE_S:
-                return res
-            A = self._coarse.solve()  # provisional: the coarse solution from the data so far
-        theta = theta + self._theta_lead
-        C_b_n = self._earth.C_in0_n(t_last) @ A @ C_ip0 @ rot_z(theta).T
-        if self._kf is not None:
-            # Under rotation the computed frame wobbles at the table period (modulated gyro drift and
-            # bias-estimate errors, eqs. 67-69); over one whole revolution these average out.
-            C_b_n = self._revolution.mean(C_b_n)
-            C_b_n = self._plumb_level(C_b_n)
-        res.q_bn_xyzw = dcm_to_quat(C_b_n)
-        res.q_pn_xyzw = dcm_to_quat(C_b_n @ rot_z(theta))
-        pitch, roll, heading = dcm_to_euler(C_b_n)
-        res.pitch_deg, res.roll_deg, res.heading_deg = map(math.degrees, (pitch, roll, heading))
-        kf = self._kf
-        if kf is None:
-            noise = self._filter_noise()
-            res.attitude_sigma_rad = np.array(noise.phi0_rad)
-        else:
-            res.fine_time_s = max(0.0, t_last - self._fine_t0)
-            res.attitude_sigma_rad = self._level_sigma()
-            res.gyro_bias_rps = kf.x[EPS].copy()
-            res.gyro_bias_sigma_rps = kf.sigma(EPS)
-            res.accel_bias_mps2 = kf.x[NABLA].copy()
-            res.accel_bias_sigma_mps2 = kf.sigma(NABLA)
-            res.covariance = kf.P.copy()
-            if kf.nis_count:
-                res.kalman_nis = kf.nis_sum / kf.nis_count / 2.0
-        if self._C_b_n_ref is not None:
-            phi = misalignment(C_b_n, self._C_b_n_ref)
-            res.misalignment_rad = phi
-            self._add_dov_estimates(res, phi, with_kalman=kf is not None)
-        return res
-
-    def _level_shift(self) -> tuple[np.ndarray, np.ndarray]:
-        """The tilt the gravity-disturbance states hold, and its Jacobian on the state.
-
-        The filter's ``dg`` states model the specific-force error ``g_true - g_model`` in n
-        (``= -dg^n`` of eq. 1, i.e. ``g [eta, xi, 0]`` for a DOV). Whatever share of the DOV the filter
-        puts there instead of into ``phi`` is the extra tilt ``[-dg_N / g, dg_E / g, 0]`` of the plumb
-        line; folding it back makes the reported frame the one levelled on the plumb line, as eq. 60
-        describes (``phi_E = -xi``, ``phi_N = eta``).
-        """
-        kf = self._kf
-        g = float(self._f_n_model[2])
-        shift = np.array([-kf.x[DG.start + 1] / g, kf.x[DG.start] / g, 0.0])
-        J = np.zeros((3, kf.P.shape[0]))
-        J[0, PHI.start], J[0, DG.start + 1] = 1.0, -1.0 / g
-        J[1, PHI.start + 1], J[1, DG.start] = 1.0, 1.0 / g
-        J[2, PHI.start + 2] = 1.0
-        return shift, J
-
-    def _plumb_level(self, C_b_n: np.ndarray) -> np.ndarray:
-        shift, _ = self._level_shift()
-        return rotvec_to_dcm(-shift) @ C_b_n  # C' = (I - [shift x]) C
-
-    def _level_sigma(self) -> np.ndarray:
-        _, J = self._level_shift()
-        return np.sqrt(np.diag(J @ self._kf.P @ J.T))
-
-    def _add_dov_estimates(self, res: AlignmentResult, phi: np.ndarray, with_kalman: bool) -> None:
-        cfg = self.cfg
-        eta_c = cfg.eta_arcsec * ARCSEC if cfg.compensate_dov else 0.0
-        xi_c = cfg.xi_arcsec * ARCSEC if cfg.compensate_dov else 0.0
-        if with_kalman:
-            # Eq. 60 with the horizontal biases modulated out: eta = phi_N, xi = -phi_E.
-            sig = res.attitude_sigma_rad
-            eta, xi = dov_from_misalignment(phi)
-            res.dov["kalman"] = DovEstimate(eta + eta_c, xi + xi_c, float(sig[1]), float(sig[0]))
-        dt_nom = self.nominal_dt or 0.01
-        sol = self._lsq_for_dov().solve(cfg.accel_vrw_ug_rthz * UG / math.sqrt(dt_nom))
-        if sol is not None:
-            # Residuals larger than the configured noise widen the 1-sigma (never narrow it).
-            inflate = math.sqrt(max(1.0, sol.chi2_dof))
-            eta, xi, s_eta, s_xi = dov_from_base_force(sol.f_b, sol.cov_xy, self._C_b_n_ref)
-            res.dov["lsq"] = DovEstimate(eta, xi, s_eta * inflate, s_xi * inflate)
-            res.lsq_chi2_dof = sol.chi2_dof
-        order = {"best": ("lsq", "kalman"), "kalman": ("kalman", "lsq"), "lsq": ("lsq", "kalman")}
-        res.dov_primary = next((n for n in order[cfg.dov_estimator] if n in res.dov), None)

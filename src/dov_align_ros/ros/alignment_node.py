@@ -39,19 +39,15 @@ from ..core.stream import AlignmentStream
 from .conversions import UNKNOWN_COVARIANCE, covariance_diag, quat_times_rz, unit_quaternion
 from .diagnostics import NodeFacts, build_status
 from .inputs import InputStreams
-from .outputs import result_messages
+from .outputs import final_summary, result_messages
 from .params import (
-    ALIGNMENT_PARAM_NAMES,
-    NODE_PARAMS,
-    alignment_descriptor,
-    check_node_param,
-    double_param_names,
-    node_descriptor,
+    changed_values,
+    declare_parameters,
     reference_from_param,
     split_changes,
     validate_changes,
 )
-from .runtime import StartupError, latched_qos, param_error_text, reliable_qos, run_node, widen_int_overrides
+from .runtime import latched_qos, reliable_qos, run_node
 
 NODE_NAME = "alignment_node"
 ENU_FRAME = "enu"
@@ -65,23 +61,7 @@ streams of one run may arrive that far apart on a loaded machine (core.ingest.In
 class AlignmentNode(Node):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
-        widen_int_overrides(self, double_param_names())
-        defaults = AlignmentConfig().to_params()
-        try:
-            for name in ALIGNMENT_PARAM_NAMES:
-                self.declare_parameter(name, defaults[name], alignment_descriptor(name))
-            for p in NODE_PARAMS:
-                self.declare_parameter(p.name, p.default, node_descriptor(p))
-            cfg = AlignmentConfig.from_params({n: self.get_parameter(n).value for n in ALIGNMENT_PARAM_NAMES})
-        except Exception as exc:
-            raise StartupError(param_error_text(exc)) from exc
-        self.np = {}
-        for p in NODE_PARAMS:
-            value = self.get_parameter(p.name).value
-            why = check_node_param(p.name, value)
-            if why:
-                raise StartupError(why)
-            self.np[p.name] = value
+        cfg, self.np = declare_parameters(self)
         self._lock = threading.RLock()
         self.facts = NodeFacts(name=self.get_fully_qualified_name())
         self._q_ref_param = reference_from_param(self.np["reference_q_xyzw"])
@@ -265,7 +245,7 @@ class AlignmentNode(Node):
                 self._q_ref_param = reference_from_param(node["reference_q_xyzw"])
             if node.keys() & {"reference_q_xyzw", "reference_from_topic"}:
                 self._apply_reference()
-            changed = {k: v for k, v in align.items() if not _same(getattr(self.cfg, k), v)}
+            changed = changed_values(self.cfg, align)
             if changed:
                 self._restart("parameters changed: " + ", ".join(f"{k}={v}" for k, v in changed.items()),
                               self.cfg.replace(**changed))
@@ -327,21 +307,11 @@ class AlignmentNode(Node):
         self._finished = True
         res = self._result = self.stream.result()
         self._on_publish()
-        parts = [f"heading {res.heading_deg:.5f} deg, pitch {res.pitch_deg:.5f} deg, "
-                 f"roll {res.roll_deg:.5f} deg"]
-        for name, est in sorted(res.dov.items()):
-            parts.append(f"DOV[{name}] eta {math.degrees(est.eta_rad) * 3600:.3f}\" xi "
-                         f"{math.degrees(est.xi_rad) * 3600:.3f}\"")
-        parts.append("valid" if res.valid else "INVALID: " + "; ".join(res.invalid_reasons))
-        self.get_logger().info("done: " + "; ".join(parts))
+        self.get_logger().info("done: " + final_summary(res))
 
     def destroy_node(self):
         self.inputs.stop()
         return super().destroy_node()
-
-
-def _same(a, b) -> bool:
-    return a == b or (isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -8,9 +8,10 @@ import math
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 
 from ..core.result import AlignmentResult
+from ..core.units import ARCSEC
 from .conversions import fill_vector3, set_stamp
 
-__all__ = ["NAN3", "result_messages"]
+__all__ = ["NAN3", "final_summary", "result_messages"]
 
 NAN3 = (math.nan, math.nan, math.nan)
 
@@ -46,3 +47,12 @@ def result_messages(res: AlignmentResult, enu_frame: str, imu_frame: str) -> tup
         gb = _vector(res.gyro_bias_rps, imu_frame, stamp)
         ab = _vector(res.accel_bias_mps2, imu_frame, stamp)
     return att, mis, dov, gb, ab
+
+
+def final_summary(res: AlignmentResult) -> str:
+    """One log line: attitude, every DOV estimate, the validity."""
+    parts = [f"heading {res.heading_deg:.5f} deg, pitch {res.pitch_deg:.5f} deg, roll {res.roll_deg:.5f} deg"]
+    for name, est in sorted(res.dov.items()):
+        parts.append(f"DOV[{name}] eta {est.eta_rad / ARCSEC:.3f}\" xi {est.xi_rad / ARCSEC:.3f}\"")
+    parts.append("valid" if res.valid else "INVALID: " + "; ".join(res.invalid_reasons))
+    return "; ".join(parts)

@@ -16,12 +16,14 @@ from typing import Any
 import numpy as np
 
 from ..core.config import PARAM_SPECS, AlignmentConfig
+from ..core.errors import StartupError
 from ..core.node_params import NODE_PARAM_NAMES, NODE_PARAMS, NodeParam
 from .conversions import unit_quaternion
 
 __all__ = [
     "ALIGNMENT_FIELD_TYPES", "ALIGNMENT_PARAM_NAMES", "NODE_PARAM_NAMES", "NODE_PARAMS",
-    "alignment_descriptor", "check_node_param", "double_param_names", "node_descriptor", "NodeParam",
+    "alignment_descriptor", "changed_values", "check_node_param", "declare_parameters", "double_param_names",
+    "node_descriptor", "NodeParam",
     "reference_from_param", "split_changes", "validate_changes",
 ]
 
@@ -132,3 +134,35 @@ def validate_changes(cfg: AlignmentConfig, align: dict[str, Any], node: dict[str
         if why:
             return None, why
     return new_cfg, None
+
+
+def changed_values(cfg: AlignmentConfig, align: dict[str, Any]) -> dict[str, Any]:
+    """The alignment parameters of ``align`` whose value differs from ``cfg``'s (NaN equals NaN)."""
+    def same(a, b) -> bool:
+        return a == b or (isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b))
+    return {k: v for k, v in align.items() if not same(getattr(cfg, k), v)}
+
+
+def declare_parameters(node) -> tuple[AlignmentConfig, dict[str, Any]]:
+    """Declare every parameter on ``node`` (descriptors, ranges) and read them back: the alignment
+    configuration and the node-only values. A bad value raises ``StartupError`` naming it."""
+    from .runtime import param_error_text, widen_int_overrides
+
+    widen_int_overrides(node, double_param_names())
+    defaults = AlignmentConfig().to_params()
+    try:
+        for name in ALIGNMENT_PARAM_NAMES:
+            node.declare_parameter(name, defaults[name], alignment_descriptor(name))
+        for p in NODE_PARAMS:
+            node.declare_parameter(p.name, p.default, node_descriptor(p))
+        cfg = AlignmentConfig.from_params({n: node.get_parameter(n).value for n in ALIGNMENT_PARAM_NAMES})
+    except Exception as exc:
+        raise StartupError(param_error_text(exc)) from exc
+    values: dict[str, Any] = {}
+    for p in NODE_PARAMS:
+        value = node.get_parameter(p.name).value
+        why = check_node_param(p.name, value)
+        if why:
+            raise StartupError(why)
+        values[p.name] = value
+    return cfg, values

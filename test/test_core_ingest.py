@@ -252,3 +252,20 @@ def test_a_bag_loop_restarts_and_pairs_the_right_loop(clean, sim, samples):
     res = feed(sim, samples, looped)
     assert res.stats.restarts == 1
     assert res.checks["gyro_encoder_bad"] == 0  # joints of the new loop paired with the new loop
+    # the same loop with the two streams lagging each other (up to 150 messages) gives the same result
+    joints = [e for e in looped if e[0] == "j"]
+    imus = [e for e in looped if e[0] == "i"]
+    for seed in (1, 2):
+        rng = np.random.default_rng(seed)
+        a, b, lagged = 0, 0, []
+        while a < len(joints) or b < len(imus):
+            take_j = b >= len(imus) or (a < len(joints) and (rng.random() < 0.5 or b - a > 150)
+                                        and a - b <= 150)
+            if take_j:
+                lagged.append(joints[a])
+                a += 1
+            else:
+                lagged.append(imus[b])
+                b += 1
+        got = feed(sim, samples, lagged, process_every=[7, 300][seed - 1])
+        assert got.dov == res.dov and got.stats == res.stats and got.checks == res.checks

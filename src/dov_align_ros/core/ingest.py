@@ -204,6 +204,9 @@ class Ingest:
         self._joint_seq = StampSequence(max_gap_ns)
         self._tracks: list[_JointTrack] = [_JointTrack()]
         self._imu_epoch = 0
+        self._joint_epoch = 0
+        self._released_epoch = 0
+        self._buf_ep: list[int] = []  # the IMU epoch of each buffered sample (non-decreasing)
         self._buf_t: list[int] = []
         self._buf_w: list[tuple[float, float, float]] = []
         self._buf_f: list[tuple[float, float, float]] = []
@@ -212,7 +215,6 @@ class Ingest:
         self._buf_rej: list[tuple[str, ...]] = []
         self._rej_pending: list[str] = []
         self._last_released: int | None = None
-        self._restart = ""
         self._now_wall: float | None = None
         self._out: list[Released] = []
         self._frame: str | None = None
@@ -242,6 +244,7 @@ class Ingest:
             changed = self._frame is not None and frame != self._frame
             st.frame_changes += changed
             self._frame = frame
+            self._buf_ep.append(self._imu_epoch)
             self._buf_t.append(ti)
             self._buf_w.append(w)
             self._buf_f.append(f)
@@ -264,8 +267,9 @@ class Ingest:
         for r in rejected:
             st.reject("joint", r)
         if action == StampSequence.EPOCH:
-            self._tracks.append(_JointTrack())
-        track = self._tracks[-1]
+            self._joint_epoch += 1
+            self._ensure_track(self._joint_epoch)
+        track = self._tracks[self._joint_epoch]
         for ti, th in items:
             track.add(ti, th)
 
@@ -282,14 +286,16 @@ class Ingest:
                 self.nominal_ns = int(np.median(self._intervals))
 
     def _new_imu_epoch(self) -> None:
-        """The IMU stream looped: release the old epoch in full, then pair with the next joint epoch."""
-        self._pair(flush=True)
+        """The IMU stream looped: its next samples pair with the next encoder epoch. What is left of the
+        old epoch is still released by the usual rule (see :meth:`_pair`), not at once: the encoder
+        samples of its end may still be on their way."""
         self.stats.epochs += 1
         self._imu_epoch += 1
-        while len(self._tracks) <= self._imu_epoch:
+        self._ensure_track(self._imu_epoch)
+
+    def _ensure_track(self, epoch: int) -> None:
+        while len(self._tracks) <= epoch:
             self._tracks.append(_JointTrack())
-        self._restart = "IMU stamps jumped (new epoch: bag loop or restarted stream)"
-        self._last_released = None
 
     # ------------------------------------------------------------------ output
     @property
@@ -313,20 +319,43 @@ class Ingest:
         return out
 
     def _pair(self, flush: bool) -> None:
-        t = self._buf_t
-        if not t or (self.nominal_ns is None and not flush):
-            return  # nothing yet, or the stamp period (for lost samples) not learnt yet
-        track = self._tracks[self._imu_epoch] if self._imu_epoch < len(self._tracks) else _JointTrack()
-        jt = track.t
-        newest = t[-1]
-        # Released: covered by an encoder sample, or waited timeout_ns of IMU time for one.
-        covered = bisect.bisect_right(t, jt[-1]) if jt else 0
-        waited = bisect.bisect_right(t, newest - self.timeout_ns)
+        """Release, epoch by epoch in order, the samples whose angle is decided."""
+        while self._buf_t and (self.nominal_ns is not None or flush):
+            n, seg = self._decided(flush)
+            if n == 0:
+                return
+            self._emit(n)
+            if n < seg:
+                return
+
+    def _decided(self, flush: bool) -> tuple[int, int]:
+        """(how many of the oldest epoch's buffered samples are decided, how many it has)."""
+        t, ep = self._buf_t, self._buf_ep[0]
+        seg = bisect.bisect_right(self._buf_ep, ep)
+        if flush:
+            return seg, seg
+        jt = self._tracks[ep].t
+        covered = bisect.bisect_right(t, jt[-1], 0, seg) if jt else 0
+        if ep < self._imu_epoch:
+            # The IMU stream has moved on: this epoch's encoder samples are complete once the encoder
+            # stream moved on too, or once the new epoch has run the timeout without them.
+            complete = self._joint_epoch > ep or t[-1] - t[seg] >= self.timeout_ns
+            waited = seg if complete else 0
+        else:
+            waited = bisect.bisect_right(t, t[-1] - self.timeout_ns, 0, seg)
         if self.hold_wall_s > 0.0 and self._now_wall is not None:
             waited = min(waited, bisect.bisect_right(self._buf_wall, self._now_wall - self.hold_wall_s))
-        n = len(t) if flush else max(covered, waited)
-        if n == 0:
-            return
+        return max(covered, waited), seg
+
+    def _emit(self, n: int) -> None:
+        t, ep = self._buf_t, self._buf_ep[0]
+        restart = ""
+        if ep != self._released_epoch:
+            restart = "IMU stamps jumped (new epoch: bag loop or restarted stream)"
+            self._released_epoch = ep
+            self._last_released = None
+        track = self._tracks[ep]
+        jt = track.t
         stamps = np.array(t[:n], dtype=np.int64)
         if jt:
             j0 = max(0, bisect.bisect_right(jt, t[0]) - 1)
@@ -347,10 +376,9 @@ class Ingest:
         lost = self._lost(stamps)
         rel = Released(stamps, np.array(self._buf_w[:n], dtype=float).reshape(n, 3),
                        np.array(self._buf_f[:n], dtype=float).reshape(n, 3), theta, held, no_enc, lost,
-                       np.array(self._buf_frame[:n], dtype=bool), self._buf_rej[:n], self._restart)
-        self._restart = ""
+                       np.array(self._buf_frame[:n], dtype=bool), self._buf_rej[:n], restart)
         del self._buf_t[:n], self._buf_w[:n], self._buf_f[:n], self._buf_frame[:n], self._buf_rej[:n]
-        del self._buf_wall[:n]
+        del self._buf_wall[:n], self._buf_ep[:n]
         self.stats.released += n
         self._out.append(rel)
 

@@ -53,6 +53,7 @@ NODE_NAME = "alignment_node"
 ENU_FRAME = "enu"
 PUBLISHERS_GONE_CHECKS = 2  # diagnostics periods without IMU publishers before end of data
 STALL_S = 1.0  # wall seconds without IMU data, while aligning, that /diagnostics reports as a stall
+PRE_SITE_MAX_SAMPLES = 200_000  # samples held while no site is known (then processed: skipped, counted)
 HOLD_WALL_S = 1.0
 """Wall time a sample waits, beside turntable_timeout_s of stamp time, before its angle is held: the
 streams of one run may arrive that far apart on a loaded machine (core.ingest.Ingest.release)."""
@@ -157,9 +158,9 @@ class AlignmentNode(Node):
         if self.stream.ingest.stats.frame_changes:
             self._warn_once("frame", "IMU frame_id changes between messages: two sensors on one topic? "
                             "(the result is marked invalid; counted on /diagnostics)")
-        if self.stream.site is None:
+        if self.stream.site is None and self.stream.ingest.waiting < PRE_SITE_MAX_SAMPLES:
             return  # hold the samples until the site is known (fix, transient-local)
-        self._process(flush=False)
+        self._process(flush=False)  # (without a site, beyond the limit: skipped and counted)
 
     def _process(self, flush: bool) -> None:
         released = self.stream.process(flush, time.monotonic())

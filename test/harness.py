@@ -310,3 +310,15 @@ class FastStampCollector:
             self.node.destroy_node()
         except Exception:
             pass
+
+
+def alignment_status(diags):
+    """The latest alignment_node status (``/alignment_node``) of a list of DiagnosticArray messages, as
+    (level int, message, {key: value}), or None."""
+    from dov_align_ros.ros.diagnostics import STATUS_NAME, level_value, status_values
+
+    for arr in reversed(diags):
+        for st in arr.status:
+            if st.name == STATUS_NAME:
+                return level_value(st.level), st.message, status_values(st)
+    return None

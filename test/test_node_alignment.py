@@ -20,6 +20,7 @@ from harness import (  # noqa: E402
     REPO_DIR,
     NodeProcess,
     RosSession,
+    alignment_status,
     module_command,
     pick_domain,
     ros_env,
@@ -37,15 +38,6 @@ OUTPUTS = ["alignment/attitude", "alignment/misalignment", "alignment/dov", "ali
            "alignment/accel_bias"]
 
 
-def _status(diags):
-    """The latest dov_align status of a list of DiagnosticArray messages, as (level int, message, dict)."""
-    from dov_align_ros.ros.diagnostics import STATUS_NAME, level_value, status_values
-
-    for arr in reversed(diags):
-        for st in arr.status:
-            if st.name == STATUS_NAME:
-                return level_value(st.level), st.message, status_values(st)
-    return None
 
 
 class Run:
@@ -73,15 +65,15 @@ def run(tmp_path_factory):
                          ros_env(DOMAIN), tmp / "alignment_node.log", "alignment_node")
     r.sim = None
     try:
-        assert wait_until(lambda: _status(r.diag) is not None, 20.0), r.node.output()
+        assert wait_until(lambda: alignment_status(r.diag) is not None, 20.0), r.node.output()
         r.sim = NodeProcess(module_command("dov_align_ros.ros.sim_node:main", [
             "-p", f"config_file:={SIM_FILE}", "-p", f"speed_factor:={SPEED}", "-p", f"seed:={SEED}",
             "-p", "exit_when_done:=true", "-p", "wait_for_subscribers:=1"]),
             ros_env(DOMAIN), tmp / "imu_sim_node.log", "imu_sim_node")
         rc = r.sim.wait(timeout=360.0 / SPEED + 40.0)
         assert rc == 0, f"imu_sim_node exit {rc}\n{r.sim.output()}"
-        done = wait_until(lambda: (_status(r.diag) or (0, "", {}))[2].get("phase") == "done", 20.0)
-        assert done, f"no done phase: {_status(r.diag)}\n{r.node.output()}"
+        done = wait_until(lambda: (alignment_status(r.diag) or (0, "", {}))[2].get("phase") == "done", 20.0)
+        assert done, f"no done phase: {alignment_status(r.diag)}\n{r.node.output()}"
         time.sleep(0.5)
         yield r
     finally:
@@ -117,7 +109,7 @@ def test_dov_within_1_arcsec_of_truth(run, direct):
     eta, xi = msg.vector.x, msg.vector.y
     assert abs(eta - sim.truth.eta_rad) < 1.0 * ARCSEC, f"eta {eta / ARCSEC:.3f}\""
     assert abs(xi - sim.truth.xi_rad) < 1.0 * ARCSEC, f"xi {xi / ARCSEC:.3f}\""
-    _, _, values = _status(run.diag)
+    _, _, values = alignment_status(run.diag)
     for name in ("kalman", "lsq"):  # both estimators, as /diagnostics reports them
         assert abs(float(values[f"DOV {name} eta (arcsec)"]) - sim.truth.eta_rad / ARCSEC) < 1.0
         assert abs(float(values[f"DOV {name} xi (arcsec)"]) - sim.truth.xi_rad / ARCSEC) < 1.0
@@ -139,7 +131,7 @@ def test_same_numbers_as_direct_pipeline(run, direct):
     gb = _last(run.out["alignment/gyro_bias"], lock)
     assert np.allclose([gb.vector.x, gb.vector.y, gb.vector.z], res.gyro_bias_rps, rtol=0, atol=1e-15)
     # No sample dropped: the node used exactly what was published and what the direct run used.
-    _, _, values = _status(run.diag)
+    _, _, values = alignment_status(run.diag)
     assert int(values["samples used"]) == res.stats.used == len(blk.stamp_ns)
     assert int(values["imu messages"]) == len(blk.stamp_ns)
     assert int(values["samples rejected"]) == 0 and int(values["gaps"]) == 0
@@ -175,7 +167,7 @@ def test_every_output_reaches_default_qos_subscriber(run, direct):
     for topic, n in counts.items():
         assert n > 0, f"nothing on {topic} for a default-QoS subscriber"
     assert len(run.diag) >= 10
-    level, message, values = _status(run.diag)
+    level, message, values = alignment_status(run.diag)
     assert level == 0 and values["phase"] == "done", (level, message)
     # imu/data: the input samples, republished with the orientation of p once attitude is known. The
     # node publishes every one (reliable, depth 1000); a Python subscriber in this process may not keep
@@ -242,7 +234,7 @@ def test_restart_service_and_parameter_change_restart(run):
     from std_srvs.srv import Trigger
 
     s = run.session
-    _, _, before = _status(run.diag)
+    _, _, before = alignment_status(run.diag)
     assert int(before["samples used"]) > 0
     restarts0 = int(before["restarts"])
     resp = s.call(Trigger, "alignment/restart", Trigger.Request())
@@ -251,19 +243,19 @@ def test_restart_service_and_parameter_change_restart(run):
 
     def fresh(restarts):
         def pred():
-            st = _status(run.diag[n0:]) if len(run.diag) > n0 else None
+            st = alignment_status(run.diag[n0:]) if len(run.diag) > n0 else None
             return st is not None and st[2]["phase"] == "waiting" and int(st[2]["samples used"]) == 0 \
                 and int(st[2]["restarts"]) == restarts
         return pred
 
-    assert wait_until(fresh(restarts0 + 1), 5.0), _status(run.diag)
-    level, _, _ = _status(run.diag)
+    assert wait_until(fresh(restarts0 + 1), 5.0), alignment_status(run.diag)
+    level, _, _ = alignment_status(run.diag)
     assert level == 1  # WARN while waiting
     # A valid alignment parameter change is accepted and restarts the alignment.
     res = s.set_parameters("alignment_node", {"coarse_s": 200.0})[0]
     assert res.successful, res.reason
     n0 = len(run.diag)
-    assert wait_until(fresh(restarts0 + 2), 5.0), _status(run.diag)
+    assert wait_until(fresh(restarts0 + 2), 5.0), alignment_status(run.diag)
     assert run.node.alive()
 
 

@@ -20,6 +20,7 @@ rclpy = pytest.importorskip("rclpy")
 from harness import (  # noqa: E402
     NodeProcess,
     RosSession,
+    alignment_status,
     module_command,
     pick_domain,
     ros_env,
@@ -56,14 +57,6 @@ def blk(sim):
     return sim.all_samples()
 
 
-def _status(diags):
-    from dov_align_ros.ros.diagnostics import STATUS_NAME, level_value, status_values
-
-    for arr in reversed(diags):
-        for st in arr.status:
-            if st.name == STATUS_NAME:
-                return level_value(st.level), st.message, status_values(st)
-    return None
 
 
 def clean_events(blk, names=("turntable",)):
@@ -164,15 +157,15 @@ def run_node_on(session, tmp_path, name, events, sim, pause_at=None, pause_s=0.0
         feeder.wait_matched()
         feeder.send(events, pause_at, pause_s)
         feeder.close()
-        done = wait_until(lambda: (_status(diags) or (0, "", {}))[2].get("phase") == "done", 60.0)
-        assert done, f"{_status(diags)}\n{node.output()}"
+        done = wait_until(lambda: (alignment_status(diags) or (0, "", {}))[2].get("phase") == "done", 60.0)
+        assert done, f"{alignment_status(diags)}\n{node.output()}"
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         dov = session.collect(Vector3Stamped, "alignment/dov", latched)
         assert wait_until(lambda: bool(dov), 10.0), node.output()
         n = len(diags)
         assert wait_until(lambda: len(diags) > n, 5.0)
-        level, message, values = _status(diags)
+        level, message, values = alignment_status(diags)
         assert node.alive(), node.output()
         assert node.stop() == 0, node.output()
         return dov[-1].vector, level, message, values, node.output()

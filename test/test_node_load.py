@@ -18,6 +18,7 @@ from dov_align_ros.offline.writer import write_simulation  # noqa: E402
 from harness import (  # noqa: E402
     NodeProcess,
     RosSession,
+    alignment_status,
     module_command,
     pick_domain,
     ros_env,
@@ -31,14 +32,6 @@ ARCSEC = math.pi / 180.0 / 3600.0
 ALIGN = {"coarse_s": 30.0, "fine_s": 60.0, "reuse_s": 20.0}
 
 
-def _status(diags):
-    from dov_align_ros.ros.diagnostics import STATUS_NAME, level_value, status_values
-
-    for arr in reversed(diags):
-        for st in arr.status:
-            if st.name == STATUS_NAME:
-                return level_value(st.level), st.message, status_values(st)
-    return None
 
 
 @pytest.fixture(scope="module")
@@ -81,21 +74,21 @@ def test_node_under_load_equals_replay_or_is_invalid(bag, busy):
                        tmp / "alignment_node.log", "alignment_node")
     play = None
     try:
-        assert wait_until(lambda: _status(diags) is not None, 60.0), node.output()
+        assert wait_until(lambda: alignment_status(diags) is not None, 60.0), node.output()
         play = subprocess.run(
             [sys.executable, "-m", "dov_align_ros.offline.cli", "play", str(tmp / "bag"), "--rate", "8",
              "--wait-for-subscribers", "30"],
             env=ros_env(DOMAIN, {"PYTHONPATH": str(SRC)}), capture_output=True, text=True, timeout=600)
         assert play.returncode == 0, play.stderr
-        done = wait_until(lambda: (_status(diags) or (0, "", {}))[2].get("phase") == "done", 120.0)
-        assert done, f"{_status(diags)}\n{node.output()}"
+        done = wait_until(lambda: (alignment_status(diags) or (0, "", {}))[2].get("phase") == "done", 120.0)
+        assert done, f"{alignment_status(diags)}\n{node.output()}"
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         dov = s.collect(Vector3Stamped, "alignment/dov", latched)
         assert wait_until(lambda: bool(dov), 20.0), node.output()
         n = len(diags)
         assert wait_until(lambda: len(diags) > n, 10.0)
-        level, message, values = _status(diags)
+        level, message, values = alignment_status(diags)
         vec = dov[-1].vector
     finally:
         node.stop()

@@ -17,7 +17,7 @@ turntable stream, or a turning table reported static, leaves the whole table rat
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -42,13 +42,10 @@ class GyroEncoderSummary:
     worst_residual_rps: float = 0.0
     last_bad_s: float | None = None  # window end, s since the epoch's first sample
     last_end_s: float = 0.0  # end of the last closed window, s since the epoch's first sample
-    bad_times_s: list[float] = field(default_factory=list)
 
 
 class GyroEncoderCheck:
     """Feed accepted samples in order with :meth:`add`; read :attr:`summary`."""
-
-    MAX_TIMES = 1000
 
     def __init__(self, arw_rad_rts: float, drift_sigma_rps: float):
         self.arw = arw_rad_rts
@@ -116,6 +113,4 @@ class GyroEncoderCheck:
             s.worst_residual_rps = max(s.worst_residual_rps, abs(resid))
             t_end = (self._win + 1) * WINDOW_S
             s.last_bad_s = t_end
-            if len(s.bad_times_s) < self.MAX_TIMES:
-                s.bad_times_s.append(t_end)
         return rate

@@ -68,10 +68,6 @@ class IngestStats:
         d = self.imu_rejected if stream == "imu" else self.joint_rejected
         d[reason] = d.get(reason, 0) + 1
 
-    @property
-    def rejected(self) -> int:
-        return sum(self.imu_rejected.values())
-
 
 class StampSequence:
     """Per-stream sequence policy (see the module docstring). :meth:`offer` returns what to do."""

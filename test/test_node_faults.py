@@ -140,6 +140,12 @@ class Feeder:
                 time.sleep(max(0.0, due - time.monotonic()))
 
     def close(self) -> None:
+        from rclpy.duration import Duration
+
+        # A reliable message still unacknowledged when its writer is deleted may never arrive: seen as
+        # the node missing the last IMU sample (its DOV 0.0014" off the replay's) in a CI run.
+        for pub in (self.pub_imu, self.pub_joint):
+            assert pub.wait_for_all_acked(Duration(seconds=30.0)), "the node did not acknowledge the feed"
         self.node.destroy_node()  # the publishers leave: end of data for the node
 
 

@@ -42,6 +42,7 @@ from .runtime import (
 
 NODE_NAME = "imu_sim_node"
 DEFAULT_CONFIG = "sim_table1.yaml"
+ACK_WAIT_S = 5.0  # longest wait at exit for the subscribers to acknowledge the last samples
 INT32_MAX = 2**31 - 1
 
 
@@ -342,10 +343,12 @@ def _spin_until_done(executor, node) -> None:
     while rclpy.ok():
         executor.spin_once(timeout_sec=0.1)
         if node.done and node.exit_when_done:
-            # Let reliable deliveries of the last batch complete before leaving.
-            end = time.monotonic() + 0.5
-            while time.monotonic() < end and rclpy.ok():
-                executor.spin_once(timeout_sec=0.05)
+            # Reliable messages not yet acknowledged when the writer is deleted may never arrive:
+            # wait for the subscribers' acknowledgments (at most ACK_WAIT_S) before leaving.
+            from rclpy.duration import Duration
+
+            for pub in (node.pub_imu, node.pub_joint):
+                pub.wait_for_all_acked(Duration(seconds=ACK_WAIT_S))
             return
 
 

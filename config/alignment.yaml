@@ -35,6 +35,7 @@
     xi_arcsec: 0.0
     dg_mgal: 0.0
     dov_estimator: best               # best | kalman | lsq (best: lsq when available)
+    heading_estimator: best           # best | kalman (best: x/y-gyro lsq when the table turns)
     # --- input checks
     gyro_saturation_rps: 20.0
     accel_saturation_mps2: 160.0

@@ -283,12 +283,28 @@ def compensation_runs():
 
 def test_dov_compensation(compensation_runs):
     sim, plain, comp = compensation_runs
-    eta, lat = sim.truth.eta_rad, math.radians(sim.truth.lat_deg)
+    eta, xi, lat = sim.truth.eta_rad, sim.truth.xi_rad, math.radians(sim.truth.lat_deg)
     np.testing.assert_allclose(dov_arcsec(comp, "kalman"), dov_arcsec(plain, "kalman"), rtol=0, atol=0.1)
     assert np.abs(comp.misalignment_rad[:2]).max() / ARCSEC < 0.5
-    # Heading: the DOV term of eq. 60, eta tan L (3.38"), disappears with compensation.
+    # Heading (the x/y-gyro lsq, by default): its DOV term on the 10 deg tilted base (1.67", not eq. 60's
+    # eta tan L = 3.38": xi enters through the tilted gyros) disappears with compensation.
+    assert plain.heading_estimator == comp.heading_estimator == "lsq"
     d_up = (comp.misalignment_rad[2] - plain.misalignment_rad[2]) / ARCSEC
-    assert d_up == pytest.approx(-eta * math.tan(lat) / ARCSEC, abs=1.0)
+    predicted = theory.lsq_heading_misalignment_from_dov(sim.truth.C_b_n, eta, xi, lat) / ARCSEC
+    assert abs(predicted - eta * math.tan(lat) / ARCSEC) > 1.0  # the two terms are told apart
+    assert d_up == pytest.approx(-predicted, abs=0.3)
+
+
+def test_dov_compensation_kalman_heading_follows_eq60():
+    sim, blk = simulate()
+    cfg = dict(heading_estimator="kalman")
+    plain, _ = run(sim, blk, align_cfg(sim, **cfg))
+    comp, _ = run(sim, blk, align_cfg(sim, compensate_dov=True, eta_arcsec=sim.truth.eta_rad / ARCSEC,
+                                      xi_arcsec=sim.truth.xi_rad / ARCSEC, **cfg))
+    assert plain.heading_estimator == "kalman"
+    d_up = (comp.misalignment_rad[2] - plain.misalignment_rad[2]) / ARCSEC
+    lat = math.radians(sim.truth.lat_deg)
+    assert d_up == pytest.approx(-theory.heading_change_from_dov(sim.truth.eta_rad, lat) / ARCSEC, abs=1.0)
     # The encoder estimator does not use the gravity model: unchanged.
     np.testing.assert_allclose(dov_arcsec(comp, "lsq"), dov_arcsec(plain, "lsq"), rtol=0, atol=1e-12)
 

@@ -140,3 +140,15 @@ def test_tilt_of():
     # cos(tilt) = cos(pitch) cos(roll)
     C = euler_to_dcm(10 * DEG, 5 * DEG, 200 * DEG)
     assert T.tilt_of(C) == pytest.approx(math.acos(math.cos(10 * DEG) * math.cos(5 * DEG)), abs=1e-12)
+
+
+def test_lsq_heading_dov_term_is_eq60_on_a_level_base_only():
+    from dov_align_ros.core.rotations import euler_to_dcm
+
+    lat, eta, xi = math.radians(34.03), 5.0 * ARCSEC, 18.0 * ARCSEC
+    level = euler_to_dcm(0.0, 0.0, math.radians(30.0))
+    assert T.lsq_heading_misalignment_from_dov(level, eta, xi, lat) == pytest.approx(eta * math.tan(lat),
+                                                                                     rel=1e-9)
+    tilted = euler_to_dcm(math.radians(10.0), 0.0, math.radians(30.0))
+    got = T.lsq_heading_misalignment_from_dov(tilted, eta, xi, lat) / ARCSEC
+    assert abs(got - eta * math.tan(lat) / ARCSEC) > 1.0

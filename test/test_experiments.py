@@ -92,3 +92,17 @@ def test_bench_writes_samples_per_second(tmp_path):
     assert main(["bench", "--repeat", "1", "--json", str(out)]) == 0
     res = json.loads(out.read_text())
     assert res["samples"] == 36000 and res["phase"] == "done" and res["samples_per_s"] > 0
+
+
+def test_heading_experiment_both_estimators_on_the_same_draws(tmp_path):
+    out = tmp_path / "heading.json"
+    assert main(["experiment", "heading", "--runs", "3", "--json", str(out)]) == 0
+    res = json.loads(out.read_text())
+    lsq, kalman = res["estimators"]["lsq"], res["estimators"]["kalman"]
+    # the lsq 1-sigma is the gyrocompass limit over the 300 s of rotation; the filter's is above it
+    assert lsq["sigma_arcsec"] == pytest.approx(res["limit_arcsec"], rel=0.03)
+    assert kalman["sigma_arcsec"] > lsq["sigma_arcsec"]
+    # noise-free: no leak of the 0.01 deg/h z drift on the 10 deg tilt (it alone would be 29"); the lsq
+    # keeps only its DOV term (theory.lsq_heading_misalignment_from_dov: 1.67" for 5"/18")
+    assert abs(lsq["noise_free_arcsec"]) < 3.0 and abs(kalman["noise_free_arcsec"]) < 5.0
+    assert len(lsq["errors_arcsec"]) == len(kalman["errors_arcsec"]) == 3

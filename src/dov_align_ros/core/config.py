@@ -15,11 +15,13 @@ from typing import Any
 from .errors import ConfigError
 
 __all__ = [
-    "DOV_ESTIMATORS", "GRAVITY_MODELS", "PARAM_SPECS", "AlignmentConfig", "check_param", "ParamSpec",
+    "DOV_ESTIMATORS", "GRAVITY_MODELS", "HEADING_ESTIMATORS", "PARAM_SPECS", "AlignmentConfig", "check_param",
+    "ParamSpec",
 ]
 
 GRAVITY_MODELS = ("paper_eq2", "somigliana")
 DOV_ESTIMATORS = ("best", "kalman", "lsq")
+HEADING_ESTIMATORS = ("best", "kalman")
 
 
 @dataclass(frozen=True)
@@ -68,6 +70,7 @@ class AlignmentConfig:
     xi_arcsec: float = 0.0
     dg_mgal: float = 0.0
     dov_estimator: str = "best"
+    heading_estimator: str = "best"
     # Input checks.
     gyro_saturation_rps: float = 20.0
     accel_saturation_mps2: float = 160.0
@@ -200,6 +203,10 @@ PARAM_SPECS: dict[str, ParamSpec] = {
     "dov_estimator": ParamSpec("estimator behind the published DOV: best (lsq when the turntable "
                                "separates the biases, else kalman), kalman or lsq",
                                choices=DOV_ESTIMATORS),
+    "heading_estimator": ParamSpec("estimator behind the published heading: best (the x/y-gyro least "
+                                   "squares over the encoder angle when the turntable separates the "
+                                   "Earth rate from the biases, else kalman) or kalman (the paper's)",
+                                   choices=HEADING_ESTIMATORS),
     "gyro_saturation_rps": ParamSpec("|omega| above this rejects the sample, rad/s", 0.01, 1000.0),
     "accel_saturation_mps2": ParamSpec("|f| above this rejects the sample, m/s^2", 1.0, 10000.0),
     "gap_factor": ParamSpec("a step longer than gap_factor nominal periods counts as a gap", 1.01, 100.0),

@@ -112,6 +112,9 @@ def assess(res: AlignmentResult, ev: Evidence, dov_estimator: str = "best") -> N
                            None)
     attitude_ok = res.q_bn_xyzw is not None and all(map(math.isfinite, res.q_bn_xyzw)) \
         and "kalman" not in spoiled
+    if res.heading_estimator == "lsq":  # the heading from the x/y gyros over the encoder angle
+        attitude_ok = attitude_ok and not ge.bad_turning and not (
+            math.isfinite(res.heading_lsq_chi2_dof) and res.heading_lsq_chi2_dof > LSQ_CHI2_LIMIT)
     reasons = list(glob)
     if res.q_bn_xyzw is None:
         reasons.append("no attitude yet")

@@ -3,8 +3,9 @@
 Phases: ``waiting`` (no site yet, or ``wait_s`` not elapsed) -> ``coarse`` (inertial-frame
 alignment, eqs. 4-7, for ``coarse_s``) -> ``fine`` (Kalman filter, eqs. 70-75, for ``fine_s``,
 starting ``reuse_s`` before the end of the coarse data, which is replayed into it as in paper 6.1)
--> ``done``. Alongside, :class:`~dov_align_ros.core.dov_lsq.EncoderLsq` accumulates every sample of the
-alignment for the near-limit DOV estimator.
+-> ``done``. Alongside, :class:`~dov_align_ros.core.dov_lsq.EncoderLsq` and
+:class:`~dov_align_ros.core.heading_lsq.GyroLsq` accumulate every sample of the alignment for the
+near-limit DOV and heading estimators.
 
 Samples are processed in chunks cut on a grid of stamps (``kf_interval_s`` from the first sample of
 the coarse alignment), never on how they were pushed: the node pushing one sample at a time and
@@ -27,6 +28,7 @@ from .config import AlignmentConfig
 from .dov_lsq import EncoderLsq
 from .earth import EarthFrameRotation, normal_gravity, omega_ie_n, specific_force_n
 from .encoder_calib import EncoderCompensation
+from .heading_lsq import GyroLsq
 from .input_guard import InputGuard, InputStats
 from .kalman import FineAlignmentFilter
 from .pipeline_output import DG_CORRELATION_TIME_S, MIN_COARSE_S, ResultAssembly
@@ -117,6 +119,7 @@ class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
         self._coarse: CoarseAligner | None = None
         self._lsq = EncoderLsq()
         self._lsq_turning = EncoderLsq() if self.cfg.lsq_turning_only else None
+        self._gyro_lsq = GyroLsq()
         self._A: np.ndarray | None = None
         self._kf: FineAlignmentFilter | None = None
         self._v = np.zeros(3)
@@ -248,6 +251,7 @@ class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
         self._att = InertialAttitude(w0)
         self._coarse = CoarseAligner(self._earth, self._f_n_model)
         self._lsq.add_sums(EncoderLsq.terms(np.array([theta0]), np.asarray(f0, dtype=float)[None])[0])
+        self._gyro_lsq.add_sums(GyroLsq.terms(np.array([theta0]), np.asarray(w0, dtype=float)[None])[0])
         self._last = (0.0, np.eye(3), np.asarray(f0, dtype=float).copy(), theta0)
         if self._comp is not None:
             self._comp.add_first(0.0, float(w0[2]), theta0)
@@ -269,6 +273,7 @@ class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
         S = np.add.reduceat(incr, starts, axis=0)
         C_sum = np.add.reduceat(C, starts, axis=0)
         lsq_sums = np.add.reduceat(EncoderLsq.terms(th, f), starts, axis=0)
+        gyro_sums = np.add.reduceat(GyroLsq.terms(th, w), starts, axis=0)
         counts = (ends - starts + 1).astype(float)
         if self._lsq_turning is not None:
             turning = (np.abs(w[:, 2]) > TURNING_RPS).astype(float)[:, None]
@@ -282,6 +287,7 @@ class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
             prev = chunk.t_end
             self._last = (chunk.t_end, chunk.C_last, f_ip0[k1], chunk.theta_end)
             self._lsq.add_sums(lsq_sums[j])
+            self._gyro_lsq.add_sums(gyro_sums[j])
             if self._lsq_turning is not None:
                 self._lsq_turning.add_sums(turning_sums[j])
             if comp is not None:

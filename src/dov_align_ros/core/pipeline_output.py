@@ -14,6 +14,7 @@ import math
 import numpy as np
 
 from .dov_lsq import dov_from_base_force
+from .heading_lsq import heading_correction
 from .kalman import DG, EPS, NABLA, PHI, FilterNoise
 from .result import AlignmentResult, DovEstimate
 from .rotations import dcm_to_euler, dcm_to_quat, misalignment, rot_z, rotvec_to_dcm
@@ -68,17 +69,22 @@ class ResultAssembly:
             # bias-estimate errors, eqs. 67-69); over one whole revolution these average out.
             C_b_n = self._revolution.mean(C_b_n)
             C_b_n = self._plumb_level(C_b_n)
-        res.q_bn_xyzw = dcm_to_quat(C_b_n)
-        res.q_pn_xyzw = dcm_to_quat(C_b_n @ rot_z(theta))
-        pitch, roll, heading = dcm_to_euler(C_b_n)
-        res.pitch_deg, res.roll_deg, res.heading_deg = map(math.degrees, (pitch, roll, heading))
         kf = self._kf
+        C_b_n_kalman = C_b_n
         if kf is None:
             noise = self._filter_noise()
             res.attitude_sigma_rad = np.array(noise.phi0_rad)
         else:
             res.fine_time_s = max(0.0, t_last - self._fine_t0)
             res.attitude_sigma_rad = self._level_sigma()
+            res.heading_estimator = "kalman"
+            if self.cfg.heading_estimator == "best":
+                C_b_n = self._lsq_heading(res, C_b_n)
+        res.q_bn_xyzw = dcm_to_quat(C_b_n)
+        res.q_pn_xyzw = dcm_to_quat(C_b_n @ rot_z(theta))
+        pitch, roll, heading = dcm_to_euler(C_b_n)
+        res.pitch_deg, res.roll_deg, res.heading_deg = map(math.degrees, (pitch, roll, heading))
+        if kf is not None:
             res.gyro_bias_rps = kf.x[EPS].copy()
             res.gyro_bias_sigma_rps = kf.sigma(EPS)
             res.accel_bias_mps2 = kf.x[NABLA].copy()
@@ -87,10 +93,28 @@ class ResultAssembly:
             if kf.nis_count:
                 res.kalman_nis = kf.nis_sum / kf.nis_count / 2.0
         if self._C_b_n_ref is not None:
-            phi = misalignment(C_b_n, self._C_b_n_ref)
-            res.misalignment_rad = phi
-            self._add_dov_estimates(res, phi, with_kalman=kf is not None)
+            res.misalignment_rad = misalignment(C_b_n, self._C_b_n_ref)
+            # Eq. 60 from the filter's own frame (the lsq heading changes phi_E, phi_N at second order).
+            phi_kalman = misalignment(C_b_n_kalman, self._C_b_n_ref)
+            self._add_dov_estimates(res, phi_kalman, with_kalman=kf is not None)
         return res
+
+    def _lsq_heading(self, res: AlignmentResult, C_b_n: np.ndarray) -> np.ndarray:
+        """``C_b_n`` turned about the vertical to the x/y-gyro least-squares heading
+        (:mod:`.heading_lsq`), its 1-sigma in ``attitude_sigma_rad[2]``; unchanged while the angles do not
+        separate the Earth rate from the gyro biases."""
+        cal = self._comp.calibration if self._comp is not None else None
+        offset = cal.applied_offset_s if cal is not None else 0.0
+        sample_sigma = self.cfg.gyro_arw_dpsh * DPSH / math.sqrt(self.nominal_dt or 0.01)
+        sol = self._gyro_lsq.solve(sample_sigma, offset)
+        if sol is None:
+            return C_b_n
+        delta, sigma = heading_correction(sol, C_b_n, self._omega_ie_n)
+        res.heading_estimator = "lsq"
+        res.heading_lsq_chi2_dof = sol.chi2_dof
+        res.attitude_sigma_rad = res.attitude_sigma_rad.copy()
+        res.attitude_sigma_rad[2] = sigma * math.sqrt(max(1.0, sol.chi2_dof))
+        return rot_z(delta) @ C_b_n
 
     def _level_shift(self) -> tuple[np.ndarray, np.ndarray]:
         """The tilt the gravity-disturbance states hold, and its Jacobian on the state.

@@ -59,6 +59,8 @@ class AlignmentResult:
     encoder_calibration: dict | None = None  # core.encoder_calib.EncoderCalibration.as_dict()
     lsq_chi2_dof: float = math.nan  # horizontal residuals of the lsq model per dof (1 expected)
     kalman_nis: float = math.nan  # mean normalised innovation squared per dof (1 expected)
+    heading_estimator: str | None = None  # "kalman" or "lsq" (core.heading_lsq): behind the heading
+    heading_lsq_chi2_dof: float = math.nan  # x/y-gyro residuals of the heading lsq per dof (1 expected)
     # Validity (core.health): a result is right within its 1-sigma or marked invalid with reasons.
     valid: bool = False
     attitude_valid: bool = False  # attitude and misalignment (from the Kalman filter) sound
@@ -84,7 +86,7 @@ class AlignmentResult:
         att = {
             "quaternion_xyzw": None if self.q_bn_xyzw is None else [float(v) for v in self.q_bn_xyzw],
             "pitch_deg": _num(self.pitch_deg), "roll_deg": _num(self.roll_deg),
-            "heading_deg": _num(self.heading_deg),
+            "heading_deg": _num(self.heading_deg), "heading_estimator": self.heading_estimator,
             "sigma_arcsec": {k: _num(v / ARCSEC) for k, v in zip(("east", "north", "up"),
                                                                  self.attitude_sigma_rad)},
             "imu_quaternion_xyzw": None if self.q_pn_xyzw is None else [float(v) for v in self.q_pn_xyzw],

@@ -13,6 +13,7 @@ from .earth import OMEGA_IE
 
 __all__ = [
     "accel_average_floor", "dov_from_misalignment", "heading_change_from_dov", "heading_floor",
+    "lsq_heading_misalignment_from_dov",
     "kalman_tilt_floor", "misalignment_eq60", "misalignment_rotating", "rotation_averaged_p_to_b",
     "tilt_of", "z_bias_leak",
 ]
@@ -70,6 +71,24 @@ def dov_from_misalignment(phi: np.ndarray) -> tuple[float, float]:
 def heading_change_from_dov(eta: float, lat_rad: float) -> float:
     """Heading (phi_U) change that compensating a DOV removes: the DOV term of eq. 60, ``eta tan L``."""
     return eta * math.tan(lat_rad)
+
+
+def lsq_heading_misalignment_from_dov(C_b_n: np.ndarray, eta: float, xi: float, lat_rad: float) -> float:
+    """``phi_U`` of the x/y-gyro least-squares heading (:mod:`.heading_lsq`) in a frame levelled on the
+    plumb line (a DOV alone: ``phi_E = -xi``, ``phi_N = eta``), to first order.
+
+    The heading is fitted to the base-frame x/y Earth rate only: with ``a = [C_n^b (U x w)]_xy`` (what a
+    heading change moves) and ``r = [C_n^b (phi x w)]_xy`` (what the plumb-line tilt moves), the fit
+    turns by ``delta = a.r / a.a`` and ``phi_U = -delta``. On a level base this is eq. 60's
+    ``eta tan L``; on a tilted base ``xi`` enters too (the vertical Earth rate seen by the tilted x/y
+    gyros), and less of ``eta``.
+    """
+    w = np.array([0.0, OMEGA_IE * math.cos(lat_rad), OMEGA_IE * math.sin(lat_rad)])
+    phi = np.array([-xi, eta, 0.0])
+    C_n_b = np.asarray(C_b_n, dtype=float).T
+    a = (C_n_b @ np.cross([0.0, 0.0, 1.0], w))[:2]
+    r = (C_n_b @ np.cross(phi, w))[:2]
+    return -float(a @ r) / float(a @ a)
 
 
 def z_bias_leak(nabla_z: float, tilt_rad: float, g: float) -> float:

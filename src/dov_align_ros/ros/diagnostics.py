@@ -10,7 +10,8 @@ Keys (values are text, numbers with the unit in the key): ``phase``, ``valid`` (
 ``attitude valid``, ``samples used``, ``samples rejected``, ``rejected <reason>``, ``samples lost``,
 ``turntable held samples``, ``samples without encoder``, ``frame changes``, ``DOV eta (arcsec)``,
 ``DOV xi (arcsec)`` and their ``1-sigma`` (n/a while invalid), the same per estimator with ``DOV <name>
-valid``, ``heading 1-sigma (arcsec)``, ``level E/N 1-sigma (arcsec)``, ``misalignment E/N/U (arcsec)``,
+valid``, ``heading estimator`` (``kalman`` or ``lsq``), ``heading 1-sigma (arcsec)``,
+``level E/N 1-sigma (arcsec)``, ``misalignment E/N/U (arcsec)``,
 ``heading/pitch/roll (deg)``, ``check <name>`` for every integrity check, ``site``, ``reference``.
 """
 
@@ -87,6 +88,7 @@ def build_status(result: AlignmentResult, ing: IngestStats, facts: NodeFacts):
            ("zero stamps", str(ing.zero_stamps))]
     prim = result.primary_dov if result.valid else None
     kv += [("DOV estimator", str(result.dov_primary or "n/a")),
+           ("heading estimator", str(result.heading_estimator or "n/a")),
            ("DOV eta (arcsec)", _fmt(prim.eta_rad / ARCSEC if prim else None, 3)),
            ("DOV xi (arcsec)", _fmt(prim.xi_rad / ARCSEC if prim else None, 3)),
            ("DOV eta 1-sigma (arcsec)", _fmt(prim.eta_sigma_rad / ARCSEC if prim else None, 3)),

@@ -48,7 +48,7 @@ def run(runs: int, seed: int, progress) -> dict[str, Any]:
         prof: dict[str, Any] = {
             "predicted_heading_change_arcsec": heading_change_from_dov(ETA_ARCSEC * ARCSEC, lat) / ARCSEC}
         for stage, stage_over in STAGES.items():
-            kw = {**align_over, **stage_over}
+            kw = {**align_over, **stage_over, "heading_estimator": "kalman"}  # eq. 60 is the paper's filter
             plain = run_alignment(sc, seed, samples=samples, **kw)
             comp = run_alignment(sc, seed, samples=samples, compensate_dov=True, eta_arcsec=ETA_ARCSEC,
                                  xi_arcsec=XI_ARCSEC, **kw)

@@ -36,7 +36,8 @@ def run(runs: int, seed: int, progress) -> dict[str, Any]:
         sc = load_scenario(SCENARIO, {"dov.eta_arcsec": eta, "dov.xi_arcsec": xi,
                                       "gravity.anomaly_mgal": dg})
         r = run_alignment(sc, seed, coarse_s=COARSE_S, reuse_s=COARSE_S, fine_s=sc.time.duration_s,
-                          gravity_disturbance_sigma_ugal=FULL_MODEL_DG_UGAL)
+                          gravity_disturbance_sigma_ugal=FULL_MODEL_DG_UGAL,
+                          heading_estimator="kalman")  # eq. 60 is the paper's filter's
         measured = r.attitude_errors_arcsec()
         # eq. 60 with the horizontal sensor errors modulated out (the filter estimates them): the DOV term
         predicted = attitude_errors_from_phi(r.sim.truth.C_b_n, dov_misalignment(r.sim))

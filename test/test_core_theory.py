@@ -152,3 +152,12 @@ def test_lsq_heading_dov_term_is_eq60_on_a_level_base_only():
     tilted = euler_to_dcm(math.radians(10.0), 0.0, math.radians(30.0))
     got = T.lsq_heading_misalignment_from_dov(tilted, eta, xi, lat) / ARCSEC
     assert abs(got - eta * math.tan(lat) / ARCSEC) > 1.0
+
+
+def test_lsq_time_to_sigma_with_a_rest_first():
+    assert T.lsq_time_to_sigma(106.7, 0.0) == 106.7
+    t = T.lsq_time_to_sigma(106.7, 60.0)
+    t_rot = t - 60.0
+    # the rotation time plus the rest's worth once the rotation has separated the bias is the limit's time
+    assert t_rot + 60.0 * t_rot / (60.0 + t_rot) == pytest.approx(106.7, rel=1e-12)
+    assert 106.7 < t < 106.7 + 60.0  # the rest helps, less than rotating would

@@ -13,7 +13,7 @@ from .earth import OMEGA_IE
 
 __all__ = [
     "accel_average_floor", "dov_from_misalignment", "heading_change_from_dov", "heading_floor",
-    "lsq_heading_misalignment_from_dov",
+    "lsq_heading_misalignment_from_dov", "lsq_time_to_sigma",
     "kalman_tilt_floor", "misalignment_eq60", "misalignment_rotating", "rotation_averaged_p_to_b",
     "tilt_of", "z_bias_leak",
 ]
@@ -89,6 +89,22 @@ def lsq_heading_misalignment_from_dov(C_b_n: np.ndarray, eta: float, xi: float, 
     a = (C_n_b @ np.cross([0.0, 0.0, 1.0], w))[:2]
     r = (C_n_b @ np.cross(phi, w))[:2]
     return -float(a @ r) / float(a @ a)
+
+
+def lsq_time_to_sigma(t_limit_s: float, rest_s: float) -> float:
+    """Data time at which the encoder lsq DOV reaches the 1-sigma that the averaging limit
+    ``VRW / (g sqrt(T))`` reaches at ``T = t_limit_s``, when the first ``rest_s`` are at one angle.
+
+    At rest the accelerometers measure only ``C_b^p f^b + nabla`` (per component the same information
+    per second as while turning); once a rotation of ``T_r`` has separated ``nabla`` (to ``1/T_r``), the
+    rest is worth ``T_s T_r / (T_s + T_r)`` seconds of rotation. So
+    ``T_r + T_s T_r / (T_s + T_r) = t_limit`` and the time is ``T_s + T_r``.
+    """
+    if rest_s <= 0.0:
+        return t_limit_s
+    b = 2.0 * rest_s - t_limit_s
+    t_rot = 0.5 * (-b + math.sqrt(b * b + 4.0 * t_limit_s * rest_s))
+    return rest_s + t_rot
 
 
 def z_bias_leak(nabla_z: float, tilt_rad: float, g: float) -> float:

@@ -5,7 +5,8 @@ alignment runs to the end of the 360 s of data), N noise draws. Every second the
 estimates are read: each estimator's reported 1-sigma (larger component) and its RMS error over the
 draws (both components), beside the averaging limit ``VRW / (g sqrt(T))``. Then the same draws with
 ``target_dov_sigma_arcsec`` (0.2"): ``time_to_target_s`` of the lsq estimator against the limit's
-time ``(VRW / (g sigma))^2``, on this profile and on Table 1's (60 s at rest before the rotation).
+time ``(VRW / (g sigma))^2``, on this profile and on Table 1's (60 s at rest before the rotation), and
+against the optimum for a timeline that starts at rest (:func:`~dov_align_ros.core.theory.lsq_time_to_sigma`).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import numpy as np
 
 from imu_sim_ros.simulator import Simulator
 
+from ...core import theory
 from ...core.config import AlignmentConfig
 from ...core.pipeline import AlignmentPipeline
 from ...core.units import ARCSEC, UG
@@ -83,6 +85,9 @@ def run(runs: int, seed: int, progress) -> dict[str, Any]:
     t_limit = (vrw / (G * TARGET_ARCSEC * ARCSEC)) ** 2
     stops = {}
     for label, scen in (("rotation_from_2s", sc), ("table1_60s_rest", load_scenario(SCENARIO))):
+        first = scen.turntable.sequence[0] if scen.turntable.sequence else None
+        rest_s = first.duration_s if first is not None and first.kind == "rest" else 0.0
+        t_timeline = theory.lsq_time_to_sigma(t_limit, rest_s)
         times, errs = [], []
         for k in range(runs):
             r = run_alignment(scen, seed + k, fine_s=math.inf, target_dov_sigma_arcsec=TARGET_ARCSEC)
@@ -92,6 +97,8 @@ def run(runs: int, seed: int, progress) -> dict[str, Any]:
         e = np.array(errs)
         stops[label] = {"time_to_target_s": times, "mean_time_to_target_s": float(np.mean(times)),
                         "ratio_to_limit": float(np.mean(times)) / t_limit,
+                        "rest_s": rest_s, "timeline_limit_time_s": t_timeline,
+                        "ratio_to_timeline_limit": float(np.mean(times)) / t_timeline,
                         "lsq_rmse_eta_arcsec": float(np.sqrt(np.mean(e[:, 0] ** 2))),
                         "lsq_rmse_xi_arcsec": float(np.sqrt(np.mean(e[:, 1] ** 2)))}
     return {"curves": curves, "target_arcsec": TARGET_ARCSEC, "limit_time_s": t_limit, "stops": stops,
@@ -118,7 +125,9 @@ def report(res: dict[str, Any]) -> str:
               f"{res['limit_time_s']:.1f} s"]
     for label, s in res["stops"].items():
         lines.append(f"  {label:>17}: time_to_target_s mean {s['mean_time_to_target_s']:.1f} s "
-                     f"({s['ratio_to_limit']:.2f}x the limit's), lsq RMSE at the stop "
+                     f"({s['ratio_to_limit']:.2f}x the limit's; {s['ratio_to_timeline_limit']:.2f}x the "
+                     f"{s['timeline_limit_time_s']:.1f} s with {s['rest_s']:g} s at rest first, "
+                     "theory.lsq_time_to_sigma), lsq RMSE at the stop "
                      f"eta {s['lsq_rmse_eta_arcsec']:.3f}\" xi {s['lsq_rmse_xi_arcsec']:.3f}\"")
     return "\n".join(lines)
 

@@ -24,6 +24,8 @@
     accel_bias_sigma_ug: 100.0
     accel_bias_z_sigma_ug: 0.0        # z bias is not modulated: inseparable from the DOV
     accel_vrw_ug_rthz: 10.0
+    accel_scale_diff_sigma_ppm: 0.0   # declared, inseparable on a tilted table: widens the DOV 1-sigma
+    accel_z_rotation_sigma_arcsec: 0.0  # (by scale x tilt and rotation x sin(tilt))
     phi_level_sigma_arcsec: 60.0
     phi_heading_sigma_arcsec: 1800.0
     velocity_sigma_mps: 0.01

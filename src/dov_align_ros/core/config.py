@@ -59,6 +59,10 @@ class AlignmentConfig:
     accel_bias_sigma_ug: float = 100.0
     accel_bias_z_sigma_ug: float = 0.0
     accel_vrw_ug_rthz: float = 10.0
+    # Accelerometer errors inseparable from the DOV on a tilted single-axis table: declared, they widen
+    # both estimators' DOV 1-sigma (core.dov_lsq.systematic_dov_sigma).
+    accel_scale_diff_sigma_ppm: float = 0.0
+    accel_z_rotation_sigma_arcsec: float = 0.0
     phi_level_sigma_arcsec: float = 60.0
     phi_heading_sigma_arcsec: float = 1800.0
     velocity_sigma_mps: float = 0.01
@@ -189,6 +193,13 @@ PARAM_SPECS: dict[str, ParamSpec] = {
         "initial 1-sigma of z accelerometer bias, ug (0: not estimated; its horizontal leak is "
         "inseparable from the DOV)", 0.0, 1e5),
     "accel_vrw_ug_rthz": ParamSpec("accelerometer velocity random walk, ug/sqrt(Hz)", 1e-3, 1e5),
+    "accel_scale_diff_sigma_ppm": ParamSpec(
+        "1-sigma of the accelerometers' horizontal-minus-vertical scale difference (s_x + s_y)/2 - s_z, "
+        "ppm: moves the DOV by that times the base tilt, inseparably; added to both DOV 1-sigmas (0: none)",
+        0.0, 1e5),
+    "accel_z_rotation_sigma_arcsec": ParamSpec(
+        "1-sigma of the accelerometer triad's turn about z against the encoder zero, arcsec: moves the DOV "
+        "by that times sin(tilt), inseparably; added to both DOV 1-sigmas (0: none)", 0.0, 1e5),
     "phi_level_sigma_arcsec": ParamSpec("initial 1-sigma of level misalignment, arcsec", 0.01, 1e5),
     "phi_heading_sigma_arcsec": ParamSpec("initial 1-sigma of heading misalignment, arcsec", 0.01, 1e6),
     "velocity_sigma_mps": ParamSpec("initial 1-sigma of velocity error, m/s", 1e-6, 100.0),

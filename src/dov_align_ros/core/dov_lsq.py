@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["MIN_CONDITION", "dov_from_base_force", "EncoderLsq", "LsqSolution"]
+__all__ = ["MIN_CONDITION", "dov_from_base_force", "EncoderLsq", "LsqSolution", "systematic_dov_sigma"]
 
 MIN_CONDITION = 1e-3
 
@@ -102,3 +102,20 @@ def dov_from_base_force(f_b: np.ndarray, cov_xy: np.ndarray, C_b_n: np.ndarray
     ])
     cov = J @ cov_xy @ J.T
     return float(eta), float(xi), float(np.sqrt(cov[0, 0])), float(np.sqrt(cov[1, 1]))
+
+
+def systematic_dov_sigma(C_b_n: np.ndarray, g: float, scale_diff_sigma: float, z_rotation_sigma_rad: float
+                         ) -> tuple[float, float]:
+    """(sigma_eta, sigma_xi) in rad of the accelerometer errors no rotation about z separates from the DOV.
+
+    A horizontal-minus-vertical scale difference ``k = (s_x + s_y) / 2 - s_z`` scales the base-frame
+    horizontal specific force (``g sin(tilt)``): ``d f^b_xy = k f^b_xy``; a turn ``alpha`` of the
+    accelerometer triad about z against the encoder zero turns it: ``d f^b_xy = alpha [-f_y, f_x]``. On a
+    level base both vanish. Both estimators see the same error (the same accelerometers level both).
+    """
+    f_b = np.asarray(C_b_n, dtype=float).T @ np.array([0.0, 0.0, g])
+    u = f_b[:2]
+    v = np.array([-u[1], u[0]])
+    cov_xy = scale_diff_sigma**2 * np.outer(u, u) + z_rotation_sigma_rad**2 * np.outer(v, v)
+    _, _, s_eta, s_xi = dov_from_base_force(f_b, cov_xy, C_b_n)
+    return s_eta, s_xi

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from .dov_lsq import dov_from_base_force
+from .dov_lsq import dov_from_base_force, systematic_dov_sigma
 from .heading_lsq import heading_correction
 from .kalman import DG, EPS, NABLA, PHI, FilterNoise
 from .result import AlignmentResult, DovEstimate
@@ -142,6 +142,27 @@ class ResultAssembly:
         _, J = self._level_shift()
         return np.sqrt(np.diag(J @ self._kf.P @ J.T))
 
+    def _systematic_dov_sigma(self) -> tuple[float, float]:
+        """The declared accelerometer errors no rotation separates, as DOV 1-sigma (eta, xi), rad."""
+        cfg = self.cfg
+        return systematic_dov_sigma(self._C_b_n_ref, float(self._f_n_model[2]),
+                                    cfg.accel_scale_diff_sigma_ppm * 1e-6,
+                                    cfg.accel_z_rotation_sigma_arcsec * ARCSEC)
+
+    def _lsq_dov(self) -> tuple[DovEstimate, float] | None:
+        """The encoder lsq DOV with its 1-sigma (residuals larger than the configured noise widen it,
+        never narrow it; the declared systematic terms add in quadrature) and chi-square per dof."""
+        dt_nom = self.nominal_dt or 0.01
+        sol = self._lsq_for_dov().solve(self.cfg.accel_vrw_ug_rthz * UG / math.sqrt(dt_nom))
+        if sol is None:
+            return None
+        inflate = math.sqrt(max(1.0, sol.chi2_dof))
+        C = self._C_b_n_ref if self._C_b_n_ref is not None else np.eye(3)
+        eta, xi, s_eta, s_xi = dov_from_base_force(sol.f_b, sol.cov_xy, C)
+        sys_eta, sys_xi = self._systematic_dov_sigma() if self._C_b_n_ref is not None else (0.0, 0.0)
+        return DovEstimate(eta, xi, math.hypot(s_eta * inflate, sys_eta),
+                           math.hypot(s_xi * inflate, sys_xi)), sol.chi2_dof
+
     def _add_dov_estimates(self, res: AlignmentResult, phi: np.ndarray, with_kalman: bool) -> None:
         cfg = self.cfg
         eta_c = cfg.eta_arcsec * ARCSEC if cfg.compensate_dov else 0.0
@@ -149,15 +170,12 @@ class ResultAssembly:
         if with_kalman:
             # Eq. 60 with the horizontal biases modulated out: eta = phi_N, xi = -phi_E.
             sig = res.attitude_sigma_rad
+            sys_eta, sys_xi = self._systematic_dov_sigma()
             eta, xi = dov_from_misalignment(phi)
-            res.dov["kalman"] = DovEstimate(eta + eta_c, xi + xi_c, float(sig[1]), float(sig[0]))
-        dt_nom = self.nominal_dt or 0.01
-        sol = self._lsq_for_dov().solve(cfg.accel_vrw_ug_rthz * UG / math.sqrt(dt_nom))
-        if sol is not None:
-            # Residuals larger than the configured noise widen the 1-sigma (never narrow it).
-            inflate = math.sqrt(max(1.0, sol.chi2_dof))
-            eta, xi, s_eta, s_xi = dov_from_base_force(sol.f_b, sol.cov_xy, self._C_b_n_ref)
-            res.dov["lsq"] = DovEstimate(eta, xi, s_eta * inflate, s_xi * inflate)
-            res.lsq_chi2_dof = sol.chi2_dof
+            res.dov["kalman"] = DovEstimate(eta + eta_c, xi + xi_c, math.hypot(float(sig[1]), sys_eta),
+                                            math.hypot(float(sig[0]), sys_xi))
+        lsq = self._lsq_dov()
+        if lsq is not None:
+            res.dov["lsq"], res.lsq_chi2_dof = lsq
         order = {"best": ("lsq", "kalman"), "kalman": ("kalman", "lsq"), "lsq": ("lsq", "kalman")}
         res.dov_primary = next((n for n in order[cfg.dov_estimator] if n in res.dov), None)

@@ -10,13 +10,10 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
-from .dov_lsq import dov_from_base_force
 from .encoder_calib import eps_z_initial, eps_z_observation
 from .kalman import EPS, PHI
 from .rotations import rot_z, rotvec_to_dcm
-from .units import ARCSEC, UG
+from .units import ARCSEC
 
 __all__ = [
     "StoppingAndCalibration",
@@ -28,14 +25,13 @@ class StoppingAndCalibration:
         """Whether the published estimator's DOV 1-sigma (larger component) is at the target."""
         target = self.cfg.target_dov_sigma_arcsec * ARCSEC
         if self.cfg.dov_estimator != "kalman":
-            sample_sigma = self.cfg.accel_vrw_ug_rthz * UG / math.sqrt(self.nominal_dt or 0.01)
-            sol = self._lsq_for_dov().solve(sample_sigma)
-            if sol is not None:
-                C = self._C_b_n_ref if self._C_b_n_ref is not None else np.eye(3)
-                inflate = math.sqrt(max(1.0, sol.chi2_dof))  # as the reported 1-sigma (pipeline)
-                return max(dov_from_base_force(sol.f_b, sol.cov_xy, C)[2:]) * inflate <= target
+            lsq = self._lsq_dov()  # the 1-sigma the result reports
+            if lsq is not None:
+                return max(lsq[0].eta_sigma_rad, lsq[0].xi_sigma_rad) <= target
         if self._kf is not None and self.cfg.dov_estimator != "lsq":
-            return float(np.max(self._level_sigma()[:2])) <= target
+            sys_eta, sys_xi = self._systematic_dov_sigma() if self._C_b_n_ref is not None else (0.0, 0.0)
+            level = self._level_sigma()
+            return max(math.hypot(float(level[1]), sys_eta), math.hypot(float(level[0]), sys_xi)) <= target
         return False
 
     def _lsq_for_dov(self):

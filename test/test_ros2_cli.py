@@ -263,20 +263,11 @@ def test_service_call_restart(live):
 
 def test_zz_sigint_stops_launch_and_node_cleanly(live):
     """Last of the live tests: SIGINT to ``ros2 run`` (its group) and to ``ros2 launch`` alone (launch
-    forwards it to the node): exit 0 each, no process of either left.
-
-    launch itself sometimes leaves a SIGINT unprocessed while its children are silent (ros2/launch_ros
-    issue 199: seen once in a loaded CI run, no "user interrupted" line for 48 s, the node idle since
-    its end of data), so the SIGINT is sent again every 5 s, as a user would press Ctrl-C again; launch
-    ignores repeats ("again, ignoring"), so the first one it sees is the one forwarded."""
+    forwards it to the node): exit 0 each, no process of either left."""
     sim_rc = live.sim.stop(timeout=20.0)
     assert sim_rc == 0 and not live.sim.group_alive(), live.sim.output()[-2000:]
-    rc = None
-    for _ in range(6):
-        live.launch.signal(signal.SIGINT, whole_group=False)
-        rc = live.launch.wait(timeout=5.0)
-        if rc is not None:
-            break
+    live.launch.signal(signal.SIGINT, whole_group=False)
+    rc = live.launch.wait(timeout=30.0)
     out = live.launch.output()
     assert rc == 0, out[-3000:]
     assert wait_until(lambda: not live.launch.group_alive(), 10.0), "a process of ros2 launch is left"

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -10,6 +11,13 @@ from pathlib import Path
 import pytest
 
 HERE = Path(__file__).resolve().parent
+
+# A session started as a background job of a non-interactive shell (``cmd &`` in a script, nohup) runs
+# with SIGINT ignored, and every process it starts inherits that: ``ros2 launch`` then never sees the
+# SIGINT a test sends it (launch relies on Python's handler; seen as test_ros2_cli's SIGINT test
+# timing out in such a run). The tests model processes started from a terminal: default disposition.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 for p in (HERE.parent / "src", HERE):
     if str(p) not in sys.path:
         sys.path.insert(0, str(p))

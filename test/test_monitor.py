@@ -58,3 +58,22 @@ def test_readings_without_topics_fall_back_to_the_diagnostics():
     assert all(math.isnan(v) for v in r.misalignment_arcsec) and math.isnan(r.dov_arcsec[0])
     table, errors = final_report(r, None)
     assert errors == {} and "n/a" in table
+
+
+def test_final_table_takes_phi_u_of_the_heading_estimator_in_use():
+    from dov_align_ros.ros.monitor import truth_of
+    from dov_align_ros.ros.sim_node import default_config_file
+
+    truth = truth_of(str(default_config_file()))
+    eq60 = truth["mis_arcsec"][2]
+    lsq = truth["phi_u_lsq_heading_arcsec"]
+    assert eq60 == pytest.approx(3.376, abs=1e-3) and lsq == pytest.approx(1.666, abs=1e-3)
+
+    def phi_u_truth(table):
+        line = next(ln for ln in table.splitlines() if ln.strip().startswith("phi_U"))
+        return float(line.split()[-1])
+
+    for estimator, want in (("lsq", lsq), ("kalman", eq60)):
+        r = readings_of({**VALUES, "heading estimator": estimator}, misalignment=_vec(0.0, 0.0, 0.0))
+        table, _ = final_report(r, truth)
+        assert phi_u_truth(table) == pytest.approx(want, abs=1e-4), estimator

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..core import theory
 from ..core.rotations import dcm_to_euler, quat_to_dcm
 from ..core.units import ARCSEC
 
@@ -38,11 +39,14 @@ def truth_of(sim_config: str | None) -> dict | None:
     tr = Simulator(load_sim_config(sim_config)).truth
     lat = math.radians(tr.lat_deg)
     # The alignment levels to the plumb line and finds north from the Earth rate: a DOV alone gives
-    # phi = [-xi, eta, eta tan(lat)] (eq. 60; the up term is Laplace's azimuth term).
+    # phi = [-xi, eta, eta tan(lat)] (eq. 60; the up term is Laplace's azimuth term) for the Kalman
+    # heading; the x/y-gyro lsq heading has its own up term on a tilted base (core.theory).
+    phi_u_lsq = theory.lsq_heading_misalignment_from_dov(tr.C_b_n, tr.eta_rad, tr.xi_rad, lat)
     return {
         "pitch_deg": tr.pitch_deg, "roll_deg": tr.roll_deg, "heading_deg": tr.heading_deg,
         "eta_arcsec": tr.eta_rad / ARCSEC, "xi_arcsec": tr.xi_rad / ARCSEC,
         "mis_arcsec": (-tr.xi_rad / ARCSEC, tr.eta_rad / ARCSEC, tr.eta_rad * math.tan(lat) / ARCSEC),
+        "phi_u_lsq_heading_arcsec": phi_u_lsq / ARCSEC,
         "q_bn_xyzw": [float(v) for v in tr.q_bn_xyzw],
     }
 
@@ -65,6 +69,7 @@ class Readings:
     sigma_arcsec: np.ndarray = field(default_factory=lambda: np.full(3, math.nan))  # level E, N, heading
     dov_arcsec: tuple[float, float] = (math.nan, math.nan)  # the published estimator's (eta, xi)
     dov_estimator: str = ""
+    heading_estimator: str = ""  # "kalman" or "lsq"
     # every estimator's (eta, xi, eta 1-sigma, xi 1-sigma)
     estimators: dict[str, tuple[float, float, float, float]] = field(default_factory=dict)
     coarse_s: float = math.nan
@@ -85,6 +90,7 @@ def readings_of(values: dict[str, str], level: str = "", message: str = "", atti
     """Typed readings from the last /diagnostics key values and the last ``alignment/*`` messages."""
     r = Readings(phase=values.get("phase", "?"), level=level, message=message,
                  dov_estimator=values.get("DOV estimator", ""),
+                 heading_estimator=values.get("heading estimator", ""),
                  coarse_s=_number(values, "coarse time (s)"), fine_s=_number(values, "fine time (s)"))
     r.sigma_arcsec = np.array([_number(values, f"{k} 1-sigma (arcsec)")
                                for k in ("level E", "level N", "heading")])
@@ -141,8 +147,13 @@ def final_report(r: Readings, truth: dict | None) -> tuple[str, dict]:
         rows.append("  quaternion xyzw  " + " ".join(f"{v:+.8f}" for v in r.q_bn_xyzw))
         if truth:
             rows.append("  truth            " + " ".join(f"{v:+.8f}" for v in truth["q_bn_xyzw"]))
-    rows.append("misalignment against the reference, arcsec (truth: the DOV's share, eq. 60)")
-    mis_t = tr.get("mis_arcsec", (None, None, None))
+    mis_t = list(tr.get("mis_arcsec", (None, None, None)))
+    if r.heading_estimator == "lsq" and "phi_u_lsq_heading_arcsec" in tr:
+        mis_t[2] = tr["phi_u_lsq_heading_arcsec"]
+        rows.append("misalignment against the reference, arcsec (truth: the DOV's share, eq. 60; phi_U of "
+                    "the lsq heading)")
+    else:
+        rows.append("misalignment against the reference, arcsec (truth: the DOV's share, eq. 60)")
     for i, (axis, sig) in enumerate((("E", sig_e), ("N", sig_n), ("U", sig_u))):
         row(f"  phi_{axis}", float(r.misalignment_arcsec[i]), sig, mis_t[i])
     rows.append("deflection of the vertical, arcsec")

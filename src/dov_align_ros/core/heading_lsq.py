@@ -18,8 +18,10 @@ its horizontal part ``eps_z sin(tau)`` is the heading leak of the Kalman filter
 With the level known (the computed frame, levelled on the plumb line), the heading is the rotation about
 the vertical that makes ``C_n^b omega_ie^n`` match ``w^b_xy`` (Gauss-Newton, 1-sigma from the normal
 matrix): to first order ``sigma_psi = sigma(w^b) / (omega_ie cos L)``, i.e. the gyrocompass limit
-``ARW / (omega_ie cos L sqrt(T))`` over every sample of the alignment, with the same eq. 60 term
-``eta tan L`` as the Kalman heading (the frame is the plumb line's, the Earth rate the geodetic one).
+``ARW / (omega_ie cos L sqrt(T))`` over every sample of the alignment. The frame is the plumb line's
+and the Earth rate the geodetic one, so a DOV leaves a heading term: eq. 60's ``eta tan L`` on a level
+base, another mix of eta and xi on a tilted one
+(:func:`~dov_align_ros.core.theory.lsq_heading_misalignment_from_dov`).
 
 An encoder offset ``d`` (encoder late by ``d``) is compensated at solve time to first order,
 ``theta -> theta + d omega^p_z``, from derivative sums kept beside the normal equations.

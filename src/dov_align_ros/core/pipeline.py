@@ -272,12 +272,13 @@ class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
         ends = np.concatenate([starts[1:], [len(t)]]) - 1
         S = np.add.reduceat(incr, starts, axis=0)
         C_sum = np.add.reduceat(C, starts, axis=0)
-        lsq_sums = np.add.reduceat(EncoderLsq.terms(th, f), starts, axis=0)
+        lsq_terms = EncoderLsq.terms(th, f)
+        lsq_sums = np.add.reduceat(lsq_terms, starts, axis=0)
         gyro_sums = np.add.reduceat(GyroLsq.terms(th, w), starts, axis=0)
         counts = (ends - starts + 1).astype(float)
         if self._lsq_turning is not None:
             turning = (np.abs(w[:, 2]) > TURNING_RPS).astype(float)[:, None]
-            turning_sums = np.add.reduceat(EncoderLsq.terms(th, f) * turning, starts, axis=0)
+            turning_sums = np.add.reduceat(lsq_terms * turning, starts, axis=0)
         comp = self._comp
         if comp is not None:
             comp_sums = np.add.reduceat(comp.sample_terms(th, f, w[:, 2]), starts, axis=0)

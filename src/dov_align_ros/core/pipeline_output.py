@@ -142,12 +142,21 @@ class ResultAssembly:
         _, J = self._level_shift()
         return np.sqrt(np.diag(J @ self._kf.P @ J.T))
 
-    def _systematic_dov_sigma(self) -> tuple[float, float]:
-        """The declared accelerometer errors no rotation separates, as DOV 1-sigma (eta, xi), rad."""
+    def _with_systematic(self, s_eta: float, s_xi: float) -> tuple[float, float]:
+        """DOV 1-sigmas (rad) widened in quadrature by the declared accelerometer errors no rotation
+        separates (:func:`~.dov_lsq.systematic_dov_sigma`; none without a reference attitude)."""
+        if self._C_b_n_ref is None:
+            return s_eta, s_xi
         cfg = self.cfg
-        return systematic_dov_sigma(self._C_b_n_ref, float(self._f_n_model[2]),
-                                    cfg.accel_scale_diff_sigma_ppm * 1e-6,
-                                    cfg.accel_z_rotation_sigma_arcsec * ARCSEC)
+        sys_eta, sys_xi = systematic_dov_sigma(self._C_b_n_ref, float(self._f_n_model[2]),
+                                               cfg.accel_scale_diff_sigma_ppm * 1e-6,
+                                               cfg.accel_z_rotation_sigma_arcsec * ARCSEC)
+        return math.hypot(s_eta, sys_eta), math.hypot(s_xi, sys_xi)
+
+    def _kalman_dov_sigma(self) -> tuple[float, float]:
+        """(sigma_eta, sigma_xi) of eq. 60's DOV: the plumb-line level 1-sigma (N, E), widened."""
+        level = self._level_sigma()
+        return self._with_systematic(float(level[1]), float(level[0]))
 
     def _lsq_dov(self) -> tuple[DovEstimate, float] | None:
         """The encoder lsq DOV with its 1-sigma (residuals larger than the configured noise widen it,
@@ -159,9 +168,7 @@ class ResultAssembly:
         inflate = math.sqrt(max(1.0, sol.chi2_dof))
         C = self._C_b_n_ref if self._C_b_n_ref is not None else np.eye(3)
         eta, xi, s_eta, s_xi = dov_from_base_force(sol.f_b, sol.cov_xy, C)
-        sys_eta, sys_xi = self._systematic_dov_sigma() if self._C_b_n_ref is not None else (0.0, 0.0)
-        return DovEstimate(eta, xi, math.hypot(s_eta * inflate, sys_eta),
-                           math.hypot(s_xi * inflate, sys_xi)), sol.chi2_dof
+        return DovEstimate(eta, xi, *self._with_systematic(s_eta * inflate, s_xi * inflate)), sol.chi2_dof
 
     def _add_dov_estimates(self, res: AlignmentResult, phi: np.ndarray, with_kalman: bool) -> None:
         cfg = self.cfg
@@ -169,11 +176,8 @@ class ResultAssembly:
         xi_c = cfg.xi_arcsec * ARCSEC if cfg.compensate_dov else 0.0
         if with_kalman:
             # Eq. 60 with the horizontal biases modulated out: eta = phi_N, xi = -phi_E.
-            sig = res.attitude_sigma_rad
-            sys_eta, sys_xi = self._systematic_dov_sigma()
             eta, xi = dov_from_misalignment(phi)
-            res.dov["kalman"] = DovEstimate(eta + eta_c, xi + xi_c, math.hypot(float(sig[1]), sys_eta),
-                                            math.hypot(float(sig[0]), sys_xi))
+            res.dov["kalman"] = DovEstimate(eta + eta_c, xi + xi_c, *self._kalman_dov_sigma())
         lsq = self._lsq_dov()
         if lsq is not None:
             res.dov["lsq"], res.lsq_chi2_dof = lsq

@@ -8,8 +8,6 @@ A mixin: the methods use the pipeline's state (``_lsq``, ``_kf``, ``_A``, ``_ear
 
 from __future__ import annotations
 
-import math
-
 from .encoder_calib import eps_z_initial, eps_z_observation
 from .kalman import EPS, PHI
 from .rotations import rot_z, rotvec_to_dcm
@@ -29,9 +27,7 @@ class StoppingAndCalibration:
             if lsq is not None:
                 return max(lsq[0].eta_sigma_rad, lsq[0].xi_sigma_rad) <= target
         if self._kf is not None and self.cfg.dov_estimator != "lsq":
-            sys_eta, sys_xi = self._systematic_dov_sigma() if self._C_b_n_ref is not None else (0.0, 0.0)
-            level = self._level_sigma()
-            return max(math.hypot(float(level[1]), sys_eta), math.hypot(float(level[0]), sys_xi)) <= target
+            return max(self._kalman_dov_sigma()) <= target
         return False
 
     def _lsq_for_dov(self):

@@ -181,12 +181,7 @@ class RosSession:
     def close(self) -> None:
         import rclpy
 
-        self._stop = True
-        self._thread.join(timeout=5.0)
-        try:
-            self.node.destroy_node()
-        except Exception:
-            pass
+        _stop_worker(self)
         rclpy.try_shutdown(context=self.context)
 
     # -- helpers -------------------------------------------------------------------------------
@@ -304,12 +299,17 @@ class FastStampCollector:
                 time.sleep(self._poll)
 
     def close(self) -> None:
-        self._stop = True
-        self._thread.join(timeout=5.0)
-        try:
-            self.node.destroy_node()
-        except Exception:
-            pass
+        _stop_worker(self)
+
+
+def _stop_worker(obj) -> None:
+    """Stop ``obj``'s polling thread (``_stop``, ``_thread``), then destroy its ``node``."""
+    obj._stop = True
+    obj._thread.join(timeout=5.0)
+    try:
+        obj.node.destroy_node()
+    except Exception:  # already gone with its context
+        pass
 
 
 def alignment_status(diags):

@@ -14,9 +14,9 @@ from dov_align_ros.core.earth import omega_ie_n
 from dov_align_ros.core.heading_lsq import GyroLsq, heading_correction
 from dov_align_ros.core.rotations import quat_to_dcm, rot_z
 from dov_align_ros.core.units import ARCSEC, DPSH
-from dov_align_ros.ros.sim_node import default_config_file
 from imu_sim_ros.config import load_sim_config
 from imu_sim_ros.simulator import Simulator
+from support import TABLE1
 
 SAMPLE_SIGMA = 0.001 * DPSH / math.sqrt(0.01)  # Table 1 ARW at 100 Hz
 
@@ -24,7 +24,7 @@ SAMPLE_SIGMA = 0.001 * DPSH / math.sqrt(0.01)  # Table 1 ARW at 100 Hz
 def heading_error_arcsec(over: dict, seed: int = 1, offset_s: float = 0.0, start_deg: float = 0.3):
     """(error of the fitted heading against the truth, its 1-sigma), arcsec: the level is the truth's,
     the starting heading ``start_deg`` off."""
-    sim = Simulator(load_sim_config(default_config_file(), over), seed=seed)
+    sim = Simulator(load_sim_config(TABLE1, over), seed=seed)
     blk = sim.all_samples()
     lsq = GyroLsq()
     lsq.add(blk.theta, blk.omega_p)
@@ -75,7 +75,7 @@ def test_x_y_axes_leaning_to_z_and_mounting_tilt_are_separated():
 
 def test_static_run_does_not_separate_the_earth_rate_from_the_biases():
     over = {**QUIET, "turntable.sequence": [{"rest_s": 360.0}]}
-    sim = Simulator(load_sim_config(default_config_file(), over))
+    sim = Simulator(load_sim_config(TABLE1, over))
     blk = sim.all_samples()
     lsq = GyroLsq()
     lsq.add(blk.theta, blk.omega_p)
@@ -83,7 +83,7 @@ def test_static_run_does_not_separate_the_earth_rate_from_the_biases():
 
 
 def test_sums_over_any_grouping_give_the_same_solution():
-    sim = Simulator(load_sim_config(default_config_file(), {"time.duration_s": 120.0,
+    sim = Simulator(load_sim_config(TABLE1, {"time.duration_s": 120.0,
                                                             "turntable.sequence": [{"rest_s": 5.0}, {
                                                                 "move_deg": 720.0, "duration_s": 110.0}]}))
     blk = sim.all_samples()

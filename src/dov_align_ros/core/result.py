@@ -63,7 +63,7 @@ class AlignmentResult:
     heading_lsq_chi2_dof: float = math.nan  # x/y-gyro residuals of the heading lsq per dof (1 expected)
     # Validity (core.health): a result is right within its 1-sigma or marked invalid with reasons.
     valid: bool = False
-    attitude_valid: bool = False  # attitude and misalignment (from the Kalman filter) sound
+    attitude_valid: bool = False  # attitude and misalignment sound (Kalman filter; lsq heading checks)
     invalid_reasons: list[str] = field(default_factory=list)
     estimator_reasons: dict[str, list[str]] = field(default_factory=dict)  # spoiled estimators only
     checks: dict[str, float | int] = field(default_factory=dict)

@@ -138,9 +138,14 @@ def test_offset_is_estimated_and_compensated_in_both_estimators():
     plain, err_plain = run_pipeline(imu)
     res, err = run_pipeline(imu, encoder_calibration=True)
     _, err_none = run_pipeline({"noise": False}, encoder_calibration=True)  # no offset
+    # Uncompensated, 3 ms at 5 deg/s turns the tracked base by ~54" where the table starts (10 s):
+    # seen as a bump there (on a 10 deg tilt ~9" of DOV, had nothing carried it).
+    bumps = plain.base_motion["bumps"]
+    assert plain.base_model == "moving" and len(bumps) == 1
+    assert abs(bumps[0]["time_s"] - 10.0) < 1.0 and abs(bumps[0]["size_arcsec"] - 54.0) < 3.0
+    # Compensated: no bump, the still base's estimators, the DOV of the run without offset.
+    assert res.base_model == "still" and not res.base_motion["bumps"]
     for name in ("kalman", "lsq"):
-        # 3 ms at 5 deg/s on a 10 deg tilt turns the base by ~54", i.e. ~9" of DOV
-        assert np.max(np.abs(err_plain[name] - err_none[name])) > 5.0
         assert np.max(np.abs(err[name] - err_none[name])) < 0.1
     cal = res.to_json_dict()
     assert abs(cal["encoder_offset_ms"] - 3.0) < 0.05 and cal["encoder_offset_observable"]

@@ -41,8 +41,9 @@ def table1_noise(**changes) -> K.FilterNoise:
 
 
 def F_continuous(C_p_n: np.ndarray, f_n: np.ndarray) -> np.ndarray:
-    """Eqs. 70-71: phi' = -w_ie x phi - C eps;  dV' = f x phi + C nabla (dg off)."""
-    F = np.zeros((15, 15))
+    """Eqs. 70-71: phi' = -w_ie x phi - C eps;  dV' = f x phi + C nabla (dg off); psi' = phi."""
+    F = np.zeros((K.N_STATES, K.N_STATES))
+    F[15:18, 0:3] = np.eye(3)
     F[0:3, 0:3] = -skew(omega_ie_n(LAT))
     F[0:3, 6:9] = -C_p_n
     F[3:6, 0:3] = skew(f_n)
@@ -69,7 +70,7 @@ def test_joseph_update_equals_optimal_form_and_keeps_P_spd():
     C_b_n = euler_to_dcm(10 * DEG, 0.0, 30 * DEG)
     f = np.array([0.0, 0.0, G])
     rng = np.random.default_rng(0)
-    H = np.zeros((2, 15))
+    H = np.zeros((2, K.N_STATES))
     H[0, 3] = H[1, 4] = 1.0
     R = np.eye(2) * 1e-8
     omega = 12 * DEG
@@ -81,14 +82,14 @@ def test_joseph_update_equals_optimal_form_and_keeps_P_spd():
         if k % 500 == 0:
             # Optimal gain: Joseph form == (I - K H) P; the state update is x + K (z - H x).
             Kg = P_prior @ H.T @ np.linalg.inv(H @ P_prior @ H.T + R)
-            np.testing.assert_allclose(kf.P, (np.eye(15) - Kg @ H) @ P_prior,
+            np.testing.assert_allclose(kf.P, (np.eye(K.N_STATES) - Kg @ H) @ P_prior,
                                        rtol=1e-6, atol=1e-9 * np.abs(P_prior).max())
             np.testing.assert_allclose(kf.x, x_prior + Kg @ (z - H @ x_prior), rtol=1e-8, atol=1e-15)
         np.testing.assert_array_equal(kf.P, kf.P.T)
         kf.take_feedback()
     # Positive definite in every direction (scale the states to comparable units first).
     live = np.diag(kf.P) > 0  # z accelerometer bias and dg have zero variance by configuration
-    assert np.count_nonzero(live) == 11
+    assert np.count_nonzero(live) == 14  # psi grows from zero with the integral of phi
     scale = np.sqrt(np.diag(kf.P)[live])
     corr = kf.P[np.ix_(live, live)] / np.outer(scale, scale)
     assert np.linalg.eigvalsh(corr).min() > 0.0
@@ -102,7 +103,7 @@ def closed_loop(omega_table: float, phi0_arcsec, steps: int = 3000):
     C_b_n = euler_to_dcm(10 * DEG, 0.0, 30 * DEG)
     f = np.array([0.0, 0.0, G])
     kf = K.FineAlignmentFilter(table1_noise(), omega_ie_n(LAT))
-    x_true = np.zeros(15)
+    x_true = np.zeros(K.N_STATES)
     x_true[0:3] = np.array(phi0_arcsec) * ARCSEC
     sig0 = kf.sigma(K.PHI).copy()
     for k in range(steps):
@@ -153,13 +154,13 @@ def test_static_without_rotation_level_and_bias_share_the_tilt():
 
 def test_take_feedback_resets_phi_and_dv_only():
     kf = K.FineAlignmentFilter(table1_noise(), omega_ie_n(LAT))
-    kf.x[:] = np.arange(1.0, 16.0) * 1e-6
+    kf.x[:] = np.arange(1.0, K.N_STATES + 1.0) * 1e-6
     P_before = kf.P.copy()
     phi, dv = kf.take_feedback()
     np.testing.assert_array_equal(phi, np.array([1.0, 2.0, 3.0]) * 1e-6)
     np.testing.assert_array_equal(dv, np.array([4.0, 5.0, 6.0]) * 1e-6)
     np.testing.assert_array_equal(kf.x[0:6], 0.0)
-    np.testing.assert_array_equal(kf.x[6:], np.arange(7.0, 16.0) * 1e-6)
+    np.testing.assert_array_equal(kf.x[6:], np.arange(7.0, K.N_STATES + 1.0) * 1e-6)  # psi kept too
     np.testing.assert_array_equal(kf.P, P_before)
     # The returned arrays are copies.
     phi[:] = 99.0
@@ -172,6 +173,6 @@ def test_initial_covariance_and_process_noise():
     np.testing.assert_allclose(kf.sigma(K.PHI), [60 * ARCSEC, 60 * ARCSEC, 1800 * ARCSEC], rtol=1e-15)
     np.testing.assert_allclose(kf.sigma(K.NABLA), [100 * UG, 100 * UG, 0.0], rtol=1e-15)
     # With Phi = I the discrete Q is Qc T: ARW^2 T on phi, VRW^2 T on dV.
-    Q = kf.process_noise(np.eye(15), T)
+    Q = kf.process_noise(np.eye(K.N_STATES), T)
     assert Q[0, 0] == pytest.approx((0.001 * DPSH) ** 2 * T, rel=1e-15)
     assert Q[3, 3] == pytest.approx((10 * UG) ** 2 * T, rel=1e-15)

@@ -91,14 +91,16 @@ class EncoderLsq:
 
 def dov_from_base_force(f_b: np.ndarray, cov_xy: np.ndarray, C_b_n: np.ndarray
                         ) -> tuple[float, float, float, float]:
-    """(eta, xi, sigma_eta, sigma_xi) in rad from the base-frame specific force and ``C_b^n``."""
+    """(eta, xi, sigma_eta, sigma_xi) in rad from the base-frame specific force and ``C_b^n``;
+    ``cov_xy`` is the covariance of ``f^b_x, f^b_y`` (2, 2) or of all of ``f^b`` (3, 3)."""
     f_n = C_b_n @ f_b
     eta = f_n[0] / f_n[2]
     xi = f_n[1] / f_n[2]
-    # d(eta, xi)/d(f^b_x, f^b_y)
+    m = np.shape(cov_xy)[0]
+    # d(eta, xi)/d(f^b_x, f^b_y[, f^b_z])
     J = np.vstack([
-        (C_b_n[0, :2] - eta * C_b_n[2, :2]) / f_n[2],
-        (C_b_n[1, :2] - xi * C_b_n[2, :2]) / f_n[2],
+        (C_b_n[0, :m] - eta * C_b_n[2, :m]) / f_n[2],
+        (C_b_n[1, :m] - xi * C_b_n[2, :m]) / f_n[2],
     ])
     cov = J @ cov_xy @ J.T
     return float(eta), float(xi), float(np.sqrt(cov[0, 0])), float(np.sqrt(cov[1, 1]))

@@ -1,12 +1,19 @@
 """Fine-alignment Kalman filter of the rotating SINS on a static base (paper eqs. 70-75).
 
-State ``X = [phi^n, dV^n, eps^p, nabla^p, dg^n]`` (15):
+State ``X = [phi^n, dV^n, eps^p, nabla^p, dg^n, psi^n]`` (18):
 - ``phi`` misalignment of the computed frame n' (``C_p^n' = (I - [phi x]) C_p^n``), rad;
 - ``dV`` velocity error in n, m/s; ``eps^p`` gyro constant drift, rad/s; ``nabla^p`` accelerometer
   constant bias, m/s^2 (both in the IMU frame p, modulated through ``C_p^n = C_b^n C_p^b``);
 - ``dg`` horizontal/vertical gravity-disturbance states (first-order Markov, eqs. 72-74); on a static
   base they are inseparable from ``phi`` and are switched off by default (zero variance), so the
-  DOV stays in ``phi`` as eq. 60 says.
+  DOV stays in ``phi`` as eq. 60 says;
+- ``psi = int phi dt`` over the alignment's data (beyond the paper, three more states: 18 in all): the
+  misalignment of the computed frames averaged over time. On a moving base the attitude that matters is
+  the base's mean (the reference, ../shared/spec/interfaces.md), and the filter's estimate of ``psi`` at
+  the end, given all the data, is the smoothed mean misalignment of the frames it computed on the way.
+  ``psi`` is neither observed nor fed back and feeds nothing, so the other states' estimates are those
+  of the 15-state filter. Its prior at the filter's start (the data before it, carried back through
+  eq. 70) comes from :meth:`FineAlignmentFilter.set_integral_prior`.
 
 Dynamics (eqs. 70, 71): ``phi' = -omega_ie^n x phi - C_p^n eps``,
 ``dV' = f^n x phi + C_p^n nabla + dg``. Observation (eq. 75): ``Z = [V_E, V_N]`` (zero velocity),
@@ -25,14 +32,21 @@ import numpy as np
 
 from .rotations import skew
 
-__all__ = ["H_ZUPT", "N_STATES", "FilterNoise", "FineAlignmentFilter"]
+__all__ = [
+    "DG", "DV", "EPS", "H_ZUPT", "N_STATES", "NABLA", "PHI", "PSI", "FilterNoise", "FineAlignmentFilter",
+]
 
-N_STATES = 15
-PHI, DV, EPS, NABLA, DG = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
+N_STATES = 18
+PHI = slice(0, 3)
+DV = slice(3, 6)
+EPS = slice(6, 9)
+NABLA = slice(9, 12)
+DG = slice(12, 15)
+PSI = slice(15, 18)
 H_ZUPT = np.zeros((2, N_STATES))
 H_ZUPT[0, 3] = 1.0
 H_ZUPT[1, 4] = 1.0
-_I15 = np.eye(N_STATES)
+_I = np.eye(N_STATES)
 
 
 @dataclass(frozen=True)
@@ -58,6 +72,7 @@ class FineAlignmentFilter:
         self.x = np.zeros(N_STATES)
         sig = np.concatenate([
             noise.phi0_rad, [noise.dv0_mps] * 3, noise.eps0_rps, noise.nabla0_mps2, [noise.dg0_mps2] * 3,
+            [0.0] * 3,
         ])
         self.P = np.diag(sig**2)
         self.nis_sum = 0.0
@@ -66,6 +81,7 @@ class FineAlignmentFilter:
         self._R = np.eye(2) * noise.zupt_sigma_mps**2
         self._dg_on = noise.dg0_mps2 > 0.0
         self._F = np.zeros((N_STATES, N_STATES))
+        self._F[PSI, PHI] = np.eye(3)
         q = np.zeros(N_STATES)
         q[PHI] = noise.arw_rad_rts**2
         q[DV] = noise.vrw_mps_rts**2
@@ -74,7 +90,8 @@ class FineAlignmentFilter:
         self._Qc = np.diag(q)
 
     def transition(self, C_p_n_mean: np.ndarray, f_n: np.ndarray, T: float) -> np.ndarray:
-        """``Phi = I + F T + (F T)^2 / 2`` with F of eq. 75 at the step's mean ``C_p^n``."""
+        """``Phi = I + F T + (F T)^2 / 2`` with F of eq. 75 at the step's mean ``C_p^n`` (and
+        ``psi' = phi``)."""
         F = self._F
         F[PHI, PHI] = self._W_ie
         F[PHI, EPS] = -C_p_n_mean
@@ -84,7 +101,7 @@ class FineAlignmentFilter:
             F[DV, DG] = np.eye(3)
             F[DG, DG] = -np.eye(3) / self.noise.dg_corr_time_s
         FT = F * T
-        return _I15 + FT + 0.5 * FT @ FT
+        return _I + FT + 0.5 * FT @ FT
 
     def process_noise(self, Phi: np.ndarray, T: float) -> np.ndarray:
         """Discrete Q (trapezoid of ``Phi G Q G^T Phi^T``); ARW/VRW are isotropic, so
@@ -108,7 +125,7 @@ class FineAlignmentFilter:
         self.nis_sum += float(innovation @ np.linalg.solve(S, innovation))
         self.nis_count += 1
         self.x = self.x + K @ innovation
-        IKH = _I15 - K @ H
+        IKH = _I - K @ H
         P = IKH @ self.P @ IKH.T + K @ self._R @ K.T
         self.P = 0.5 * (P + P.T)
 
@@ -119,6 +136,16 @@ class FineAlignmentFilter:
         self.x[PHI] = 0.0
         self.x[DV] = 0.0
         return phi, dv
+
+    def set_integral_prior(self, J: np.ndarray, noise_cov: np.ndarray) -> None:
+        """``psi`` at the start as ``J x + nu`` (``J`` (3, 15) on the other states, ``nu`` with covariance
+        ``noise_cov``): the integral of the misalignment over the data before the filter started."""
+        base = slice(0, PSI.start)
+        P = self.P
+        P[PSI, base] = J @ P[base, base]
+        P[base, PSI] = P[PSI, base].T
+        P[PSI, PSI] = J @ P[base, base] @ J.T + noise_cov
+        self.x[PSI] = J @ self.x[base]
 
     def sigma(self, part: slice) -> np.ndarray:
         return np.sqrt(np.diag(self.P)[part])

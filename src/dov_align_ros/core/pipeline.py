@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .base_motion import MovingBaseLsq
 from .coarse import CoarseAligner
 from .config import AlignmentConfig
 from .dov_lsq import EncoderLsq
@@ -30,7 +31,8 @@ from .earth import EarthFrameRotation, normal_gravity, omega_ie_n, specific_forc
 from .encoder_calib import EncoderCompensation
 from .heading_lsq import GyroLsq
 from .input_guard import InputGuard, InputStats
-from .kalman import FineAlignmentFilter
+from .kalman import EPS, PHI, PSI, FineAlignmentFilter
+from .mean_attitude import FrameHistory
 from .pipeline_output import DG_CORRELATION_TIME_S, MIN_COARSE_S, ResultAssembly
 from .pipeline_stages import StoppingAndCalibration
 from .result import AlignmentResult
@@ -39,9 +41,10 @@ from .rotations import (
     quat_to_dcm,
     rot_z,
     rotvec_to_dcm,
+    skew,
 )
 from .strapdown import InertialAttitude
-from .units import ARCSEC, DPSH, MGAL
+from .units import ARCSEC, DPSH, MGAL, UG
 
 __all__ = ["DG_CORRELATION_TIME_S", "MIN_COARSE_S", "AlignmentPipeline"]
 
@@ -64,6 +67,10 @@ class _Chunk:
     C_mean: np.ndarray
     C_last: np.ndarray
     theta_end: float
+    Q_sum: np.ndarray  # sum of the base attitudes C_b^{i_p0} of its samples
+    Qthd_sum: np.ndarray  # the same weighted by the encoder rate (encoder-offset compensation)
+    n: int  # its samples
+    omega_b_last: np.ndarray  # base angular rate in b at its last sample (lever-arm velocity)
 
 
 class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
@@ -120,6 +127,11 @@ class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
         self._lsq = EncoderLsq()
         self._lsq_turning = EncoderLsq() if self.cfg.lsq_turning_only else None
         self._gyro_lsq = GyroLsq()
+        self._moving = MovingBaseLsq()
+        self._motion_cache: tuple | None = None
+        self._frames = FrameHistory()
+        self._coarse_chunks: list[_Chunk] = []  # for the mean attitude of the data before the filter
+        self._lever_m = np.zeros(3)  # lever arm the filter's zero-velocity update takes out
         self._A: np.ndarray | None = None
         self._kf: FineAlignmentFilter | None = None
         self._v = np.zeros(3)
@@ -169,7 +181,20 @@ class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
         w = np.asarray(omega_p, dtype=float).reshape(n, 3)
         f = np.asarray(f_p, dtype=float).reshape(n, 3)
         th = None if theta is None else np.atleast_1d(np.asarray(theta, dtype=float))
-        self._push_checked(stamps, w, f, th)
+        if self._site is None:
+            self._push_checked(stamps, w, f, th)
+            return
+        # Cut where the phase ends (push_limit), as the stream does: no sample past ``done`` reaches the
+        # estimators, whatever the caller's block size.
+        k = 0
+        while k < n:
+            m = self.push_limit(stamps[k:])
+            if m == 0:
+                self.stats.skipped += n - k
+                return
+            sl = slice(k, k + m)
+            self._push_checked(stamps[sl], w[sl], f[sl], None if th is None else th[sl])
+            k += m
 
     def _push_checked(self, stamps, w, f, th) -> None:
         verdict = self._guard.check(stamps, w, f, th, self.stats)
@@ -252,6 +277,10 @@ class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
         self._coarse = CoarseAligner(self._earth, self._f_n_model)
         self._lsq.add_sums(EncoderLsq.terms(np.array([theta0]), np.asarray(f0, dtype=float)[None])[0])
         self._gyro_lsq.add_sums(GyroLsq.terms(np.array([theta0]), np.asarray(w0, dtype=float)[None])[0])
+        Q0, w0_b, _ = self._moving.add(np.zeros(1), np.asarray(w0, dtype=float)[None],
+                                       np.asarray(f0, dtype=float)[None], np.array([theta0]), np.eye(3)[None])
+        self._coarse_chunks = [_Chunk(0.0, 0.0, np.zeros(3), np.eye(3), np.eye(3), theta0, Q0[0],
+                                      np.zeros((3, 3)), 1, w0_b[0])]
         self._last = (0.0, np.eye(3), np.asarray(f0, dtype=float).copy(), theta0)
         if self._comp is not None:
             self._comp.add_first(0.0, float(w0[2]), theta0)
@@ -265,6 +294,7 @@ class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
         tt = np.concatenate([[t_prev], t])
         dt = np.diff(tt)
         C = self._att.propagate(w, dt)
+        Q, omega_b, theta_dot = self._moving.add(t, w, f, th, C)
         f_ip0 = np.einsum("kij,kj->ki", C, f)
         ff = np.vstack([f_prev_ip0[None], f_ip0])
         incr = 0.5 * (ff[:-1] + ff[1:]) * dt[:, None]
@@ -272,6 +302,8 @@ class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
         ends = np.concatenate([starts[1:], [len(t)]]) - 1
         S = np.add.reduceat(incr, starts, axis=0)
         C_sum = np.add.reduceat(C, starts, axis=0)
+        Q_sum = np.add.reduceat(Q, starts, axis=0)
+        Qthd_sum = np.add.reduceat(Q * theta_dot[:, None, None], starts, axis=0)
         lsq_terms = EncoderLsq.terms(th, f)
         lsq_sums = np.add.reduceat(lsq_terms, starts, axis=0)
         gyro_sums = np.add.reduceat(GyroLsq.terms(th, w), starts, axis=0)
@@ -284,7 +316,8 @@ class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
             comp_sums = np.add.reduceat(comp.sample_terms(th, f, w[:, 2]), starts, axis=0)
         prev = t_prev
         for j, k1 in enumerate(ends.tolist()):
-            chunk = _Chunk(prev, float(t[k1]), S[j], C_sum[j] / counts[j], C[k1], float(th[k1]))
+            chunk = _Chunk(prev, float(t[k1]), S[j], C_sum[j] / counts[j], C[k1], float(th[k1]), Q_sum[j],
+                           Qthd_sum[j], int(counts[j]), omega_b[k1])
             prev = chunk.t_end
             self._last = (chunk.t_end, chunk.C_last, f_ip0[k1], chunk.theta_end)
             self._lsq.add_sums(lsq_sums[j])
@@ -304,6 +337,7 @@ class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
     def _stage(self, chunk: _Chunk) -> None:
         if self.phase == "coarse":
             self._coarse.add(chunk.t_end, chunk.S)
+            self._coarse_chunks.append(chunk)
             self._reuse.append(chunk)
             while self._reuse and self._reuse[0].t_prev < chunk.t_end - self.cfg.reuse_s - 1e-9:
                 self._reuse.popleft()
@@ -329,6 +363,7 @@ class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
         self._fine_t0 = replay[0].t_prev if replay else t_end
         first = replay[0] if replay else None
         self._fine_mark = (first.t_end, first.theta_end) if first else (t_end, self._last[3])
+        self._start_mean_attitude()
         if self._comp is not None:
             self._calibrate_filter_start()
         if self.cfg.fine_s <= 0.0:
@@ -338,6 +373,34 @@ class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
             self._fine_step(chunk)
             if self.phase == "done":
                 break
+
+    def _start_mean_attitude(self) -> None:
+        """At the filter's start: the data before it enter the mean attitude with the coarse frame, and
+        the filter's ``psi`` its integral of the misalignment, carried back through eq. 70:
+        ``phi(t) = phi_0 + (t_0 - t) omega_ie x phi_0 + int_t^t0 C_p^n eps ds`` (minus the ARW), so
+        ``psi_0 = t_0 phi_0 + t_0^2 / 2 [omega_ie x] phi_0 + int_0^t0 s C_p^n(s) ds eps + nu``,
+        ``var(nu) = ARW^2 t_0^3 / 3``. Also the lever arm for the zero-velocity update, when the base
+        moves."""
+        A, t0 = self._A, self._fine_t0
+        J_eps = np.zeros((3, 3))
+        for c in self._coarse_chunks:
+            if c.t_end > t0 + 1e-9:
+                continue
+            t_mid = 0.5 * (c.t_prev + c.t_end)
+            self._frames.add(self._earth.C_in0_n(t_mid), A, c.n)
+            J_eps += t_mid * (c.t_end - c.t_prev) * (A @ c.C_mean)
+        self._coarse_chunks = []
+        J = np.zeros((3, PSI.start))
+        J[:, PHI] = t0 * np.eye(3) + 0.5 * t0 * t0 * skew(self._omega_ie_n)
+        J[:, EPS] = J_eps
+        arw = self.cfg.gyro_arw_dpsh * DPSH
+        self._kf.set_integral_prior(J, arw * arw * t0**3 / 3.0 * np.eye(3))
+        model, _ = self._motion(A)
+        if model == "moving":
+            sol = self._moving.solve(A.T @ self._omega_ie_n,
+                                     self.cfg.accel_vrw_ug_rthz * UG / math.sqrt(self.nominal_dt or 0.01))
+            if sol is not None:
+                self._lever_m = sol.lever_arm_m.copy()
 
     def _fine_step(self, ch: _Chunk) -> None:
         """One Kalman step (eqs. 70-75) over a pre-integrated chunk, then feedback.
@@ -354,8 +417,14 @@ class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
         self._v = self._v + C_ip0_n @ ch.S - self._f_n_model * T
         self._v[2] = 0.0
         kf = self._kf
+        # The frame this step's samples were computed in (before feedback), for the mean attitude.
+        self._frames.add(self._earth.C_in0_n(0.5 * (ch.t_prev + ch.t_end)), self._A, ch.n)
         kf.predict(C_ip0_n @ ch.C_mean, self._f_n_model, T)
-        kf.update(self._v[:2])
+        v_obs = self._v[:2]
+        if self._lever_m.any():  # the IMU point moves on a turning base: omega x r (in b), into n
+            C_b_n_end = self._earth.C_in0_n(ch.t_end) @ self._A @ ch.C_last @ rot_z(ch.theta_end).T
+            v_obs = v_obs - (C_b_n_end @ np.cross(ch.omega_b_last, self._lever_m))[:2]
+        kf.update(v_obs)
         phi, dv = kf.take_feedback()
         self._v = self._v - dv
         C_n_in0 = self._earth.C_n_in0(ch.t_end)
@@ -367,6 +436,7 @@ class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
 
     def _freeze(self) -> None:
         self.phase = "done"
+        self._moving.reference_sums.close()
         if self._comp is not None:
             self._apply_encoder_calibration()
         self._final = self._compute_result()

@@ -13,9 +13,11 @@ import math
 
 import numpy as np
 
+from .base_motion import base_model
+from .base_reference import MotionFigures
 from .dov_lsq import dov_from_base_force, systematic_dov_sigma
 from .heading_lsq import heading_correction
-from .kalman import DG, EPS, NABLA, PHI, FilterNoise
+from .kalman import DG, EPS, NABLA, PHI, PSI, FilterNoise
 from .result import AlignmentResult, DovEstimate
 from .rotations import dcm_to_euler, dcm_to_quat, misalignment, rot_z, rotvec_to_dcm
 from .theory import dov_from_misalignment
@@ -55,6 +57,8 @@ class ResultAssembly:
         res.theta_rad = theta
         res.coarse_time_s = self._coarse.duration
         res.time_to_target_s = self._time_to_target
+        res.base_model, fig = self._motion(self._current_A())
+        res.base_motion = fig.as_dict()
         if self._comp is not None and self._comp.calibration is not None:
             res.encoder_calibration = self._comp.calibration.as_dict()
         A = self._A
@@ -64,21 +68,26 @@ class ResultAssembly:
             A = self._coarse.solve()  # provisional: the coarse solution from the data so far
         theta = theta + self._theta_lead
         C_b_n = self._earth.C_in0_n(t_last) @ A @ C_ip0 @ rot_z(theta).T
-        if self._kf is not None:
+        kf = self._kf
+        moving = kf is not None and res.base_model == "moving"
+        if moving:
+            # The base's mean over the data (the reference): the mean of the computed attitudes, corrected
+            # by the filter's mean misalignment psi / T (core.mean_attitude).
+            C_b_n = self._plumb_level(self._mean_kalman_attitude(A, t_last))
+        elif kf is not None:
             # Under rotation the computed frame wobbles at the table period (modulated gyro drift and
             # bias-estimate errors, eqs. 67-69); over one whole revolution these average out.
             C_b_n = self._revolution.mean(C_b_n)
             C_b_n = self._plumb_level(C_b_n)
-        kf = self._kf
         C_b_n_kalman = C_b_n
         if kf is None:
             noise = self._filter_noise()
             res.attitude_sigma_rad = np.array(noise.phi0_rad)
         else:
             res.fine_time_s = max(0.0, t_last - self._fine_t0)
-            res.attitude_sigma_rad = self._level_sigma()
+            res.attitude_sigma_rad = self._level_sigma(mean_over_s=t_last if moving else None)
             res.heading_estimator = "kalman"
-            if self.cfg.heading_estimator == "best":
+            if self.cfg.heading_estimator == "best" and not moving:
                 C_b_n = self._lsq_heading(res, C_b_n)
         res.q_bn_xyzw = dcm_to_quat(C_b_n)
         res.q_pn_xyzw = dcm_to_quat(C_b_n @ rot_z(theta))
@@ -138,9 +147,21 @@ class ResultAssembly:
         shift, _ = self._level_shift()
         return rotvec_to_dcm(-shift) @ C_b_n  # C' = (I - [shift x]) C
 
-    def _level_sigma(self) -> np.ndarray:
+    def _level_sigma(self, mean_over_s: float | None = None) -> np.ndarray:
+        """1-sigma of the levelled attitude: of the last frame, or (``mean_over_s``) of the mean over that
+        long, from the filter's ``psi``."""
         _, J = self._level_shift()
+        if mean_over_s is not None and mean_over_s > 0.0:
+            J = J.copy()
+            J[:, PHI] = 0.0
+            J[:, PSI] = np.eye(3) / mean_over_s
         return np.sqrt(np.diag(J @ self._kf.P @ J.T))
+
+    def _mean_kalman_attitude(self, A: np.ndarray, t_last: float) -> np.ndarray:
+        """The filter's estimate of the base's mean attitude over the data (:mod:`.mean_attitude`)."""
+        P = self._moving.reference_sums.reference(A.T @ self._omega_ie_n, self._encoder_offset_s())
+        delta = self._kf.x[PSI] / max(t_last, 1e-9) - self._frames.mean_feedback(A)
+        return rotvec_to_dcm(delta) @ A @ P
 
     def _with_systematic(self, s_eta: float, s_xi: float) -> tuple[float, float]:
         """DOV 1-sigmas (rad) widened in quadrature by the declared accelerometer errors no rotation
@@ -154,21 +175,59 @@ class ResultAssembly:
         return math.hypot(s_eta, sys_eta), math.hypot(s_xi, sys_xi)
 
     def _kalman_dov_sigma(self) -> tuple[float, float]:
-        """(sigma_eta, sigma_xi) of eq. 60's DOV: the plumb-line level 1-sigma (N, E), widened."""
-        level = self._level_sigma()
+        """(sigma_eta, sigma_xi) of eq. 60's DOV: the plumb-line level 1-sigma (N, E), widened; on a
+        moving base that of the mean attitude."""
+        moving = self._motion(self._current_A())[0] == "moving"
+        level = self._level_sigma(mean_over_s=self._last[0] if moving else None)
         return self._with_systematic(float(level[1]), float(level[0]))
 
+    def _encoder_offset_s(self) -> float:
+        """The encoder offset to compensate (s late), from the gyro/encoder pair; 0 without one."""
+        cal = self._comp.calibration if self._comp is not None else None
+        return cal.applied_offset_s if cal is not None else 0.0
+
+    def _current_A(self) -> np.ndarray | None:
+        """``C_{i_p0}^{i_n0}`` now: the filter's, else the coarse solution from the data so far."""
+        if self._A is not None:
+            return self._A
+        if self._coarse is not None and self._coarse.duration >= MIN_COARSE_S:
+            return self._coarse.solve()
+        return None
+
+    def _motion(self, A: np.ndarray | None) -> tuple[str, MotionFigures]:
+        """(base model, motion figures) from the tracked base attitude (found again once per second of
+        data; the Earth axis from ``A``)."""
+        if A is None:
+            return "still", MotionFigures()
+        offset = self._encoder_offset_s()
+        key = (self._moving.reference_sums.seconds, offset)
+        if self._motion_cache is None or self._motion_cache[0] != key:
+            fig = self._moving.reference_sums.figures(A.T @ self._omega_ie_n, offset)
+            self._motion_cache = (key, base_model(fig), fig)
+        return self._motion_cache[1], self._motion_cache[2]
+
     def _lsq_dov(self) -> tuple[DovEstimate, float] | None:
-        """The encoder lsq DOV with its 1-sigma (residuals larger than the configured noise widen it,
-        never narrow it; the declared systematic terms add in quadrature) and chi-square per dof."""
+        """The lsq DOV with its 1-sigma (residuals larger than the configured noise widen it, never narrow
+        it; the declared systematic terms add in quadrature) and chi-square per dof: the encoder least
+        squares on a still base, the moving-base least squares (:mod:`.base_motion`) otherwise."""
         dt_nom = self.nominal_dt or 0.01
-        sol = self._lsq_for_dov().solve(self.cfg.accel_vrw_ug_rthz * UG / math.sqrt(dt_nom))
-        if sol is None:
-            return None
-        inflate = math.sqrt(max(1.0, sol.chi2_dof))
+        sigma = self.cfg.accel_vrw_ug_rthz * UG / math.sqrt(dt_nom)
         C = self._C_b_n_ref if self._C_b_n_ref is not None else np.eye(3)
-        eta, xi, s_eta, s_xi = dov_from_base_force(sol.f_b, sol.cov_xy, C)
-        return DovEstimate(eta, xi, *self._with_systematic(s_eta * inflate, s_xi * inflate)), sol.chi2_dof
+        A = self._current_A()
+        model, _ = self._motion(A)
+        if model == "still":
+            sol = self._lsq_for_dov().solve(sigma)
+            if sol is None:
+                return None
+            f_b, cov, chi2 = sol.f_b, sol.cov_xy, sol.chi2_dof
+        else:
+            msol = self._moving.solve(A.T @ self._omega_ie_n, sigma, self._encoder_offset_s())
+            if msol is None:
+                return None
+            f_b, cov, chi2 = msol.f_bref, msol.cov_f, msol.chi2_dof
+        inflate = math.sqrt(max(1.0, chi2))
+        eta, xi, s_eta, s_xi = dov_from_base_force(f_b, cov, C)
+        return DovEstimate(eta, xi, *self._with_systematic(s_eta * inflate, s_xi * inflate)), chi2
 
     def _add_dov_estimates(self, res: AlignmentResult, phi: np.ndarray, with_kalman: bool) -> None:
         cfg = self.cfg

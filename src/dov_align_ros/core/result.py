@@ -61,6 +61,8 @@ class AlignmentResult:
     kalman_nis: float = math.nan  # mean normalised innovation squared per dof (1 expected)
     heading_estimator: str | None = None  # "kalman" or "lsq" (core.heading_lsq): behind the heading
     heading_lsq_chi2_dof: float = math.nan  # x/y-gyro residuals of the heading lsq per dof (1 expected)
+    base_model: str = "still"  # core.base_motion.base_model: "still" or "moving"
+    base_motion: dict = field(default_factory=dict)  # core.base_reference.MotionFigures.as_dict()
     # Validity (core.health): a result is right within its 1-sigma or marked invalid with reasons.
     valid: bool = False
     attitude_valid: bool = False  # attitude and misalignment sound (Kalman filter; lsq heading checks)
@@ -113,6 +115,7 @@ class AlignmentResult:
             "coarse_time_s": self.coarse_time_s,
             "fine_time_s": self.fine_time_s,
             "time_to_target_s": self.time_to_target_s,
+            "base_motion": {"model": self.base_model, **self.base_motion},
             **_calibration_keys(self.encoder_calibration),
         }
 

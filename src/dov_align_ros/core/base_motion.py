@@ -1,0 +1,219 @@
+"""The base's own motion, tracked by the gyros, and the DOV estimator that refers every sample to the
+base's mean attitude (beyond the paper: a base that sways, vibrates or gets bumped).
+
+Frames: ``i_p0`` is the IMU frame p at the first sample of the alignment (inertially fixed), ``i_n0``
+the navigation frame n at that moment, ``A = C_{i_p0}^{i_n0}`` the alignment's constant (eq. 4). The
+strapdown gives ``M_k = C_p^{i_p0}(t_k)`` (eq. 6) for every sample; with the encoder angle the base
+follows as ``Q_k = C_b^{i_p0}(t_k) = M_k Rz(theta_k)^T``. Sway, vibration and bumps are all in ``Q_k``.
+
+**Specific force** (eq. 4 read for the accelerometers). At the pivot the base turns about, the
+specific force in n is the constant plumb-line force ``f^n = g [eta, xi, 1] / |.|``; in ``i_p0`` it
+turns with the Earth, ``f^{i_p0}(t) = exp(t Omega) y``, ``Omega = [omega^{i_p0} x]``,
+``omega^{i_p0} = A^T omega_ie^n``, ``y = A^T f^n``. The accelerometers read, per sample,
+
+    f^p_k = M_k^T exp(t_k Omega) y + nabla^p + Rz(theta_k)^T K_k r + noise,
+    K_k = [alpha_k x] + [omega_k x]^2      (lever arm r in b: IMU point minus pivot),
+
+with ``omega_k``, ``alpha_k`` the base's angular rate and acceleration in b (gyros: ``Rz(theta)
+omega^p - theta_dot e_z``, differenced for alpha). ``exp(t Omega) = I + a(t) Omega + b(t) Omega^2``
+with ``a = sin(w t) / w``, ``b = (1 - cos(w t)) / w^2`` (``w = omega_ie``), so the normal equations
+are sums of per-sample matrices weighted by 1, a, b: accumulated as the samples come, with ``Omega``
+(i.e. the attitude ``A``) entering only when solved. Since ``exp(t Omega)`` and ``M_k`` are
+rotations, ``sum H^T H = n I`` for ``y`` exactly.
+
+**Reference** (../shared/spec/interfaces.md, "Frames and signs"): the chordal L2 mean of the base
+attitude ``C_b^n(t_k) = A exp(-t_k Omega) Q_k`` over the data, so ``R = A P`` with
+``P = polar(sum exp(-t_k Omega) Q_k)``, and the specific force in the reference base frame is
+``f^{b_ref} = P^T y``: ``A`` cancels except through the Earth axis ``omega^{i_p0}``. Gyro errors
+(drift, random walk, a wrong Earth axis) rotate ``Q_k`` and the model's frame alike, so to first order
+they cancel between ``y`` and ``P`` (the mean is taken over the same samples): no single reference
+epoch carries the gyros' random walk into the result. Second-order terms of a large sway (about half
+the squared amplitude, 31" at 1 deg) are in ``Q_k`` exactly.
+
+The DOV then follows from ``f^n = C_ref f^{b_ref}`` as in :mod:`.dov_lsq`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .base_reference import BaseReference
+from .earth import OMEGA_IE
+from .rotations import skew
+
+__all__ = [
+    "LEVER_ARM_PRIOR_M", "STILL_RMS_RAD", "STILL_SWAY_RMS_RAD", "MovingBaseLsq", "MovingLsqSolution",
+    "base_model", "earth_terms",
+]
+
+LEVER_ARM_PRIOR_M = 10.0
+"""Prior 1-sigma of each lever-arm component (m): only keeps the normal matrix regular on a still base."""
+MIN_CONDITION = 1e-3
+STILL_SWAY_RMS_RAD = math.radians(5.0 / 3600.0)
+"""Sway (1-s means about a straight line) below this leaves the base still for the estimators."""
+STILL_RMS_RAD = math.radians(60.0 / 3600.0)
+"""Zero-mean motion (any band) below this leaves the base still: the still model's error is second order
+in it (below 0.01" at 60")."""
+
+
+def earth_terms(t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(a, b) with ``exp(t Omega) = I + a Omega + b Omega^2`` for ``|omega| = omega_ie``."""
+    wt = OMEGA_IE * np.asarray(t_s, dtype=float)
+    return np.sin(wt) / OMEGA_IE, (1.0 - np.cos(wt)) / OMEGA_IE**2
+
+
+def _rz_t_apply(c: np.ndarray, s: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``Rz(theta)^T v`` per row."""
+    return np.column_stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1], v[:, 2]])
+
+
+def _rz_apply(c: np.ndarray, s: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``Rz(theta) v`` per row."""
+    return np.column_stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1], v[:, 2]])
+
+
+@dataclass
+class MovingLsqSolution:
+    f_bref: np.ndarray  # (3,) specific force in the reference (mean) base frame, m/s^2
+    cov_f: np.ndarray  # (3, 3) its covariance
+    nabla_xy: np.ndarray  # (2,) x/y accelerometer bias in p, m/s^2
+    lever_arm_m: np.ndarray  # (3,) IMU point minus pivot, in b
+    lever_arm_sigma_m: np.ndarray  # (3,)
+    n_samples: int
+    chi2_dof: float  # residuals against the configured per-sample noise, per degree of freedom
+    P: np.ndarray  # (3, 3) C_{b_ref}^{i_p0} up to A: the mean base attitude in i_p0
+
+
+class MovingBaseLsq:
+    """Normal equations of the model in the module docstring, from per-sample terms.
+
+    Feed consecutive samples with :meth:`add` (any block split gives the same sums up to rounding);
+    :meth:`solve` with the Earth axis in ``i_p0``.
+    """
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.S_M = np.zeros((3, 3, 3))  # [1, a, b] weighted sums of M_k
+        self.S_Mf = np.zeros((3, 3))  # [1, a, b] x (3,)
+        self.S_f = np.zeros(3)
+        self.S_ff = 0.0
+        self.reference_sums = BaseReference()
+        self.S_QK = np.zeros((3, 3, 3))
+        self.S_RK = np.zeros((3, 3))  # sum Rz^T K
+        self.S_KK = np.zeros((3, 3))
+        self.S_KRf = np.zeros(3)
+        self._prev: tuple[float, float, np.ndarray] | None = None  # t, theta, omega^b of the last sample
+
+    def add(self, t_s: np.ndarray, omega_p: np.ndarray, f_p: np.ndarray, theta: np.ndarray,
+            M: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Samples: times since the first (s), rates and specific force in p, encoder angle,
+        ``M = C_p^{i_p0}`` (N, 3, 3). Returns the base attitudes ``Q = C_b^{i_p0}`` (N, 3, 3), the
+        base's angular rates in b (N, 3) and the encoder rates (N,)."""
+        n = len(t_s)
+        if not n:
+            return np.zeros((0, 3, 3)), np.zeros((0, 3)), np.zeros(0)
+        if self._prev is None:
+            t_prev = np.concatenate([[t_s[0]], t_s[:-1]])
+            th_prev = np.concatenate([[theta[0]], theta[:-1]])
+        else:
+            t_prev = np.concatenate([[self._prev[0]], t_s[:-1]])
+            th_prev = np.concatenate([[self._prev[1]], theta[:-1]])
+        dt = t_s - t_prev
+        safe = np.where(dt > 0, dt, 1.0)
+        theta_dot = np.where(dt > 0, (theta - th_prev) / safe, 0.0)  # encoder rate, backward difference
+        a, b = earth_terms(t_s)
+        w3 = np.column_stack([np.ones(n), a, b])  # (N, 3) weights
+        c, s = np.cos(theta), np.sin(theta)
+        Q = M.copy()  # Q = M Rz^T: columns 0, 1 mix
+        Q[:, :, 0] = M[:, :, 0] * c[:, None] - M[:, :, 1] * s[:, None]
+        Q[:, :, 1] = M[:, :, 0] * s[:, None] + M[:, :, 1] * c[:, None]
+        Mf = np.einsum("kij,kj->ki", M, f_p)
+        omega_b = _rz_apply(c, s, omega_p)
+        omega_b[:, 2] -= theta_dot
+        w_prev = np.vstack([(omega_b[:1] if self._prev is None else self._prev[2][None]), omega_b[:-1]])
+        alpha = np.where(dt[:, None] > 0, (omega_b - w_prev) / safe[:, None], 0.0)
+        self._prev = (float(t_s[-1]), float(theta[-1]), omega_b[-1].copy())
+        W = np.zeros((n, 3, 3))  # [omega x]
+        W[:, 0, 1], W[:, 0, 2], W[:, 1, 2] = -omega_b[:, 2], omega_b[:, 1], -omega_b[:, 0]
+        W[:, 1, 0], W[:, 2, 0], W[:, 2, 1] = omega_b[:, 2], -omega_b[:, 1], omega_b[:, 0]
+        K = np.einsum("kij,kjl->kil", W, W)
+        K[:, 0, 1] -= alpha[:, 2]
+        K[:, 0, 2] += alpha[:, 1]
+        K[:, 1, 2] -= alpha[:, 0]
+        K[:, 1, 0] += alpha[:, 2]
+        K[:, 2, 0] -= alpha[:, 1]
+        K[:, 2, 1] += alpha[:, 0]
+        RtK = K.copy()  # Rz^T K: rows 0, 1 mix
+        RtK[:, 0, :] = c[:, None] * K[:, 0, :] + s[:, None] * K[:, 1, :]
+        RtK[:, 1, :] = -s[:, None] * K[:, 0, :] + c[:, None] * K[:, 1, :]
+        QK = np.einsum("kij,kjl->kil", Q, K)
+        self.n += n
+        self.S_M += np.einsum("kw,kij->wij", w3, M)
+        self.S_Mf += np.einsum("kw,ki->wi", w3, Mf)
+        self.S_f += f_p.sum(axis=0)
+        self.S_ff += float(np.einsum("ki,ki->", f_p, f_p))
+        self.S_QK += np.einsum("kw,kij->wij", w3, QK)
+        self.S_RK += RtK.sum(axis=0)
+        self.S_KK += np.einsum("kji,kjl->il", K, K)
+        Rf = _rz_apply(c, s, f_p)
+        self.S_KRf += np.einsum("kji,kj->i", K, Rf)
+        self.reference_sums.add(t_s, Q, w3, theta_dot)
+        return Q, omega_b, theta_dot
+
+    def _expand(self, S: np.ndarray, Om: np.ndarray, sign: float) -> np.ndarray:
+        """``sum exp(sign t Omega)^T X`` from [1, a, b] sums: ``S0 - sign Om S1 + Om^2 S2``."""
+        return S[0] - sign * Om @ S[1] + Om @ Om @ S[2]
+
+    def solve(self, omega_ip0: np.ndarray, sample_sigma_mps2: float, offset_s: float = 0.0
+              ) -> MovingLsqSolution | None:
+        """The estimate with the Earth axis ``omega^{i_p0} = A^T omega_ie^n`` (rad/s), or None while the
+        motion does not separate the biases from the force."""
+        n = self.n
+        if n < 10 or not sample_sigma_mps2 > 0.0:
+            return None
+        Om = skew(np.asarray(omega_ip0, dtype=float))
+        N = np.zeros((8, 8))
+        rhs = np.zeros(8)
+        N[:3, :3] = n * np.eye(3)
+        N[:3, 3:5] = self._expand(self.S_M, Om, 1.0)[:, :2]
+        N[:3, 5:8] = self._expand(self.S_QK, Om, 1.0)
+        N[3:5, 3:5] = n * np.eye(2)
+        N[3:5, 5:8] = self.S_RK[:2, :]
+        N[5:8, 5:8] = self.S_KK
+        N = np.triu(N) + np.triu(N, 1).T
+        rhs[:3] = self.S_Mf[0] - Om @ self.S_Mf[1] + Om @ Om @ self.S_Mf[2]
+        rhs[3:5] = self.S_f[:2]
+        rhs[5:8] = self.S_KRf
+        prior = (sample_sigma_mps2 / LEVER_ARM_PRIOR_M) ** 2
+        Np = N.copy()
+        Np[5:8, 5:8] += prior * np.eye(3)
+        if np.linalg.eigvalsh(Np[:5, :5])[0] < MIN_CONDITION * n:
+            return None
+        Ninv = np.linalg.inv(Np)
+        x = Ninv @ rhs
+        rss = max(0.0, self.S_ff - 2.0 * float(x @ rhs) + float(x @ N @ x))
+        chi2_dof = rss / sample_sigma_mps2**2 / max(1, 3 * n - 8)
+        P = self.reference_sums.reference(omega_ip0, offset_s)
+        cov_y = sample_sigma_mps2**2 * Ninv[:3, :3]
+        return MovingLsqSolution(
+            f_bref=P.T @ x[:3], cov_f=P.T @ cov_y @ P, nabla_xy=x[3:5].copy(), lever_arm_m=x[5:8].copy(),
+            lever_arm_sigma_m=sample_sigma_mps2 * np.sqrt(np.diag(Ninv)[5:8]), n_samples=n,
+            chi2_dof=chi2_dof, P=P)
+
+
+def base_model(fig) -> str:
+    """``still`` (the base never moved beyond :data:`STILL_SWAY_RMS_RAD` / :data:`STILL_RMS_RAD` and no
+    bump: the encoder least squares of :mod:`.dov_lsq` and the x/y-gyro heading apply, bit for bit as on
+    a static base) or ``moving`` (the base's motion is tracked: :class:`MovingBaseLsq`, the Kalman
+    filter's mean attitude). ``fig``: :class:`~.base_reference.MotionFigures`."""
+    if fig.bumps or fig.sway_rms_rad > STILL_SWAY_RMS_RAD or fig.rms_rad > STILL_RMS_RAD:
+        return "moving"
+    return "still"
+
+
+def rotation_angle(C: np.ndarray) -> float:
+    """Angle (rad) of a rotation matrix."""
+    return math.acos(max(-1.0, min(1.0, 0.5 * (float(np.trace(C)) - 1.0))))

@@ -1,0 +1,360 @@
+"""The reference base attitude: the chordal mean of the gyro-tracked base attitude, its motion figures,
+and bumps (beyond the paper; the reference semantics are those of ../shared/spec/interfaces.md).
+
+The base attitude in ``i_p0`` is ``Q_k = C_b^{i_p0}(t_k)`` (:mod:`.base_motion`); with the Earth's
+rotation taken out, ``G_k = exp(-t_k Omega) Q_k`` and ``C_b^n(t_k) = A G_k``. Sums of ``Q_k``
+weighted by ``[1, a_k, b_k]`` (``exp(-t Omega) = I - a Omega + b Omega^2``) are kept per second, so
+the Earth axis ``Omega`` (from the attitude) enters only when the reference is formed.
+
+**Bumps.** A bump is a lasting change of the base attitude within a few seconds. Each completed second
+gives the mean attitude ``Qbar_s``; its rotation vector from the first second is a straight line for a
+still base (the Earth's rotation about a fixed axis, the drift of the gyros over seconds), with
+zero-mean sway and vibration about it. For every candidate second ``c`` a line plus a step at ``c`` is
+fitted to the :data:`WINDOW_S` seconds before ``c - GAP_S`` and after ``c + GAP_S``; a step larger
+than ``max(BUMP_MIN, BUMP_SIGMAS`` times its 1-sigma from the fit's residuals``)`` that is the largest
+nearby is a bump. Sway makes the residuals, hence the threshold, large: under degrees of sway only
+bumps far beyond the sway's own wander are told apart. The ramp is then located on the 0.1-s means of
+``Q`` around ``c``, and the bump's rotation is what the gyros tracked across it,
+``Lambda = G(t_after) G(t_before)^T`` (Earth's rotation removed once ``Omega`` is known): a 1-s span
+of gyro random walk, not the seconds-long windows of the detector.
+
+**Reference.** Data after a bump are carried back to the attitude before it by ``Lambda^T`` (the
+spec: "later data are carried over to it by the gyros"), and the reference is the chordal mean of
+them all: ``P = polar(sum_j Lambda_j^T sum_{k in segment j} G_k)``, ``R = A P``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .rotations import dcm_to_rotvec, orthonormalize, skew
+
+__all__ = ["BUMP_MIN_RAD", "BUMP_SIGMAS", "GAP_S", "WINDOW_S", "BaseReference", "Bump", "MotionFigures"]
+
+WINDOW_S = 10
+"""Seconds of data each side of a candidate bump."""
+GAP_S = 2
+"""Seconds left out each side of a candidate bump (its ramp)."""
+BUMP_MIN_RAD = math.radians(2.0 / 3600.0)
+"""No step below 2" counts as a bump."""
+BUMP_SIGMAS = 10.0
+RAMP_MARGIN = 2
+"""0.1-s means added on each side of a located ramp."""
+
+
+@dataclass(frozen=True)
+class Bump:
+    """A detected bump: ramp ``[t_before_s, t_after_s]`` (s since the alignment's first sample), the
+    base attitudes ``Q`` (0.1-s means) on both sides, and the detector's step (rad, in ``i_p0``)."""
+
+    t_before_s: float
+    t_after_s: float
+    Q_before: np.ndarray
+    Q_after: np.ndarray
+    step_rad: float
+
+    def rotation(self, Om: np.ndarray) -> np.ndarray:
+        """``Lambda = G(t_after) G(t_before)^T`` with ``G = exp(-t Omega) Q``."""
+        return _earth_removed(self.t_after_s, self.Q_after, Om) @ _earth_removed(
+            self.t_before_s, self.Q_before, Om).T
+
+
+@dataclass
+class MotionFigures:
+    """The base's motion over the alignment's data, about the reference (rad)."""
+
+    rms_rad: float = 0.0  # rotation about the reference, RMS over the samples
+    sway_rms_rad: float = 0.0  # of the 1-s means (sway band), after a straight line per segment
+    vibration_rms_rad: float = 0.0  # within each second, RMS
+    peak_rad: float = 0.0  # largest 1-s mean rotation from the reference plus its within-second spread
+    bumps: list[dict] = field(default_factory=list)  # time_s, duration_s, size_arcsec
+
+    def as_dict(self) -> dict:
+        arcsec = 180.0 / math.pi * 3600.0
+        return {"rms_arcsec": self.rms_rad * arcsec, "sway_rms_arcsec": self.sway_rms_rad * arcsec,
+                "vibration_rms_arcsec": self.vibration_rms_rad * arcsec,
+                "peak_arcsec": self.peak_rad * arcsec, "bumps": [dict(b) for b in self.bumps]}
+
+
+_Z = skew(np.array([0.0, 0.0, 1.0]))
+
+
+def _earth_removed(t: float, Q: np.ndarray, Om: np.ndarray) -> np.ndarray:
+    w = float(np.linalg.norm(Om[[2, 0, 1], [1, 2, 0]]))
+    if w == 0.0:
+        return Q
+    a, b = math.sin(w * t) / w, (1.0 - math.cos(w * t)) / w**2
+    return (np.eye(3) - a * Om + b * Om @ Om) @ Q
+
+
+class BaseReference:
+    """Per-second sums of the base attitude, bump detection, the reference and the motion figures.
+
+    Memory grows with the data: per second 36 numbers (the reference sums) and per 0.1 s four (the
+    attitude trace that locates a bump's ramp), about 1.6 MB per hour of data."""
+
+    def __init__(self) -> None:
+        self._sec: list[np.ndarray] = []  # per completed second: (4, 3, 3) sums [1, a, b, theta_dot] of Q
+        self._sec_n: list[int] = []
+        self._sec_t: list[float] = []  # mean time of each second's samples
+        self._cur_s: int | None = None
+        self._cur = np.zeros((4, 3, 3))
+        self._cur_n = 0
+        self._cur_t = 0.0
+        self._ten_t: list[float] = []  # per 0.1 s: mean time, sums [1, theta_dot] of Q, count
+        self._ten_S: list[np.ndarray] = []
+        self._ten_nn: list[int] = []
+        self._ten_i: int | None = None
+        self._ten_sum = np.zeros((2, 3, 3))
+        self._ten_tsum = 0.0
+        self._ten_n = 0
+        self._P0: np.ndarray | None = None
+        self._bumps: list[Bump] = []
+        self._bumps_at: tuple[int, float] | None = None  # (seconds, offset) the bump list was found from
+        self._rv_cache: tuple[float, int, list[np.ndarray]] | None = None  # (offset, seconds, rotvecs)
+
+    # ------------------------------------------------------------------ input
+    def add(self, t_s: np.ndarray, Q: np.ndarray, w3: np.ndarray, theta_dot: np.ndarray) -> None:
+        """Samples: times (s since the first sample), base attitudes ``Q`` (N, 3, 3), Earth weights
+        ``[1, a, b]`` (N, 3), encoder rates (N,)."""
+        if self._P0 is None and len(t_s):
+            self._P0 = orthonormalize(Q[0])
+        sec = np.floor(t_s).astype(np.int64)
+        ten = np.floor(t_s * 10.0).astype(np.int64)
+        w4 = np.column_stack([w3, theta_dot])
+        for lo, hi in _runs(sec):
+            s = int(sec[lo])
+            if self._cur_s is not None and s != self._cur_s:
+                self._close_second()
+            for a, b in _runs(ten[lo:hi]):
+                i = int(ten[lo + a])
+                if self._ten_i is not None and i != self._ten_i:
+                    self._close_tenth()
+                self._ten_i = i
+                self._ten_sum[0] += Q[lo + a:lo + b].sum(axis=0)
+                self._ten_sum[1] += np.einsum("k,kij->ij", theta_dot[lo + a:lo + b], Q[lo + a:lo + b])
+                self._ten_n += b - a
+                self._ten_tsum += float(t_s[lo + a:lo + b].sum())
+            self._cur_s = s
+            self._cur += np.einsum("kw,kij->wij", w4[lo:hi], Q[lo:hi])
+            self._cur_n += hi - lo
+            self._cur_t += float(t_s[lo:hi].sum())
+
+    def _close_tenth(self) -> None:
+        if self._ten_n:
+            self._ten_t.append(self._ten_tsum / self._ten_n)
+            self._ten_S.append(self._ten_sum.copy())
+            self._ten_nn.append(self._ten_n)
+        self._ten_sum = np.zeros((2, 3, 3))
+        self._ten_n = 0
+        self._ten_tsum = 0.0
+
+    def _close_second(self) -> None:
+        n = self._cur_n
+        if not n:
+            return
+        self._sec.append(self._cur.copy())
+        self._sec_n.append(n)
+        self._sec_t.append(self._cur_t / n)
+        self._cur = np.zeros((4, 3, 3))
+        self._cur_n = 0
+        self._cur_t = 0.0
+
+    def close(self) -> None:
+        """End of data: the last partial second and tenth count."""
+        self._close_tenth()
+        self._close_second()
+
+    @property
+    def seconds(self) -> int:
+        """Completed seconds of data."""
+        return len(self._sec)
+
+    # ------------------------------------------------------------------ bumps
+    def _mean_Q(self, S: np.ndarray, n: int, offset_s: float) -> np.ndarray:
+        """Mean attitude from sums ``[1, ..., theta_dot]`` (first and last) with the encoder ``offset_s``
+        late: ``Q Rz(d theta_dot)^T ~ Q (I - d theta_dot [e_z x])``."""
+        return orthonormalize((S[0] - offset_s * S[-1] @ _Z) / n)
+
+    def _sec_rv(self, offset_s: float) -> list[np.ndarray]:
+        """Per second, the rotation vector of the mean attitude from the first sample's."""
+        c = self._rv_cache
+        if c is None or c[0] != offset_s:
+            c = (offset_s, 0, [])
+        rv = c[2]
+        for i in range(c[1], len(self._sec)):
+            rv.append(dcm_to_rotvec(self._mean_Q(self._sec[i], self._sec_n[i], offset_s) @ self._P0.T))
+        self._rv_cache = (offset_s, len(self._sec), rv)
+        return rv
+
+    def bumps(self, offset_s: float = 0.0) -> list[Bump]:
+        """The bumps in the data so far (found again whenever a second has been added), with the encoder
+        ``offset_s`` late compensated first: a late encoder turns the tracked base wherever the table
+        rate changes, which is no bump."""
+        key = (len(self._sec), float(offset_s))
+        if self._bumps_at != key:
+            self._bumps = self._find_bumps(float(offset_s))
+            self._bumps_at = key
+        return self._bumps
+
+    def _find_bumps(self, offset_s: float) -> list[Bump]:
+        rv = self._sec_rv(offset_s)
+        m = len(rv)
+        if m < 2 * GAP_S + 5:
+            return []
+        steps = np.zeros((m, 3))
+        white = np.full(m, np.inf)
+        lines: dict[int, tuple[float, np.ndarray, np.ndarray]] = {}
+        for c in range(GAP_S + 1, m - GAP_S):
+            steps[c], white[c], lines[c] = self._step_at(c, rv)
+        size = np.linalg.norm(steps, axis=1)
+        scored = size[GAP_S + 1:m - GAP_S]
+        robust = float(np.median(scored)) if len(scored) else 0.0
+        limit = np.maximum(max(BUMP_MIN_RAD, BUMP_SIGMAS * robust), BUMP_SIGMAS * white)
+        out: list[Bump] = []
+        last = -10**9
+        for c in range(GAP_S + 1, m - GAP_S):
+            if size[c] <= limit[c] or c <= last + 2 * GAP_S:
+                continue
+            if size[c] < size[max(0, c - GAP_S):c + GAP_S + 1].max():
+                continue  # not the largest step about here
+            out.append(self._locate(c, steps[c], lines[c], offset_s))
+            last = c
+        return out
+
+    def _step_at(self, c: int, rv: list[np.ndarray]) -> tuple[np.ndarray, float, tuple[float, np.ndarray,
+                                                                                          np.ndarray]]:
+        """(step, its white-noise 1-sigma, the line before it as (t_mean, intercept, slope)): line + step
+        at second ``c`` fitted to the windows either side."""
+        m = len(rv)
+        left = list(range(max(0, c - GAP_S - WINDOW_S), max(0, c - GAP_S)))
+        right = list(range(min(m, c + GAP_S), min(m, c + GAP_S + WINDOW_S)))
+        idx = left + right
+        if len(left) < 1 or len(right) < 1 or len(idx) < 5:
+            return np.zeros(3), math.inf, (0.0, np.zeros(3), np.zeros(3))
+        t = np.array([self._sec_t[i] for i in idx])
+        t_mean = float(t.mean())
+        H = np.column_stack([np.ones(len(idx)), t - t_mean, [0.0] * len(left) + [1.0] * len(right)])
+        Y = np.array([rv[i] for i in idx])
+        coef, *_ = np.linalg.lstsq(H, Y, rcond=None)
+        res = Y - H @ coef
+        sigma = math.sqrt(float((res**2).sum()) / (3 * max(1, len(idx) - 3)))
+        return coef[2], sigma * math.sqrt(float(np.linalg.inv(H.T @ H)[2, 2])), (t_mean, coef[0], coef[1])
+
+    def _locate(self, c: int, step: np.ndarray, line: tuple[float, np.ndarray, np.ndarray],
+                offset_s: float) -> Bump:
+        """The ramp on the 0.1-s means within ``c -+ (GAP_S + 1)``: from the last one before the
+        attitude leaves the fitted line (10 % of the step along it) to the first one past 90 %, each
+        widened by :data:`RAMP_MARGIN` means."""
+        size = float(np.linalg.norm(step))
+        u = step / size
+        tt = np.array(self._ten_t)
+        sel = np.flatnonzero((tt >= c - GAP_S - 1) & (tt < c + GAP_S + 1))
+        if len(sel) < 4:
+            k0 = max(0, c - GAP_S)
+            k1 = min(len(self._sec) - 1, c + GAP_S)
+            Qb = self._mean_Q(self._sec[k0], self._sec_n[k0], offset_s)
+            Qa = self._mean_Q(self._sec[k1], self._sec_n[k1], offset_s)
+            return Bump(self._sec_t[k0], self._sec_t[k1], Qb, Qa, size)
+        t = tt[sel]
+        Qs = [self._mean_Q(self._ten_S[i], self._ten_nn[i], offset_s) for i in sel]
+        rv = np.array([dcm_to_rotvec(Q @ self._P0.T) for Q in Qs])
+        t_mean, c0, c1 = line
+        prog = (rv - c0[None] - (t - t_mean)[:, None] * c1[None]) @ u / size
+        above = np.flatnonzero(prog > 0.9)
+        first_above = int(above[0]) if len(above) else len(t) - 1
+        below = np.flatnonzero(prog[:first_above] < 0.1)
+        i0 = max(0, (int(below[-1]) if len(below) else 0) - RAMP_MARGIN)
+        i1 = min(len(t) - 1, max(first_above, i0 + 1) + RAMP_MARGIN)
+        return Bump(float(t[i0]), float(t[i1]), Qs[i0], Qs[i1], size)
+
+    # ------------------------------------------------------------------ output
+    def _segments(self, bumps: list[Bump]) -> list[tuple[int, int]]:
+        """Second index ranges between bumps (a bump's ramp second goes with the data before it)."""
+        m = len(self._sec)
+        cuts = [0] + [min(m, int(math.floor(b.t_before_s)) + 1) for b in bumps] + [m]
+        return [(cuts[j], cuts[j + 1]) for j in range(len(cuts) - 1)]
+
+    def carried(self, Om: np.ndarray, offset_s: float = 0.0) -> list[np.ndarray]:
+        """Per segment, the rotation that carries its attitudes back to before the first bump."""
+        out, L = [np.eye(3)], np.eye(3)
+        for b in self.bumps(offset_s):
+            L = b.rotation(Om) @ L
+            out.append(L)
+        return out
+
+    def reference(self, omega_ip0: np.ndarray, offset_s: float = 0.0) -> np.ndarray | None:
+        """``P``: the mean base attitude with the Earth's rotation removed, so that ``R = A P``."""
+        if not self._sec and not self._cur_n:
+            return None
+        Om = skew(np.asarray(omega_ip0, dtype=float))
+
+        def expand(S: np.ndarray) -> np.ndarray:
+            return S[0] - Om @ S[1] + Om @ Om @ S[2] - offset_s * S[3] @ _Z
+
+        total = np.zeros((3, 3))
+        Ls = self.carried(Om, offset_s)
+        for L, (lo, hi) in zip(Ls, self._segments(self.bumps(offset_s))):
+            if hi > lo:
+                total += L.T @ expand(np.sum(self._sec[lo:hi], axis=0))
+        if self._cur_n:  # the second not yet closed belongs to the last segment
+            total += Ls[-1].T @ expand(self._cur)
+        return orthonormalize(total)
+
+    def figures(self, omega_ip0: np.ndarray, offset_s: float = 0.0) -> MotionFigures:
+        """Motion figures about the reference (see :class:`MotionFigures`)."""
+        fig = MotionFigures()
+        P = self.reference(omega_ip0, offset_s)
+        if P is None or not self._sec:
+            return fig
+        Om = skew(np.asarray(omega_ip0, dtype=float))
+        Ls = self.carried(Om, offset_s)
+        bumps = self.bumps(offset_s)
+        n_tot, acc = 0, 0.0
+        rv_all, w_all, seg_id, spread = [], [], [], []
+        for j, (lo, hi) in enumerate(self._segments(bumps)):
+            for i in range(lo, hi):
+                n = self._sec_n[i]
+                S = self._sec[i]
+                mean = Ls[j].T @ (S[0] - Om @ S[1] + Om @ Om @ S[2] - offset_s * S[3] @ _Z) / n
+                Pm = orthonormalize(mean)
+                acc += n * max(0.0, 3.0 - float(np.trace(P.T @ mean)))
+                spread.append(max(0.0, 3.0 - float(np.trace(Pm.T @ mean))))
+                n_tot += n
+                rv_all.append(dcm_to_rotvec(Pm @ P.T))
+                w_all.append(n)
+                seg_id.append(j)
+        fig.rms_rad = math.sqrt(acc / n_tot) if n_tot else 0.0
+        rv = np.array(rv_all)
+        w = np.array(w_all, dtype=float)
+        sp = np.array(spread)
+        fig.vibration_rms_rad = math.sqrt(float(np.average(sp, weights=w)))
+        resid = np.zeros_like(rv)
+        seg = np.array(seg_id)
+        tt = np.array(self._sec_t[:len(rv)])
+        for j in np.unique(seg):
+            sel = seg == j
+            if sel.sum() >= 3:
+                H = np.column_stack([np.ones(sel.sum()), tt[sel] - tt[sel].mean()])
+                coef, *_ = np.linalg.lstsq(H, rv[sel], rcond=None)
+                resid[sel] = rv[sel] - H @ coef
+        fig.sway_rms_rad = math.sqrt(float(np.average((resid**2).sum(axis=1), weights=w)))
+        fig.peak_rad = float(np.max(np.linalg.norm(rv, axis=1) + np.sqrt(sp)))
+        arcsec = 180.0 / math.pi * 3600.0
+        fig.bumps = [{"time_s": b.t_before_s, "duration_s": b.t_after_s - b.t_before_s,
+                      "size_arcsec": float(np.linalg.norm(dcm_to_rotvec(b.rotation(Om)))) * arcsec}
+                     for b in bumps]
+        return fig
+
+
+def _runs(idx: np.ndarray) -> list[tuple[int, int]]:
+    """[lo, hi) ranges of equal consecutive values."""
+    if not len(idx):
+        return []
+    starts = np.flatnonzero(np.concatenate([[True], idx[1:] != idx[:-1]]))
+    ends = np.concatenate([starts[1:], [len(idx)]])
+    return list(zip(starts.tolist(), ends.tolist()))
+

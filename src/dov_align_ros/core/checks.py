@@ -5,13 +5,23 @@ On a static base, ``omega^p_z = omega_ie . z_p + theta_dot + eps_z + noise``. Ov
 ``(omega_ie . z_p + eps_z) T`` plus noise, whatever the table does. A window fails when
 ``|residual rate| > tol``, with
 
-    tol = omega_ie + 3 sigma_eps + 6 ARW / sqrt(T) + SCALE_TOL |rate| + LATENCY_TOL_S |d rate| / T
+    tol = max(MIN_TOL_RPS, omega_ie + 3 sigma_eps + 6 ARW / sqrt(T) + SCALE_TOL |rate|
+              + LATENCY_TOL_S |d rate| / T)
 
 (the Earth rate's full size, since the z axis's direction is what is being estimated; the configured
 drift 1-sigma; the ARW over the window; a z-gyro scale factor up to :data:`SCALE_TOL`; an encoder stamp
 latency up to :data:`LATENCY_TOL_S` while the rate changes). A missing, stopped, stale or wrong
 turntable stream, or a turning table reported static, leaves the whole table rate (0.2 rad/s at
 12 deg/s, thousands of times ``tol``) in the residual.
+
+On a moving base the residual also holds the base's own yaw rate (sway about the table axis): zero-mean
+over tens of seconds, where an encoder fault is steady. Each window is therefore judged against the
+median and the robust spread of the residuals of the :data:`SPAN_WINDOWS` windows either side (so its
+verdict waits for them; the end of data judges the rest with what there is): it fails when it leaves
+the median by more than ``tol`` plus :data:`SWAY_SIGMAS` robust sigmas, or when the span's mean (the
+base's net yaw over it) exceeds ``tol`` plus :data:`SWAY_MEAN` robust sigmas. On a still base the spread
+is the ARW's and nothing changes; a held or stale angle among sound windows leaves the median and fails;
+a steady fault moves the mean and fails. ``tol`` never goes below :data:`MIN_TOL_RPS` (a bump).
 """
 
 from __future__ import annotations
@@ -24,7 +34,8 @@ import numpy as np
 from .earth import OMEGA_IE
 
 __all__ = [
-    "GyroEncoderCheck", "GyroEncoderSummary", "LATENCY_TOL_S", "ROTATING_RPS", "SCALE_TOL", "WINDOW_S"
+    "GyroEncoderCheck", "GyroEncoderSummary", "LATENCY_TOL_S", "ROTATING_RPS", "SCALE_TOL", "SPAN_WINDOWS",
+    "MIN_TOL_RPS", "SWAY_MEAN", "SWAY_SIGMAS", "WINDOW_S",
 ]
 
 WINDOW_S = 1.0
@@ -32,6 +43,16 @@ SCALE_TOL = 2e-4
 LATENCY_TOL_S = 0.01
 ROTATING_RPS = 10.0 * OMEGA_IE
 """A window whose encoder or gyro rate exceeds this counts as turning."""
+SPAN_WINDOWS = 15
+"""Windows either side of a judged one whose residuals tell the base's own yaw from an encoder fault."""
+SWAY_SIGMAS = 6.0
+SWAY_MEAN = 0.5
+"""A sway of period up to 30 s leaves at most ~0.3 of its rate amplitude (~ its robust sigma) as the mean of a
+31-window span; an encoder fault in half the windows leaves half the table rate."""
+MIN_TOL_RPS = 2e-3
+"""Floor of the tolerance (0.11 deg/s): a bump of the base turns it by tens of arcseconds within a second;
+a missing, held or wrong encoder leaves the table rate, a hundred times more at 12 deg/s."""
+MAD_TO_SIGMA = 1.4826
 
 
 @dataclass
@@ -59,6 +80,8 @@ class GyroEncoderCheck:
         self._win = -1
         self._acc = np.zeros(3)  # int omega_z dt, d theta, T
         self._rate_prev: float | None = None
+        self._windows: list[tuple] = []  # every closed window (5 numbers a second)
+        self._judged = 0  # windows counted into the summary
 
     def add(self, stamp_ns: np.ndarray, omega_z: np.ndarray, theta: np.ndarray) -> None:
         if not len(stamp_ns):
@@ -87,30 +110,65 @@ class GyroEncoderCheck:
         self._prev = (int(stamp_ns[-1]), float(omega_z[-1]), float(theta[-1]))
 
     def close_into(self, s: GyroEncoderSummary) -> None:
-        """Judge the current (partial) window into ``s`` (a copy of the summary) without closing it."""
-        self._judge(s, self._acc, self._rate_prev)
+        """Judge the windows still waiting and the current (partial) one into ``s`` (a copy of the
+        summary) without closing anything: the end of data."""
+        windows = list(self._windows)
+        w = self._window(self._acc, self._rate_prev)
+        if w is not None:
+            windows.append(w)
+        resid = np.array([x[1] for x in windows])
+        for k in range(self._judged, len(windows)):
+            self._judge(s, windows[k], _span(resid, k))
 
     def _close(self) -> None:
-        self._rate_prev = self._judge(self.summary, self._acc, self._rate_prev)
+        w = self._window(self._acc, self._rate_prev)
         self._acc = np.zeros(3)
+        if w is None:
+            return
+        self._rate_prev = w[3]
+        self._windows.append(w)
+        n = len(self._windows)
+        while self._judged < n and n >= max(self._judged + SPAN_WINDOWS + 1, 2 * SPAN_WINDOWS + 1):
+            resid = np.array([x[1] for x in self._windows[-(3 * SPAN_WINDOWS + 2):]])
+            k = self._judged - (n - len(resid))  # its index in ``resid``
+            self._judge(self.summary, self._windows[self._judged], _span(resid, k))
+            self._judged += 1
 
-    def _judge(self, s: GyroEncoderSummary, acc: np.ndarray, rate_prev: float | None) -> float | None:
-        """Count one window into ``s``; returns its encoder rate (None for an empty window)."""
+    def _window(self, acc: np.ndarray, rate_prev: float | None) -> tuple | None:
+        """(end s, residual rate, tolerance, encoder rate, turning) of a window, None when empty."""
         gyro, dtheta, T = (float(v) for v in acc)
         if T <= 0.0:
-            return rate_prev
-        s.windows += 1
-        s.last_end_s = (self._win + 1) * WINDOW_S
+            return None
         rate = dtheta / T
         d_rate = 0.0 if rate_prev is None else abs(rate - rate_prev)
-        tol = (OMEGA_IE + 3.0 * self.drift + 6.0 * self.arw / math.sqrt(T) + SCALE_TOL * abs(rate)
-               + LATENCY_TOL_S * d_rate / T)
-        resid = (gyro - dtheta) / T
-        if abs(resid) > tol:
+        tol = max(MIN_TOL_RPS, OMEGA_IE + 3.0 * self.drift + 6.0 * self.arw / math.sqrt(T)
+                  + SCALE_TOL * abs(rate) + LATENCY_TOL_S * d_rate / T)
+        turning = max(abs(rate), abs(gyro / T)) > ROTATING_RPS
+        return ((self._win + 1) * WINDOW_S, (gyro - dtheta) / T, tol, rate, turning)
+
+    @staticmethod
+    def _judge(s: GyroEncoderSummary, w: tuple, span: list[float]) -> None:
+        """Count one window into ``s``. The base's own yaw moves the residual too; it is zero-mean over the
+        span (:data:`SPAN_WINDOWS` either side), an encoder fault is not: the window fails when its
+        residual leaves the span's median by more than the tolerance plus :data:`SWAY_SIGMAS` robust
+        sigmas of the span, or when the span's mean (the base's net yaw over it, bounded for a sway)
+        exceeds the tolerance plus :data:`SWAY_MEAN` robust sigmas."""
+        t_end, resid, tol, _, turning = w
+        r = np.asarray(span, dtype=float)
+        m = float(np.median(r))
+        spread = MAD_TO_SIGMA * float(np.median(np.abs(r - m)))
+        s.windows += 1
+        s.last_end_s = max(s.last_end_s, t_end)
+        if abs(resid - m) > tol + SWAY_SIGMAS * spread or abs(float(r.mean())) > tol + SWAY_MEAN * spread:
             s.bad += 1
-            turning = max(abs(rate), abs(gyro / T)) > ROTATING_RPS
             s.bad_turning += int(turning)
             s.worst_residual_rps = max(s.worst_residual_rps, abs(resid))
-            t_end = (self._win + 1) * WINDOW_S
-            s.last_bad_s = t_end
-        return rate
+            s.last_bad_s = t_end if s.last_bad_s is None else max(s.last_bad_s, t_end)
+
+
+def _span(resid: np.ndarray, k: int) -> np.ndarray:
+    """The residuals of the 2 :data:`SPAN_WINDOWS` + 1 windows about window ``k`` (shifted inside at the
+    ends)."""
+    width = 2 * SPAN_WINDOWS + 1
+    lo = max(0, min(k - SPAN_WINDOWS, len(resid) - width))
+    return resid[lo:lo + width]

@@ -64,3 +64,11 @@ def quat_from_dcm(C: np.ndarray) -> np.ndarray:
 def dcm_from_quat(q_xyzw: Sequence[float]) -> np.ndarray:
     """Rotation matrix of a quaternion (x, y, z, w) (normalised first): v_parent = C v_child."""
     return Rotation.from_quat(np.asarray(q_xyzw, dtype=float)).as_matrix()
+
+
+def nearest_rotation(M: np.ndarray) -> np.ndarray:
+    """The rotation nearest to M in the Frobenius norm (SVD, det +1): the chordal L2 mean of rotations
+    is `nearest_rotation(mean of their matrices)`, as scipy's `Rotation.mean`."""
+    U, _, Vt = np.linalg.svd(np.asarray(M, dtype=float))
+    d = np.sign(np.linalg.det(U @ Vt))
+    return U @ np.diag([1.0, 1.0, d]) @ Vt

@@ -31,6 +31,10 @@ Schema (units in the key names):
         encoder_noise_arcsec, noise (bool), gyro_bias_instability_dph, accel_bias_instability_ug (3 each),
         gyro_bias_corr_time_s, accel_bias_corr_time_s, mounting_misalignment_arcsec (3),
         encoder_resolution_arcsec, encoder_time_offset_ms}  (imu_sim_ros.config_imu; new ones default 0)
+  motion: {sway, random_sway, angular_vibration, linear_vibration, translation, bumps, lever_arm_m}
+        base motion about the `attitude` (its centre), all off when absent (imu_sim_ros.config_motion;
+        model in imu_sim_ros.motion; config/sim_sway.yaml, sim_boat.yaml, sim_vibration.yaml,
+        sim_bump.yaml are examples)
   seed: int >= 0
 
 Ranges checked: latitude [-90, 90], longitude [-180, 360], height [-12000, 100000] m, pitch
@@ -52,6 +56,7 @@ from typing import Any
 
 from .attitude import dcm_from_quat, euler_deg_from_dcm
 from .config_imu import IMU_DEFAULTS, ImuConfig, imu_to_dict, parse_imu
+from .config_motion import MOTION_DEFAULTS, MotionConfig, motion_to_dict, parse_motion
 from .config_turntable import TurntableConfig, parse_turntable
 from .config_values import (
     ConfigError,
@@ -63,7 +68,7 @@ from .config_values import (
 )
 from .earth import GRAVITY_MODELS
 
-__all__ = ["ConfigError", "ImuConfig", "SimConfig", "load_sim_config", "DEFAULTS"]
+__all__ = ["ConfigError", "ImuConfig", "MotionConfig", "SimConfig", "load_sim_config", "DEFAULTS"]
 
 
 DEFAULTS: dict[str, Any] = {
@@ -74,6 +79,7 @@ DEFAULTS: dict[str, Any] = {
     "time": {"rate_hz": 100.0, "duration_s": 360.0, "start_time_s": 1700000000.0},
     "turntable": {"accel_deg_s2": 12.0, "profile": "static"},
     "imu": IMU_DEFAULTS,
+    "motion": MOTION_DEFAULTS,
     "seed": 1,
 }
 
@@ -155,6 +161,7 @@ class SimConfig:
     turntable: TurntableConfig
     imu: ImuConfig
     seed: int
+    motion: MotionConfig = MotionConfig()
     extra: Mapping[str, Any] = field(default_factory=dict)
 
     @classmethod
@@ -332,7 +339,7 @@ def _parse_seed(data: Mapping[str, Any]) -> int:
 def _parse(data: Mapping[str, Any]) -> SimConfig:
     if not isinstance(data, Mapping):
         raise ConfigError(f"config must be a mapping, got {type(data).__name__}")
-    known = ("site", "attitude", "gravity", "dov", "time", "turntable", "imu", "seed")
+    known = ("site", "attitude", "gravity", "dov", "time", "turntable", "imu", "motion", "seed")
     return SimConfig(
         site=_parse_site(data),
         attitude=_parse_attitude(data),
@@ -342,6 +349,7 @@ def _parse(data: Mapping[str, Any]) -> SimConfig:
         turntable=parse_turntable(data, DEFAULTS["turntable"]["accel_deg_s2"]),
         imu=parse_imu(data),
         seed=_parse_seed(data),
+        motion=parse_motion(data),
         extra={k: copy.deepcopy(v) for k, v in data.items() if k not in known},
     )
 
@@ -364,6 +372,7 @@ def _to_dict(cfg: SimConfig) -> dict[str, Any]:
             "sequence": [s.to_dict() for s in cfg.turntable.sequence],
         },
         "imu": imu_to_dict(cfg.imu),
+        "motion": motion_to_dict(cfg.motion),
         "seed": cfg.seed,
     }
     out.update(copy.deepcopy(dict(cfg.extra)))

@@ -42,6 +42,8 @@ NOISE_CHUNK: int = 4096
 """Samples per internal noise chunk (part of the reproducibility contract: changing it changes output)."""
 
 STREAM_GYRO, STREAM_ACCEL, STREAM_ENCODER, STREAM_GYRO_GM, STREAM_ACCEL_GM = 0, 1, 2, 3, 4
+STREAM_RANDOM_SWAY = 5
+"""The base's random sway (imu_sim_ros.motion): a stream of its own, so it changes no sensor draw."""
 _GM_BLOCK = 256
 
 
@@ -128,6 +130,18 @@ def lever_arm_specific_force(
     return out
 
 
+def lever_arm_specific_force_rigid(
+    f_p: np.ndarray, omega_p: np.ndarray, alpha_p: np.ndarray, lever_arm_m: np.ndarray
+) -> np.ndarray:
+    """Per-axis true specific force vectors (N,3,3): [:, i, :] = f^p + w x (w x r_i) + alpha x r_i with
+    per-sample rate w (N,3) and angular acceleration alpha (N,3) of p against n, in p."""
+    r = np.asarray(lever_arm_m, dtype=float)[None, :, :]
+    w = np.asarray(omega_p, dtype=float)[:, None, :]
+    w_r = np.cross(w, r)
+    return np.asarray(f_p, dtype=float)[:, None, :] + np.cross(w, w_r) + np.cross(
+        np.asarray(alpha_p, dtype=float)[:, None, :], r)
+
+
 def measure_gyro(
     omega_p: np.ndarray, errors: SensorErrors, unit_noise: np.ndarray | None, rate_hz: float
 ) -> np.ndarray:
@@ -145,10 +159,17 @@ def measure_accel(
     errors: SensorErrors,
     unit_noise: np.ndarray | None,
     rate_hz: float,
+    rates_np_p: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
-    """Accelerometer reading (N,3): u_i . (f^p + lever-arm terms at r_i) + bias + VRW sqrt(fs) * noise."""
+    """Accelerometer reading (N,3): u_i . (f^p + lever-arm terms at r_i) + bias + VRW sqrt(fs) * noise.
+
+    `rates_np_p` (a moving base): (w, alpha) of p against n, (N,3) each, for the lever-arm terms
+    instead of the table's own theta_dot e_z, theta_ddot e_z."""
     if np.any(errors.lever_arm_m):
-        per_axis = lever_arm_specific_force(f_p, theta_dot, theta_ddot, errors.lever_arm_m)
+        if rates_np_p is not None:
+            per_axis = lever_arm_specific_force_rigid(f_p, rates_np_p[0], rates_np_p[1], errors.lever_arm_m)
+        else:
+            per_axis = lever_arm_specific_force(f_p, theta_dot, theta_ddot, errors.lever_arm_m)
         out = np.einsum("nij,ij->ni", per_axis, errors.accel_matrix)
     else:
         out = f_p @ errors.accel_matrix.T

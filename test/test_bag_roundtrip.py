@@ -119,6 +119,34 @@ def test_simulate_writes_the_spec_topics(short_bags, storage):
     assert sidecar["eta_arcsec"] == pytest.approx(5.0, abs=1e-9)
     assert sidecar["xi_arcsec"] == pytest.approx(18.0, abs=1e-9)
     assert sidecar["q_bn_xyzw"] == [float(v) for v in sim.truth.q_bn_xyzw]
+    assert sidecar["motion"]["active"] is False and sidecar["motion"]["bumps"] == []
+
+
+def test_a_moving_base_bag_carries_the_reference_attitude_and_the_motion_summary(tmp_path):
+    """The reference written (topic and sidecar) is the base's mean attitude before the bump, not the
+    configured centre; the sidecar's `motion` is the simulator's summary."""
+    from dov_align_ros.offline.writer import write_simulation
+
+    data = short_sim_dict(duration_s=12.0, rest_s=4.0, move_deg=60.0, move_s=8.0)
+    data["motion"] = {"sway": [{"axis": "pitch", "amplitude_deg": 2.0, "period_s": 5.0, "phase_deg": 90.0}],
+                      "bumps": [{"time_s": 8.0, "duration_s": 0.5, "rotation_arcsec": [30.0, 0.0, 0.0]}],
+                      "lever_arm_m": [0.0, 0.0, 1.0]}
+    sim = Simulator(load_sim_config(data))
+    write_simulation(sim, tmp_path / "sway", "mcap", progress=False)
+    with BagReader(tmp_path / "sway") as bag:
+        topics = [t for t in bag.topics() if t.msgtype == m.QUATERNION_STAMPED]
+        refs = [m.deserialize(d, t.msgtype) for t, _, d in bag.messages(topics)]
+    assert len(refs) == 1
+    q = m.quaternion_xyzw(refs[0])
+    assert np.array_equal(q, np.asarray(sim.truth.q_bn_xyzw, dtype=float))
+    np.testing.assert_allclose(sim.truth.C_b_n, sim.reference_C_b_n(0.0, 8.0), atol=1e-15)
+    C_c = sim.truth.C_b_n_centre
+    off = np.arccos(min(1.0, (np.trace(C_c.T @ sim.truth.C_b_n) - 1) / 2)) / ARCSEC
+    assert off > 10.0  # the mean of a 2 deg cosine sway over 8 s is not the centre
+    sidecar = json.loads((tmp_path / "sway.truth.json").read_text())
+    assert sidecar["q_bn_xyzw"] == [float(v) for v in sim.truth.q_bn_xyzw]
+    assert sidecar["motion"] == json.loads(json.dumps(sim.motion_summary()))
+    assert sidecar["motion"]["bumps"][0]["size_arcsec"] == pytest.approx(30.0)
 
 
 @pytest.mark.parametrize("storage", ["sqlite3", "mcap"])

@@ -13,7 +13,9 @@ Attitude: `C_b^n(t) = C_centre B(t) E(t)`.
   duration_s` clipped to [0, 1]: B_i's body rate is `s_i' rho_i`, its acceleration `s_i'' rho_i`.
 - Products compose exactly: for `R = A Q`, `omega_R = Q^T omega_A + omega_Q` and
   `alpha_R = Q^T alpha_A - omega_Q x (Q^T omega_A) + alpha_Q` (body rates, `R^T dR/dt = [omega x]`).
-So `omega_nb^b` and `alpha_nb^b` are exact (to rounding) at any angle.
+So `omega_nb^b` and `alpha_nb^b` are exact (to rounding) at any angle. E and the bump rotations are
+written out (scipy's `Rotation.from_euler` costs ~7 us per sample); test/test_sim_motion.py checks them
+against products of Rodrigues rotations.
 
 Random sway: per Euler angle with sigma > 0, `components` sinusoids with frequencies uniform in
 [1/period_band_s[1], 1/period_band_s[0]], phases uniform, Rayleigh-distributed amplitudes scaled so
@@ -37,7 +39,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from .config_motion import BASE_AXES, ENU_AXES, EULER_AXES, MotionConfig
 from .sensors import STREAM_RANDOM_SWAY
@@ -86,7 +87,8 @@ class Oscillations:
                                   (other.axis, other.amp, other.w, other.phase))))
 
     def evaluate(self, t: np.ndarray, n_axes: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Value, first and second derivative per axis, (N, n_axes) each."""
+        """Value, first and second derivative per axis, (N, n_axes) each. Term by term, element-wise:
+        a sample's value does not depend on which other times are evaluated with it."""
         val, d1, d2 = (np.zeros((t.shape[0], n_axes)) for _ in range(3))
         for k in range(len(self)):
             arg = self.w[k] * t + self.phase[k]
@@ -96,6 +98,13 @@ class Oscillations:
             d1[:, ax] += A * w * c
             d2[:, ax] -= A * w * w * s
         return val, d1, d2
+
+    def value(self, t: np.ndarray, n_axes: int = 3) -> np.ndarray:
+        """The value alone (as `evaluate(t)[0]`, bit for bit, at half the cost)."""
+        val = np.zeros((t.shape[0], n_axes))
+        for k in range(len(self)):
+            val[:, self.axis[k]] += self.amp[k] * np.sin(self.w[k] * t + self.phase[k])
+        return val
 
 
 def _oscillations(terms, axes: tuple[str, ...], amp_name: str, amp_unit: float,
@@ -157,6 +166,23 @@ def compose_rotations(a: BaseRotation, q: BaseRotation) -> BaseRotation:
     )
 
 
+def euler_matrix(ang: np.ndarray) -> np.ndarray:
+    """E = Rz(-yaw) Rx(pitch) Ry(roll) of columns [pitch, roll, yaw] (rad), written out, (N,3,3)."""
+    sp, cp, sr, cr = np.sin(ang[:, 0]), np.cos(ang[:, 0]), np.sin(ang[:, 1]), np.cos(ang[:, 1])
+    sy, cy = np.sin(ang[:, 2]), np.cos(ang[:, 2])
+    R = np.empty((ang.shape[0], 3, 3))
+    R[:, 0, 0] = cy * cr + sy * sp * sr
+    R[:, 0, 1] = sy * cp
+    R[:, 0, 2] = cy * sr - sy * sp * cr
+    R[:, 1, 0] = -sy * cr + cy * sp * sr
+    R[:, 1, 1] = cy * cp
+    R[:, 1, 2] = -sy * sr - cy * sp * cr
+    R[:, 2, 0] = -cp * sr
+    R[:, 2, 1] = sp
+    R[:, 2, 2] = cp * cr
+    return R
+
+
 def euler_rotation(ang: np.ndarray, rate: np.ndarray, acc: np.ndarray) -> BaseRotation:
     """E = Rz(-yaw) Rx(pitch) Ry(roll) of columns [pitch, roll, yaw], with its exact body rate and
     acceleration from the Euler-rate kinematics (module docstring)."""
@@ -164,18 +190,36 @@ def euler_rotation(ang: np.ndarray, rate: np.ndarray, acc: np.ndarray) -> BaseRo
     pd, rd, yd = rate[:, 0], rate[:, 1], rate[:, 2]
     pdd, rdd, ydd = acc[:, 0], acc[:, 1], acc[:, 2]
     sp, cp, sr, cr = np.sin(p), np.cos(p), np.sin(r), np.cos(r)
-    R = Rotation.from_euler("ZXY", np.column_stack([-ang[:, 2], p, r])).as_matrix()
+    R = euler_matrix(ang)
     omega = np.column_stack([yd * sr * cp + pd * cr, -yd * sp + rd, -yd * cr * cp + pd * sr])
     alpha = np.column_stack([
         ydd * sr * cp + yd * (rd * cr * cp - pd * sr * sp) + pdd * cr - pd * rd * sr,
         -ydd * sp - yd * pd * cp + rdd,
         -ydd * cr * cp + yd * (rd * sr * cp + pd * cr * sp) + pdd * sr + pd * rd * cr,
     ])
-    return BaseRotation(R.reshape(-1, 3, 3), omega, alpha)
+    return BaseRotation(R, omega, alpha)
 
 
 def _rodrigues(rotvec: np.ndarray) -> np.ndarray:
-    return Rotation.from_rotvec(rotvec).as_matrix().reshape(-1, 3, 3)
+    """exp([v x]) per row, (N,3) -> (N,3,3): I + sin(a)/a K + (1 - cos a)/a^2 K^2, K = [v x]."""
+    v = np.asarray(rotvec, dtype=float)
+    a = np.linalg.norm(v, axis=1)
+    safe = np.where(a > 0.0, a, 1.0)
+    c1 = np.where(a > 0.0, np.sin(safe) / safe, 1.0)
+    c2 = np.where(a > 0.0, 2.0 * (np.sin(0.5 * safe) / safe) ** 2, 0.5)
+    K = np.zeros((v.shape[0], 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    return np.eye(3) + c1[:, None, None] * K + c2[:, None, None] * (K @ K)
+
+
+def rotvec_of(R: np.ndarray) -> np.ndarray:
+    """Rotation vectors of rotations (N,3,3) -> (N,3), accurate at small angles (the antisymmetric
+    part for sin, the trace for cos); the axis loses precision only within ~1e-8 rad of 180 deg."""
+    v = 0.5 * np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=1)
+    s = np.linalg.norm(v, axis=1)
+    ang = np.arctan2(s, 0.5 * (np.trace(R, axis1=1, axis2=2) - 1.0))
+    return v * np.where(s > 0.0, ang / np.where(s > 0.0, s, 1.0), 1.0)[:, None]
 
 
 def _identity(n: int) -> BaseRotation:
@@ -238,6 +282,17 @@ class BaseMotion:
             bi = BaseRotation(_rodrigues(s[:, None] * rho), ds[:, None] * rho, dds[:, None] * rho)
             out = compose_rotations(bi, out)
         return out
+
+    def rotation_matrix(self, t_s: np.ndarray) -> np.ndarray:
+        """B(t) E(t) alone (as `rotation(t).R`, bit for bit, without the rates), (N,3,3)."""
+        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        E = euler_matrix(self.euler_terms.value(t))
+        if not self.bumps:
+            return E
+        B = _identity(t.shape[0]).R
+        for b in reversed(self.bumps):
+            B = _rodrigues(smooth_ramp(t, b.time_s, b.duration_s)[0][:, None] * b.rho_rad) @ B
+        return B @ E
 
     def rotation(self, t_s: np.ndarray) -> BaseRotation:
         """B(t) E(t): the base's rotation from its centre attitude, with omega_nb^b and alpha_nb^b."""

@@ -28,12 +28,11 @@ from dataclasses import dataclass
 from fractions import Fraction
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from .attitude import nearest_rotation, quat_from_dcm, rot_z_batch
 from .config import SimConfig
 from .config_motion import BASE_AXES, ENU_AXES
-from .motion import BaseMotion, BaseRotation
+from .motion import BaseMotion, BaseRotation, rotvec_of
 from .sensors import (
     STREAM_ACCEL,
     STREAM_ACCEL_GM,
@@ -60,7 +59,7 @@ from .truth import (
 from .turntable import TurntableProfile
 from .units import ARCSEC, G_STD
 
-REFERENCE_CHUNK: int = 100_000
+REFERENCE_CHUNK: int = 20_000
 """Samples per chunk when the reference attitude and the motion summary sweep the run."""
 
 
@@ -194,7 +193,10 @@ class Simulator:
 
     def base_C_b_n(self, t_s: np.ndarray | float) -> np.ndarray:
         """Exact base attitude C_b^n(t) = C_centre B(t) E(t), (N,3,3)."""
-        return self._base_rotation(np.atleast_1d(np.asarray(t_s, dtype=float))).R
+        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        if not self.motion.active:
+            return self._base_rotation(t).R
+        return self.C_b_n_centre @ self.motion.rotation_matrix(t)
 
     def base_omega_nb_b(self, t_s: np.ndarray | float) -> np.ndarray:
         """Exact base rate omega_nb^b (rad/s), (N,3): C^T dC/dt = [omega x]."""
@@ -267,7 +269,7 @@ class Simulator:
         sq, peak, sq_axes, n = 0.0, 0.0, np.zeros(3), 0
         if m.active:
             for t in self._sweep(0.0, np.inf):
-                rv = Rotation.from_matrix(self.truth.C_b_n.T @ self.base_C_b_n(t)).as_rotvec()
+                rv = rotvec_of(self.truth.C_b_n.T @ self.base_C_b_n(t))
                 ang = np.linalg.norm(rv, axis=1)
                 sq, peak = sq + float(np.sum(ang**2)), max(peak, float(np.max(ang)))
                 sq_axes += np.sum(rv**2, axis=0)

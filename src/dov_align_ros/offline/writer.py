@@ -115,9 +115,11 @@ def truth_path_of(bag: str | Path) -> Path:
     return bag.with_name(bag.name.rstrip("/") + ".truth.json")
 
 
-def truth_dict(truth: Any, bag_name: str = "") -> dict[str, Any]:
-    """The sidecar keys (as in ``shared/data/continuous_45n.truth.json``) of a simulator ``Truth``."""
-    return {
+def truth_dict(truth: Any, bag_name: str = "", motion: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The sidecar keys (as in ``shared/data/continuous_45n.truth.json``) of a simulator ``Truth``;
+    ``q_bn_xyzw`` and the Euler angles are the reference attitude (the base's mean over the run, before a
+    bump), ``motion`` the simulator's ``motion_summary()`` when given."""
+    out = {
         "bag": bag_name,
         "eta_arcsec": float(truth.eta_rad) / ARCSEC,
         "xi_arcsec": float(truth.xi_rad) / ARCSEC,
@@ -130,6 +132,9 @@ def truth_dict(truth: Any, bag_name: str = "") -> dict[str, Any]:
         "roll_deg": float(truth.roll_deg),
         "heading_deg": float(truth.heading_deg),
     }
+    if motion is not None:
+        out["motion"] = motion
+    return out
 
 
 def write_simulation(sim: Any, out: str | Path, storage: str = "sqlite3", progress: bool | None = None,
@@ -177,7 +182,7 @@ def write_simulation(sim: Any, out: str | Path, storage: str = "sqlite3", progre
                     bag.write(t_joint, stamp, m.joint_state_msg(stamp, ["turntable"], [th[k]], [thd[k]]))
                 written += len(stamps)
                 bar.update(len(stamps))
-    info = truth_dict(truth, out.name)
+    info = truth_dict(truth, out.name, sim.motion_summary())
     write_json_atomic(sidecar, info)
     rate = float(sim.rate_hz)
     return SimulationBag(out, sidecar, written, written / rate if rate > 0 else 0.0, info)

@@ -300,7 +300,7 @@ def test_motion_summary_reports_the_rotation_bumps_lever_arm_and_translation():
     assert s["lever_arm_m"] == [0.0, 0.0, 1.0]
     assert s["translation_amplitude_m"] == {"east": 0.5, "north": 0.0, "up": 1.0}
     assert s["reference_window_s"] == [0.0, 12.0]
-    np.testing.assert_allclose(sim.truth.C_b_n, sim.truth.C_b_n_centre, atol=1e-14)  # still before the bump
+    np.testing.assert_array_equal(sim.truth.C_b_n, sim.truth.C_b_n_centre)  # still before the bump
     still = Simulator(moving_cfg({})).motion_summary()
     assert still["active"] is False and still["rotation_rms_arcsec"] == 0.0 and still["bumps"] == []
 

@@ -245,16 +245,18 @@ class Simulator:
         sample instants t_k in [t_start_s, t_end_s) (default: the whole run), cut at the first bump's
         start unless `cut_at_bump` is False. Without motion: the configured attitude exactly."""
         t0, t1 = self.reference_window_s(t_start_s, t_end_s, cut_at_bump)
+        # The mean is equivariant, mean(C_centre R_k) = C_centre mean(R_k): sum the motion's R_k - I (small
+        # numbers, so a still window gives the centre exactly and small motion keeps its digits).
         total, n = np.zeros((3, 3)), 0
         for t in self._sweep(t0, t1):
             if self.motion.active:
-                total += self.base_C_b_n(t).sum(axis=0)
+                total += (self.motion.rotation_matrix(t) - np.eye(3)).sum(axis=0)
             n += t.shape[0]
         if n == 0:
             raise ValueError(f"no sample instant in [{t0:g}, {t1:g}) s for the reference attitude")
         if not self.motion.active:
             return self.C_b_n_centre.copy()
-        return nearest_rotation(total / n)
+        return self.C_b_n_centre @ nearest_rotation(np.eye(3) + total / n)
 
     def motion_summary(self) -> dict:
         """Base-motion figures (plain types): rotation from the reference over every sample (RMS and

@@ -118,6 +118,10 @@ def _run_simulate(args: argparse.Namespace) -> int:
           f"and {info.truth_path.name}")
     print(f"truth: eta {t['eta_arcsec']:.3f}\", xi {t['xi_arcsec']:.3f}\", site {t['lat_deg']:.6f} N "
           f"{t['lon_deg']:.6f} E {t['h_m']:.1f} m")
+    mo = t.get("motion") or {}
+    if mo.get("active"):
+        print(f"motion: base rotation from the reference RMS {mo['rotation_rms_arcsec']:.1f}\", peak "
+              f"{mo['rotation_peak_arcsec']:.1f}\", {len(mo['bumps'])} bump(s)")
     return 0
 
 

@@ -307,9 +307,8 @@ class BaseMotion:
 
     def vibration_b(self, t: np.ndarray) -> PointMotion:
         """Linear vibration d^b = -a / w^2 sin(w t + phase) per term, with d' and d'' (= a sin(...))."""
-        L = self.linear_terms
-        scale = np.where(L.w > 0.0, 1.0 / np.maximum(L.w, 1e-300) ** 2, 0.0)
-        disp = Oscillations(L.axis, -L.amp * scale, L.w, L.phase)
+        L = self.linear_terms  # frequencies > 0 (config)
+        disp = Oscillations(L.axis, -L.amp / L.w**2, L.w, L.phase)
         return PointMotion(*disp.evaluate(t))
 
     def imu_point(self, t: np.ndarray, C_b_n: np.ndarray, rot: BaseRotation) -> PointMotion:

@@ -43,9 +43,11 @@ import numpy as np
 from .base_reference import BaseReference
 from .earth import OMEGA_IE
 from .rotations import skew
+from .tapered_sums import TaperedSums, lf_variance_ratio
 
 __all__ = [
-    "LEVER_ARM_PRIOR_M", "STILL_RMS_RAD", "STILL_SWAY_RMS_RAD", "MovingBaseLsq", "MovingLsqSolution",
+    "LEVER_ARM_PRIOR_M", "STILL_RMS_RAD", "STILL_SWAY_RMS_RAD", "STILL_VIBRATION_RMS_RAD", "MovingBaseLsq",
+    "MovingLsqSolution",
     "base_model", "earth_terms",
 ]
 
@@ -57,6 +59,9 @@ STILL_SWAY_RMS_RAD = math.radians(5.0 / 3600.0)
 STILL_RMS_RAD = math.radians(60.0 / 3600.0)
 """Zero-mean motion (any band) below this leaves the base still: the still model's error is second order
 in it (below 0.01" at 60")."""
+STILL_VIBRATION_RMS_RAD = math.radians(2.0 / 3600.0)
+"""Angular motion within each second above this (vibration) makes the base moving: the x/y-gyro heading
+of a still base averages the gyro rates, whose vibration leaves its net angle over the run in them."""
 
 
 def earth_terms(t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -85,108 +90,101 @@ class MovingLsqSolution:
     n_samples: int
     chi2_dof: float  # residuals against the configured per-sample noise, per degree of freedom
     P: np.ndarray  # (3, 3) C_{b_ref}^{i_p0} up to A: the mean base attitude in i_p0
+    lf_ratio: float = math.nan  # the residuals' low-frequency variance over the white noise (tapered_sums)
+
+
+_ROWS = 89
+_M, _MF, _F, _FF, _QK, _RK, _KK, _KRF, _ONE = (slice(0, 27), slice(27, 36), slice(36, 39), slice(39, 40),
+                                               slice(40, 67), slice(67, 76), slice(76, 85), slice(85, 88),
+                                               slice(88, 89))
+_BATCH_COLS = np.r_[0:27, 36:39, 67:76]  # M [1, a, b], f, Rz^T K: the residuals' batch means
 
 
 class MovingBaseLsq:
-    """Normal equations of the model in the module docstring, from per-sample terms.
+    """Normal equations of the model in the module docstring, from per-sample terms (ends tapered and
+    batch sums kept, :mod:`.tapered_sums`).
 
     Feed consecutive samples with :meth:`add` (any block split gives the same sums up to rounding);
-    :meth:`solve` with the Earth axis in ``i_p0``.
+    :meth:`solve` with the Earth axis in ``i_p0``. The angular acceleration of a sample is the central
+    difference of its neighbours' rates, so each sample's terms wait for the next one (the last sample,
+    whose end weight is zero anyway, never enters).
     """
 
     def __init__(self) -> None:
-        self.n = 0
-        self.S_M = np.zeros((3, 3, 3))  # [1, a, b] weighted sums of M_k
-        self.S_Mf = np.zeros((3, 3))  # [1, a, b] x (3,)
-        self.S_f = np.zeros(3)
-        self.S_ff = 0.0
+        self.sums = TaperedSums(_ROWS, _BATCH_COLS)
         self.reference_sums = BaseReference()
-        self.S_QK = np.zeros((3, 3, 3))
-        self.S_RK = np.zeros((3, 3))  # sum Rz^T K
-        self.S_KK = np.zeros((3, 3))
-        self.S_KRf = np.zeros(3)
-        self._prev: tuple[float, float, np.ndarray] | None = None  # t, theta, omega^b of the last sample
+        self._prev: tuple[float, float] | None = None  # t, theta of the last sample (encoder rate)
+        self._hold: dict | None = None  # the last sample, its terms waiting for the next one's rate
+        self._w_before: tuple[float, np.ndarray] | None = None  # t, omega^b of the sample before it
 
     def add(self, t_s: np.ndarray, omega_p: np.ndarray, f_p: np.ndarray, theta: np.ndarray,
-            M: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            M: np.ndarray, groups: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Samples: times since the first (s), rates and specific force in p, encoder angle,
-        ``M = C_p^{i_p0}`` (N, 3, 3). Returns the base attitudes ``Q = C_b^{i_p0}`` (N, 3, 3), the
-        base's angular rates in b (N, 3) and the encoder rates (N,)."""
+        ``M = C_p^{i_p0}`` (N, 3, 3), the filter step of each (the summing groups, :mod:`.tapered_sums`).
+        Returns the base attitudes ``Q = C_b^{i_p0}`` (N, 3, 3), the base's angular rates in b (N, 3)
+        and the encoder rates (N,)."""
         n = len(t_s)
         if not n:
             return np.zeros((0, 3, 3)), np.zeros((0, 3)), np.zeros(0)
-        if self._prev is None:
-            t_prev = np.concatenate([[t_s[0]], t_s[:-1]])
-            th_prev = np.concatenate([[theta[0]], theta[:-1]])
-        else:
-            t_prev = np.concatenate([[self._prev[0]], t_s[:-1]])
-            th_prev = np.concatenate([[self._prev[1]], theta[:-1]])
+        t_prev = np.concatenate([[t_s[0] if self._prev is None else self._prev[0]], t_s[:-1]])
+        th_prev = np.concatenate([[theta[0] if self._prev is None else self._prev[1]], theta[:-1]])
         dt = t_s - t_prev
-        safe = np.where(dt > 0, dt, 1.0)
-        theta_dot = np.where(dt > 0, (theta - th_prev) / safe, 0.0)  # encoder rate, backward difference
-        a, b = earth_terms(t_s)
-        w3 = np.column_stack([np.ones(n), a, b])  # (N, 3) weights
+        theta_dot = np.where(dt > 0, (theta - th_prev) / np.where(dt > 0, dt, 1.0), 0.0)  # encoder rate
+        self._prev = (float(t_s[-1]), float(theta[-1]))
         c, s = np.cos(theta), np.sin(theta)
         Q = M.copy()  # Q = M Rz^T: columns 0, 1 mix
         Q[:, :, 0] = M[:, :, 0] * c[:, None] - M[:, :, 1] * s[:, None]
         Q[:, :, 1] = M[:, :, 0] * s[:, None] + M[:, :, 1] * c[:, None]
-        Mf = np.einsum("kij,kj->ki", M, f_p)
         omega_b = _rz_apply(c, s, omega_p)
         omega_b[:, 2] -= theta_dot
-        w_prev = np.vstack([(omega_b[:1] if self._prev is None else self._prev[2][None]), omega_b[:-1]])
-        alpha = np.where(dt[:, None] > 0, (omega_b - w_prev) / safe[:, None], 0.0)
-        self._prev = (float(t_s[-1]), float(theta[-1]), omega_b[-1].copy())
-        W = np.zeros((n, 3, 3))  # [omega x]
-        W[:, 0, 1], W[:, 0, 2], W[:, 1, 2] = -omega_b[:, 2], omega_b[:, 1], -omega_b[:, 0]
-        W[:, 1, 0], W[:, 2, 0], W[:, 2, 1] = omega_b[:, 2], -omega_b[:, 1], omega_b[:, 0]
-        K = np.einsum("kij,kjl->kil", W, W)
-        K[:, 0, 1] -= alpha[:, 2]
-        K[:, 0, 2] += alpha[:, 1]
-        K[:, 1, 2] -= alpha[:, 0]
-        K[:, 1, 0] += alpha[:, 2]
-        K[:, 2, 0] -= alpha[:, 1]
-        K[:, 2, 1] += alpha[:, 0]
-        RtK = K.copy()  # Rz^T K: rows 0, 1 mix
-        RtK[:, 0, :] = c[:, None] * K[:, 0, :] + s[:, None] * K[:, 1, :]
-        RtK[:, 1, :] = -s[:, None] * K[:, 0, :] + c[:, None] * K[:, 1, :]
-        QK = np.einsum("kij,kjl->kil", Q, K)
-        self.n += n
-        self.S_M += np.einsum("kw,kij->wij", w3, M)
-        self.S_Mf += np.einsum("kw,ki->wi", w3, Mf)
-        self.S_f += f_p.sum(axis=0)
-        self.S_ff += float(np.einsum("ki,ki->", f_p, f_p))
-        self.S_QK += np.einsum("kw,kij->wij", w3, QK)
-        self.S_RK += RtK.sum(axis=0)
-        self.S_KK += np.einsum("kji,kjl->il", K, K)
-        Rf = _rz_apply(c, s, f_p)
-        self.S_KRf += np.einsum("kji,kj->i", K, Rf)
+        a, b = earth_terms(t_s)
+        w3 = np.column_stack([np.ones(n), a, b])
         self.reference_sums.add(t_s, Q, w3, theta_dot)
+        self._add_terms(dict(t=t_s, f=f_p, c=c, s=s, M=M, Q=Q, w=omega_b, w3=w3, g=np.asarray(groups)))
         return Q, omega_b, theta_dot
 
-    def _expand(self, S: np.ndarray, Om: np.ndarray, sign: float) -> np.ndarray:
-        """``sum exp(sign t Omega)^T X`` from [1, a, b] sums: ``S0 - sign Om S1 + Om^2 S2``."""
-        return S[0] - sign * Om @ S[1] + Om @ Om @ S[2]
+    def _add_terms(self, new: dict) -> None:
+        """Terms of the held sample and of all new ones but the last (held in turn)."""
+        blk = new if self._hold is None else {k: np.concatenate([self._hold[k], v]) for k, v in new.items()}
+        t, w = blk["t"], blk["w"]
+        m = len(t)
+        t_lo = np.concatenate([[t[0] if self._w_before is None else self._w_before[0]], t[:-1]])
+        w_lo = np.vstack([(w[:1] if self._w_before is None else self._w_before[1][None]), w[:-1]])
+        t_hi, w_hi = np.concatenate([t[1:], [t[-1]]]), np.vstack([w[1:], w[-1:]])
+        span = t_hi - t_lo
+        alpha = np.where(span[:, None] > 0, (w_hi - w_lo) / np.where(span > 0, span, 1.0)[:, None], 0.0)
+        k = m - 1  # the last waits for its successor
+        self._hold = {key: v[k:] for key, v in blk.items()}
+        self._w_before = (float(t[k - 1]), w[k - 1].copy()) if k >= 1 else self._w_before
+        if k:
+            self.sums.add(t[:k], _rows({key: v[:k] for key, v in blk.items()}, alpha[:k]), blk["g"][:k])
+
+    def _expand(self, S: np.ndarray, Om: np.ndarray) -> np.ndarray:
+        """``sum exp(t Omega)^T X`` from the [1, a, b] sums (3, ...): ``S0 - Om S1 + Om^2 S2``."""
+        return S[0] - Om @ S[1] + Om @ Om @ S[2]
 
     def solve(self, omega_ip0: np.ndarray, sample_sigma_mps2: float, offset_s: float = 0.0
               ) -> MovingLsqSolution | None:
         """The estimate with the Earth axis ``omega^{i_p0} = A^T omega_ie^n`` (rad/s), or None while the
         motion does not separate the biases from the force."""
-        n = self.n
+        T = self.sums.total()
+        S_M = T[_M].reshape(3, 3, 3)
+        n = float(T[_ONE][0])  # sum of the weights
         if n < 10 or not sample_sigma_mps2 > 0.0:
             return None
         Om = skew(np.asarray(omega_ip0, dtype=float))
         N = np.zeros((8, 8))
         rhs = np.zeros(8)
         N[:3, :3] = n * np.eye(3)
-        N[:3, 3:5] = self._expand(self.S_M, Om, 1.0)[:, :2]
-        N[:3, 5:8] = self._expand(self.S_QK, Om, 1.0)
+        N[:3, 3:5] = self._expand(S_M, Om)[:, :2]
+        N[:3, 5:8] = self._expand(T[_QK].reshape(3, 3, 3), Om)
         N[3:5, 3:5] = n * np.eye(2)
-        N[3:5, 5:8] = self.S_RK[:2, :]
-        N[5:8, 5:8] = self.S_KK
+        N[3:5, 5:8] = T[_RK].reshape(3, 3)[:2, :]
+        N[5:8, 5:8] = T[_KK].reshape(3, 3)
         N = np.triu(N) + np.triu(N, 1).T
-        rhs[:3] = self.S_Mf[0] - Om @ self.S_Mf[1] + Om @ Om @ self.S_Mf[2]
-        rhs[3:5] = self.S_f[:2]
-        rhs[5:8] = self.S_KRf
+        rhs[:3] = self._expand(T[_MF].reshape(3, 3), Om)
+        rhs[3:5] = T[_F][:2]
+        rhs[5:8] = T[_KRF]
         prior = (sample_sigma_mps2 / LEVER_ARM_PRIOR_M) ** 2
         Np = N.copy()
         Np[5:8, 5:8] += prior * np.eye(3)
@@ -194,14 +192,56 @@ class MovingBaseLsq:
             return None
         Ninv = np.linalg.inv(Np)
         x = Ninv @ rhs
-        rss = max(0.0, self.S_ff - 2.0 * float(x @ rhs) + float(x @ N @ x))
-        chi2_dof = rss / sample_sigma_mps2**2 / max(1, 3 * n - 8)
+        rss = max(0.0, float(T[_FF][0]) - 2.0 * float(x @ rhs) + float(x @ N @ x))
+        chi2_dof = rss / sample_sigma_mps2**2 / max(1.0, 3.0 * n - 8.0)
         P = self.reference_sums.reference(omega_ip0, offset_s)
         cov_y = sample_sigma_mps2**2 * Ninv[:3, :3]
         return MovingLsqSolution(
             f_bref=P.T @ x[:3], cov_f=P.T @ cov_y @ P, nabla_xy=x[3:5].copy(), lever_arm_m=x[5:8].copy(),
-            lever_arm_sigma_m=sample_sigma_mps2 * np.sqrt(np.diag(Ninv)[5:8]), n_samples=n,
-            chi2_dof=chi2_dof, P=P)
+            lever_arm_sigma_m=sample_sigma_mps2 * np.sqrt(np.diag(Ninv)[5:8]), n_samples=int(round(n)),
+            chi2_dof=chi2_dof, P=P, lf_ratio=self._lf_ratio(x, Om, sample_sigma_mps2))
+
+    def _lf_ratio(self, x: np.ndarray, Om: np.ndarray, sigma: float) -> float:
+        """:func:`~.tapered_sums.lf_variance_ratio` of the residuals in p."""
+        B, sw, sw2 = self.sums.batches()
+        if not len(sw):
+            return math.nan
+        SM = B[:, 0:27].reshape(-1, 3, 3, 3)  # (B, [1 a b], 3, 3) Hann-weighted sums of M
+        SMt_E = (np.swapaxes(SM[:, 0], 1, 2) + np.swapaxes(SM[:, 1], 1, 2) @ Om
+                 + np.swapaxes(SM[:, 2], 1, 2) @ Om @ Om)  # sum w M^T exp(t Omega)
+        nab = np.array([x[3], x[4], 0.0])
+        resid = (B[:, 27:30] - SMt_E @ x[:3] - sw[:, None] * nab - B[:, 30:39].reshape(-1, 3, 3) @ x[5:8])
+        return lf_variance_ratio(resid / sw[:, None], sw, sw2, sigma)
+
+
+def _rows(d: dict, alpha: np.ndarray) -> np.ndarray:
+    """Per-sample terms (N, 89) of the normal equations (layout of the module's slices)."""
+    M, Q, f, w3, c, s, w = d["M"], d["Q"], d["f"], d["w3"], d["c"], d["s"], d["w"]
+    n = len(f)
+    W = np.zeros((n, 3, 3))  # [omega x]
+    W[:, 0, 1], W[:, 0, 2], W[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
+    W[:, 1, 0], W[:, 2, 0], W[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
+    K = np.einsum("kij,kjl->kil", W, W)
+    K[:, 0, 1] -= alpha[:, 2]
+    K[:, 0, 2] += alpha[:, 1]
+    K[:, 1, 2] -= alpha[:, 0]
+    K[:, 1, 0] += alpha[:, 2]
+    K[:, 2, 0] -= alpha[:, 1]
+    K[:, 2, 1] += alpha[:, 0]
+    RtK = K.copy()  # Rz^T K: rows 0, 1 mix
+    RtK[:, 0, :] = c[:, None] * K[:, 0, :] + s[:, None] * K[:, 1, :]
+    RtK[:, 1, :] = -s[:, None] * K[:, 0, :] + c[:, None] * K[:, 1, :]
+    out = np.empty((n, _ROWS))
+    out[:, _M] = (w3[:, :, None] * M.reshape(n, 1, 9)).reshape(n, 27)
+    out[:, _MF] = (w3[:, :, None] * np.einsum("kij,kj->ki", M, f)[:, None, :]).reshape(n, 9)
+    out[:, _F] = f
+    out[:, _FF] = np.einsum("ki,ki->k", f, f)[:, None]
+    out[:, _QK] = (w3[:, :, None] * np.einsum("kij,kjl->kil", Q, K).reshape(n, 1, 9)).reshape(n, 27)
+    out[:, _RK] = RtK.reshape(n, 9)
+    out[:, _KK] = np.einsum("kji,kjl->kil", K, K).reshape(n, 9)
+    out[:, _KRF] = np.einsum("kji,kj->ki", K, _rz_apply(c, s, f))
+    out[:, _ONE] = 1.0
+    return out
 
 
 def base_model(fig) -> str:
@@ -209,7 +249,8 @@ def base_model(fig) -> str:
     bump: the encoder least squares of :mod:`.dov_lsq` and the x/y-gyro heading apply, bit for bit as on
     a static base) or ``moving`` (the base's motion is tracked: :class:`MovingBaseLsq`, the Kalman
     filter's mean attitude). ``fig``: :class:`~.base_reference.MotionFigures`."""
-    if fig.bumps or fig.sway_rms_rad > STILL_SWAY_RMS_RAD or fig.rms_rad > STILL_RMS_RAD:
+    if (fig.bumps or fig.sway_rms_rad > STILL_SWAY_RMS_RAD or fig.rms_rad > STILL_RMS_RAD
+            or fig.vibration_rms_rad > STILL_VIBRATION_RMS_RAD):
         return "moving"
     return "still"
 

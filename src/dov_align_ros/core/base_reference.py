@@ -82,6 +82,13 @@ class MotionFigures:
 _Z = skew(np.array([0.0, 0.0, 1.0]))
 
 
+def _expand(S: np.ndarray, Om: np.ndarray, offset_s: float) -> np.ndarray:
+    """``sum_k exp(-t_k Omega) Q_k Rz(d theta_dot_k)^T`` from sums (6, 3, 3) of ``Q`` weighted
+    ``[1, a, b]`` and ``theta_dot [1, a, b]`` (first order in ``d theta_dot``)."""
+    Om2 = Om @ Om
+    return S[0] - Om @ S[1] + Om2 @ S[2] - offset_s * (S[3] - Om @ S[4] + Om2 @ S[5]) @ _Z
+
+
 def _earth_removed(t: float, Q: np.ndarray, Om: np.ndarray) -> np.ndarray:
     w = float(np.linalg.norm(Om[[2, 0, 1], [1, 2, 0]]))
     if w == 0.0:
@@ -97,20 +104,17 @@ class BaseReference:
     attitude trace that locates a bump's ramp), about 1.6 MB per hour of data."""
 
     def __init__(self) -> None:
-        self._sec: list[np.ndarray] = []  # per completed second: (4, 3, 3) sums [1, a, b, theta_dot] of Q
+        # per second: (6, 3, 3) sums of Q weighted [1, a, b] and theta_dot [1, a, b]
+        self._sec: list[np.ndarray] = []
         self._sec_n: list[int] = []
         self._sec_t: list[float] = []  # mean time of each second's samples
         self._cur_s: int | None = None
-        self._cur = np.zeros((4, 3, 3))
-        self._cur_n = 0
-        self._cur_t = 0.0
+        self._cur_buf: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # the open second's rows
         self._ten_t: list[float] = []  # per 0.1 s: mean time, sums [1, theta_dot] of Q, count
         self._ten_S: list[np.ndarray] = []
         self._ten_nn: list[int] = []
         self._ten_i: int | None = None
-        self._ten_sum = np.zeros((2, 3, 3))
-        self._ten_tsum = 0.0
-        self._ten_n = 0
+        self._ten_buf: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # the open tenth's rows
         self._P0: np.ndarray | None = None
         self._bumps: list[Bump] = []
         self._bumps_at: tuple[int, float] | None = None  # (seconds, offset) the bump list was found from
@@ -119,12 +123,15 @@ class BaseReference:
     # ------------------------------------------------------------------ input
     def add(self, t_s: np.ndarray, Q: np.ndarray, w3: np.ndarray, theta_dot: np.ndarray) -> None:
         """Samples: times (s since the first sample), base attitudes ``Q`` (N, 3, 3), Earth weights
-        ``[1, a, b]`` (N, 3), encoder rates (N,)."""
-        if self._P0 is None and len(t_s):
+        ``[1, a, b]`` (N, 3), encoder rates (N,). A second's (and a tenth's) samples are summed at once
+        when it closes, so the sums do not depend on how the samples were split into blocks."""
+        if not len(t_s):
+            return
+        if self._P0 is None:
             self._P0 = orthonormalize(Q[0])
         sec = np.floor(t_s).astype(np.int64)
         ten = np.floor(t_s * 10.0).astype(np.int64)
-        w4 = np.column_stack([w3, theta_dot])
+        w6 = np.column_stack([w3, w3 * theta_dot[:, None]])
         for lo, hi in _runs(sec):
             s = int(sec[lo])
             if self._cur_s is not None and s != self._cur_s:
@@ -134,34 +141,39 @@ class BaseReference:
                 if self._ten_i is not None and i != self._ten_i:
                     self._close_tenth()
                 self._ten_i = i
-                self._ten_sum[0] += Q[lo + a:lo + b].sum(axis=0)
-                self._ten_sum[1] += np.einsum("k,kij->ij", theta_dot[lo + a:lo + b], Q[lo + a:lo + b])
-                self._ten_n += b - a
-                self._ten_tsum += float(t_s[lo + a:lo + b].sum())
+                sl = slice(lo + a, lo + b)
+                self._ten_buf.append((t_s[sl], Q[sl], theta_dot[sl]))
             self._cur_s = s
-            self._cur += np.einsum("kw,kij->wij", w4[lo:hi], Q[lo:hi])
-            self._cur_n += hi - lo
-            self._cur_t += float(t_s[lo:hi].sum())
+            self._cur_buf.append((t_s[lo:hi], Q[lo:hi], w6[lo:hi]))
 
     def _close_tenth(self) -> None:
-        if self._ten_n:
-            self._ten_t.append(self._ten_tsum / self._ten_n)
-            self._ten_S.append(self._ten_sum.copy())
-            self._ten_nn.append(self._ten_n)
-        self._ten_sum = np.zeros((2, 3, 3))
-        self._ten_n = 0
-        self._ten_tsum = 0.0
+        rows, self._ten_buf = self._ten_buf, []
+        if not rows:
+            return
+        t = np.concatenate([r[0] for r in rows])
+        Q = np.concatenate([r[1] for r in rows])
+        d = np.concatenate([r[2] for r in rows])
+        self._ten_t.append(float(t.mean()))
+        self._ten_S.append(np.stack([Q.sum(axis=0), np.einsum("k,kij->ij", d, Q)]))
+        self._ten_nn.append(len(t))
+
+    def _second_sums(self) -> tuple[np.ndarray, int, float]:
+        """(sums (6, 3, 3), samples, mean time) of the second still open."""
+        if not self._cur_buf:
+            return np.zeros((6, 3, 3)), 0, 0.0
+        t = np.concatenate([r[0] for r in self._cur_buf])
+        Q = np.concatenate([r[1] for r in self._cur_buf])
+        w6 = np.concatenate([r[2] for r in self._cur_buf])
+        return np.einsum("kw,kij->wij", w6, Q), len(t), float(t.mean())
 
     def _close_second(self) -> None:
-        n = self._cur_n
+        S, n, t_mean = self._second_sums()
+        self._cur_buf = []
         if not n:
             return
-        self._sec.append(self._cur.copy())
+        self._sec.append(S)
         self._sec_n.append(n)
-        self._sec_t.append(self._cur_t / n)
-        self._cur = np.zeros((4, 3, 3))
-        self._cur_n = 0
-        self._cur_t = 0.0
+        self._sec_t.append(t_mean)
 
     def close(self) -> None:
         """End of data: the last partial second and tenth count."""
@@ -174,10 +186,12 @@ class BaseReference:
         return len(self._sec)
 
     # ------------------------------------------------------------------ bumps
-    def _mean_Q(self, S: np.ndarray, n: int, offset_s: float) -> np.ndarray:
-        """Mean attitude from sums ``[1, ..., theta_dot]`` (first and last) with the encoder ``offset_s``
-        late: ``Q Rz(d theta_dot)^T ~ Q (I - d theta_dot [e_z x])``."""
-        return orthonormalize((S[0] - offset_s * S[-1] @ _Z) / n)
+    @staticmethod
+    def _mean_Q(S: np.ndarray, n: int, offset_s: float) -> np.ndarray:
+        """Mean attitude (in i_p0, Earth's rotation in it) from sums weighted ``1`` and ``theta_dot`` (the
+        first and the middle of the per-second or per-tenth sums) with the encoder ``offset_s`` late:
+        ``Q Rz(d theta_dot)^T ~ Q (I - d theta_dot [e_z x])``."""
+        return orthonormalize((S[0] - offset_s * S[len(S) // 2] @ _Z) / n)
 
     def _sec_rv(self, offset_s: float) -> list[np.ndarray]:
         """Per second, the rotation vector of the mean attitude from the first sample's."""
@@ -288,20 +302,21 @@ class BaseReference:
 
     def reference(self, omega_ip0: np.ndarray, offset_s: float = 0.0) -> np.ndarray | None:
         """``P``: the mean base attitude with the Earth's rotation removed, so that ``R = A P``."""
-        if not self._sec and not self._cur_n:
+        S_open, n_open, _ = self._second_sums()
+        if not self._sec and not n_open:
             return None
         Om = skew(np.asarray(omega_ip0, dtype=float))
 
         def expand(S: np.ndarray) -> np.ndarray:
-            return S[0] - Om @ S[1] + Om @ Om @ S[2] - offset_s * S[3] @ _Z
+            return _expand(S, Om, offset_s)
 
         total = np.zeros((3, 3))
         Ls = self.carried(Om, offset_s)
         for L, (lo, hi) in zip(Ls, self._segments(self.bumps(offset_s))):
             if hi > lo:
                 total += L.T @ expand(np.sum(self._sec[lo:hi], axis=0))
-        if self._cur_n:  # the second not yet closed belongs to the last segment
-            total += Ls[-1].T @ expand(self._cur)
+        if n_open:  # the second not yet closed belongs to the last segment
+            total += Ls[-1].T @ expand(S_open)
         return orthonormalize(total)
 
     def figures(self, omega_ip0: np.ndarray, offset_s: float = 0.0) -> MotionFigures:
@@ -319,7 +334,7 @@ class BaseReference:
             for i in range(lo, hi):
                 n = self._sec_n[i]
                 S = self._sec[i]
-                mean = Ls[j].T @ (S[0] - Om @ S[1] + Om @ Om @ S[2] - offset_s * S[3] @ _Z) / n
+                mean = Ls[j].T @ _expand(S, Om, offset_s) / n
                 Pm = orthonormalize(mean)
                 acc += n * max(0.0, 3.0 - float(np.trace(P.T @ mean)))
                 spread.append(max(0.0, 3.0 - float(np.trace(Pm.T @ mean))))

@@ -23,7 +23,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["MIN_CONDITION", "dov_from_base_force", "EncoderLsq", "LsqSolution", "systematic_dov_sigma"]
+from .tapered_sums import lf_variance_ratio
+
+__all__ = [
+    "BATCH_COLS", "MIN_CONDITION", "dov_from_base_force", "EncoderLsq", "LsqSolution", "lf_ratio",
+    "systematic_dov_sigma",
+]
 
 MIN_CONDITION = 1e-3
 
@@ -35,6 +40,7 @@ class LsqSolution:
     nabla_xy: np.ndarray  # (2,) horizontal accelerometer bias, p frame, m/s^2
     n_samples: int
     chi2_dof: float  # horizontal residuals against the sample sigma, per degree of freedom (1 expected)
+    u: np.ndarray | None = None  # the solution [f_x, f_y, nabla_x, nabla_y]
 
 
 class EncoderLsq:
@@ -43,7 +49,7 @@ class EncoderLsq:
         self.b = np.zeros(4)
         self.sum_fz = 0.0
         self.sum_fxy2 = 0.0
-        self.n = 0
+        self.n = 0.0  # sum of the sample weights
 
     @staticmethod
     def terms(theta: np.ndarray, f_p: np.ndarray) -> np.ndarray:
@@ -67,7 +73,14 @@ class EncoderLsq:
         self.b += np.array([b0, b1, b2, b3])
         self.sum_fz += fz
         self.sum_fxy2 += fxy2
-        self.n += int(round(n))
+        self.n += n
+
+    @classmethod
+    def from_sums(cls, sums: np.ndarray) -> EncoderLsq:
+        """The normal equations of summed :meth:`terms` (e.g. tapered, :mod:`.tapered_sums`)."""
+        out = cls()
+        out.add_sums(sums)
+        return out
 
     def add(self, theta: np.ndarray, f_p: np.ndarray) -> None:
         """Accumulate samples: encoder angles (N,) rad and specific force (N, 3) in p."""
@@ -85,8 +98,26 @@ class EncoderLsq:
         f_b = np.array([u[0], u[1], self.sum_fz / self.n])
         # Residual sum of squares of the horizontal model: sum |f_xy|^2 - 2 u.b + u^T N u.
         rss = max(0.0, self.sum_fxy2 - 2.0 * float(u @ self.b) + float(u @ self.N @ u))
-        chi2_dof = rss / sample_sigma_mps2**2 / max(1, 2 * self.n - 4)
-        return LsqSolution(f_b, sample_sigma_mps2**2 * Ninv[:2, :2], u[2:4].copy(), self.n, chi2_dof)
+        chi2_dof = rss / sample_sigma_mps2**2 / max(1.0, 2.0 * self.n - 4.0)
+        return LsqSolution(f_b, sample_sigma_mps2**2 * Ninv[:2, :2], u[2:4].copy(), int(round(self.n)),
+                           chi2_dof, u.copy())
+
+
+BATCH_COLS = [0, 1, 2, 3, 4]
+"""Columns of :meth:`EncoderLsq.terms` summed per batch for the residuals' batch means."""
+
+
+def lf_ratio(batches: tuple[np.ndarray, np.ndarray, np.ndarray], sol: LsqSolution, sample_sigma_mps2: float
+             ) -> float:
+    """:func:`~.tapered_sums.lf_variance_ratio` of the horizontal residuals in b,
+    ``Rz(theta) (f^p - nabla) - f^b``, from the batch sums of :data:`BATCH_COLS`."""
+    B, sw, sw2 = batches
+    if not len(sw) or sol.u is None:
+        return float("nan")
+    fx, fy, nx, ny = sol.u
+    resid = np.column_stack([B[:, 3] - (B[:, 1] * nx - B[:, 2] * ny) - sw * fx,
+                             B[:, 4] - (B[:, 2] * nx + B[:, 1] * ny) - sw * fy])
+    return lf_variance_ratio(resid / sw[:, None], sw, sw2, sample_sigma_mps2)
 
 
 def dov_from_base_force(f_b: np.ndarray, cov_xy: np.ndarray, C_b_n: np.ndarray

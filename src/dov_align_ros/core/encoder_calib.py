@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .dov_lsq import EncoderLsq
+from .tapered_sums import TaperedSums
 
 __all__ = [
     "EncoderCalibration", "EncoderCompensation", "GyroEncoderPair", "OBSERVABLE_RATIO", "OffsetLsqSums",
@@ -209,6 +210,12 @@ class OffsetLsqSums:
         self.d1.add_sums(s1)
         self.d2.add_sums(s2)
 
+    @classmethod
+    def from_sums(cls, sums18: np.ndarray) -> OffsetLsqSums:
+        out = cls()
+        out.add_sums(sums18[:9], sums18[9:])
+        return out
+
     def shifted(self, base: EncoderLsq, d_s: float) -> EncoderLsq:
         """A copy of ``base`` whose sums are those of the angles shifted by ``d theta_dot``."""
         out = EncoderLsq()
@@ -264,7 +271,7 @@ class EncoderCompensation:
 
     def __init__(self, gyro_arw_rad_rts: float) -> None:
         self.pair = GyroEncoderPair(gyro_arw_rad_rts)
-        self.offset_sums = OffsetLsqSums()
+        self.offset_rows = TaperedSums(18)  # derivative terms, with the lsq's tapered ends
         self.calibration: EncoderCalibration | None = None
         self.pair_post: GyroEncoderPair | None = None  # the same, from the end of the coarse alignment on
         self.post_mark: tuple[float, float] | None = None  # (t, theta) where pair_post starts
@@ -279,19 +286,17 @@ class EncoderCompensation:
     def add_first(self, t: float, omega_z: float, theta: float) -> None:
         self.pair.add(np.array([t]), np.array([omega_z]), np.array([theta]), np.zeros(0, dtype=int))
 
-    @staticmethod
-    def sample_terms(theta: np.ndarray, f_p: np.ndarray, omega_z: np.ndarray) -> np.ndarray:
-        """Per-sample derivative terms (N, 18) for ``np.add.reduceat``; rate from the z gyro."""
+    def add_samples(self, t: np.ndarray, theta: np.ndarray, f_p: np.ndarray, omega_z: np.ndarray,
+                    groups: np.ndarray) -> None:
+        """Samples' derivative terms (rate from the z gyro), weighted and grouped as the lsq's own terms."""
         s1, s2 = OffsetLsqSums.terms(theta, f_p, omega_z)
-        return np.hstack([s1, s2])
+        self.offset_rows.add(t, np.hstack([s1, s2]), groups)
 
-    def add_chunk(self, t: np.ndarray, omega_z: np.ndarray, theta: np.ndarray, sums18: np.ndarray) -> None:
-        """One filter step's samples (its last sample ends the step) and its summed derivative terms."""
+    def add_chunk(self, t: np.ndarray, omega_z: np.ndarray, theta: np.ndarray) -> None:
+        """One filter step's samples (its last sample ends the step), for the pair."""
         self.pair.add(t, omega_z, theta, np.array([len(t) - 1]))
         if self.pair_post is not None:
             self.pair_post.add(t, omega_z, theta, np.array([len(t) - 1]))
-        half = len(sums18) // 2
-        self.offset_sums.add_sums(sums18[:half], sums18[half:])
 
     def solve(self) -> EncoderCalibration | None:
         self.calibration = self.pair.solve()
@@ -302,7 +307,7 @@ class EncoderCompensation:
         cal = self.calibration
         if cal is None or cal.applied_offset_s == 0.0:
             return base
-        return self.offset_sums.shifted(base, cal.applied_offset_s)
+        return OffsetLsqSums.from_sums(self.offset_rows.total()).shifted(base, cal.applied_offset_s)
 
     @property
     def last_rate_rps(self) -> float:

@@ -10,7 +10,9 @@ coverage: rejected        rejected samples (outliers, non-finite, ...) > 5 %    
 IMU frame                 ``frame_id`` changed during the alignment (two sensors?)    everything
 gyro vs encoder           a turning window fails :mod:`.checks` (held, stale, absent  lsq (any window);
                           or wrong encoder, a turning table reported static)          kalman (last 60 s)
-lsq residuals             chi-square per dof > 9 (residuals 3x the configured noise)  lsq
+lsq residuals             low-frequency variance > 9x the configured white noise      lsq
+                          (10-s Hann batch means, core.tapered_sums; chi-square per
+                          dof on runs too short for 8 batches)
 Kalman innovations        mean NIS per dof > :data:`NIS_LIMIT`                         kalman
 agreement                 kalman differs from a sound lsq by > 4 combined sigma       kalman
 finite                    a non-finite attitude or DOV                                that estimate
@@ -22,8 +24,10 @@ after 20 s of fine alignment over less than a revolution the filter reported xi 
 truth of 18" (the x/y accelerometer biases not yet modulated out, the covariance over-confident), lsq
 18.6" +- 0.4".
 
-Residuals between 1 and 9 times the configured variance do not invalidate the lsq DOV; they widen
-its 1-sigma by ``sqrt(chi2/dof)`` (done in the pipeline). The attitude (and misalignment) comes from the
+Residuals between 1 and 9 times the configured variance at low frequency do not invalidate the lsq
+DOV; they widen its 1-sigma by the square root of the ratio (done in the pipeline). Vibration is
+hundreds of times the white noise per sample and averages out: it raises the chi-square, not the
+low-frequency ratio, and spoils nothing. The attitude (and misalignment) comes from the
 Kalman filter (or the coarse alignment before it): it is valid when the Kalman estimator is sound.
 """
 
@@ -88,7 +92,12 @@ def assess(res: AlignmentResult, ev: Evidence, dov_estimator: str = "best") -> N
         spoil("lsq", why)
         if ge.last_bad_s is not None and ge.last_bad_s >= ev.window_end_s - KALMAN_ENCODER_SPAN_S:
             spoil("kalman", why + " in the last minute")
-    if math.isfinite(res.lsq_chi2_dof) and res.lsq_chi2_dof > LSQ_CHI2_LIMIT:
+    if math.isfinite(res.lsq_lf_ratio):
+        if res.lsq_lf_ratio > LSQ_CHI2_LIMIT:
+            spoil("lsq", f"lsq residuals {math.sqrt(res.lsq_lf_ratio):.1f}x the accelerometer noise at "
+                         f"low frequency (10-s batch means; limit {math.sqrt(LSQ_CHI2_LIMIT):.0f}x): a model "
+                         "error or motion of the base that does not average out")
+    elif math.isfinite(res.lsq_chi2_dof) and res.lsq_chi2_dof > LSQ_CHI2_LIMIT:
         spoil("lsq", f"lsq residuals {math.sqrt(res.lsq_chi2_dof):.1f}x the accelerometer noise "
                      f"(limit {math.sqrt(LSQ_CHI2_LIMIT):.0f}x)")
     if math.isfinite(res.kalman_nis) and res.kalman_nis > NIS_LIMIT:

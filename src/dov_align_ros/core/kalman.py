@@ -26,6 +26,7 @@ The covariance update is the Joseph form, symmetrised, so P stays symmetric posi
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,6 +48,10 @@ H_ZUPT = np.zeros((2, N_STATES))
 H_ZUPT[0, 3] = 1.0
 H_ZUPT[1, 4] = 1.0
 _I = np.eye(N_STATES)
+ADAPT_STEPS = 50
+"""Innovations (5 s at 0.1-s steps) the observation noise is matched over."""
+ADAPT_FACTOR = 4.0
+"""The observation noise adapts only where the innovations' excess variance is beyond this times R."""
 
 
 @dataclass(frozen=True)
@@ -79,6 +84,7 @@ class FineAlignmentFilter:
         self.nis_count = 0
         self._W_ie = -skew(omega_ie_n)
         self._R = np.eye(2) * noise.zupt_sigma_mps**2
+        self._innov: deque[tuple[np.ndarray, np.ndarray]] = deque()  # (innovation^2, H P H^T) per update
         self._dg_on = noise.dg0_mps2 > 0.0
         self._F = np.zeros((N_STATES, N_STATES))
         self._F[PSI, PHI] = np.eye(3)
@@ -115,19 +121,41 @@ class FineAlignmentFilter:
         self.P = Phi @ self.P @ Phi.T + self.process_noise(Phi, T)
 
     def update(self, v_en: np.ndarray) -> None:
-        """Zero-velocity update with the computed horizontal velocity ``Z = [V_E, V_N]``."""
+        """Zero-velocity update with the computed horizontal velocity ``Z = [V_E, V_N]``.
+
+        The observation noise adapts to the data (covariance matching over the last
+        :data:`ADAPT_STEPS` innovations, beyond the paper): where vibration or a moving base leaves more
+        velocity than the configured ``zupt_sigma_mps`` (the innovations' excess variance over
+        ``H P H^T`` beyond :data:`ADAPT_FACTOR` times ``R``), ``R`` takes that excess, so the filter stays
+        consistent and its 1-sigma honest instead of the estimate being thrown away. On a still base
+        the innovations stay far below ``R`` and nothing changes."""
         H = H_ZUPT
         PHt = self.P[:, 3:5]
-        S = self.P[3:5, 3:5] + self._R
-        K = np.linalg.solve(S, PHt.T).T
         innovation = v_en - self.x[3:5]
+        R = self._adapted_R()
+        S = self.P[3:5, 3:5] + R
+        K = np.linalg.solve(S, PHt.T).T
         # Normalised innovation squared (2 degrees of freedom): the filter's consistency check.
         self.nis_sum += float(innovation @ np.linalg.solve(S, innovation))
         self.nis_count += 1
+        self._innov.append((innovation * innovation, np.diag(self.P[3:5, 3:5]).copy()))
+        if len(self._innov) > ADAPT_STEPS:
+            self._innov.popleft()
         self.x = self.x + K @ innovation
         IKH = _I - K @ H
-        P = IKH @ self.P @ IKH.T + K @ self._R @ K.T
+        P = IKH @ self.P @ IKH.T + K @ R @ K.T
         self.P = 0.5 * (P + P.T)
+
+    def _adapted_R(self) -> np.ndarray:
+        if len(self._innov) < ADAPT_STEPS:
+            return self._R
+        nu2 = np.mean([a for a, _ in self._innov], axis=0)
+        hph = np.mean([b for _, b in self._innov], axis=0)
+        excess = nu2 - hph
+        r0 = np.diag(self._R)
+        if not np.any(excess > ADAPT_FACTOR * r0):
+            return self._R
+        return np.diag(np.where(excess > ADAPT_FACTOR * r0, excess, r0))
 
     def take_feedback(self) -> tuple[np.ndarray, np.ndarray]:
         """Return ``(phi, dV)`` for the strapdown and reset them in the state (closed loop)."""

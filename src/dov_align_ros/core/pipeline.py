@@ -26,7 +26,7 @@ import numpy as np
 from .base_motion import MovingBaseLsq
 from .coarse import CoarseAligner
 from .config import AlignmentConfig
-from .dov_lsq import EncoderLsq
+from .dov_lsq import BATCH_COLS, EncoderLsq
 from .earth import EarthFrameRotation, normal_gravity, omega_ie_n, specific_force_n
 from .encoder_calib import EncoderCompensation
 from .heading_lsq import GyroLsq
@@ -44,6 +44,7 @@ from .rotations import (
     skew,
 )
 from .strapdown import InertialAttitude
+from .tapered_sums import TaperedSums
 from .units import ARCSEC, DPSH, MGAL, UG
 
 __all__ = ["DG_CORRELATION_TIME_S", "MIN_COARSE_S", "AlignmentPipeline"]
@@ -124,8 +125,8 @@ class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
         self._pending: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         self._att: InertialAttitude | None = None
         self._coarse: CoarseAligner | None = None
-        self._lsq = EncoderLsq()
-        self._lsq_turning = EncoderLsq() if self.cfg.lsq_turning_only else None
+        self._lsq = TaperedSums(9, BATCH_COLS)  # EncoderLsq.terms of every sample, ends tapered
+        self._lsq_turning = TaperedSums(9, BATCH_COLS) if self.cfg.lsq_turning_only else None
         self._gyro_lsq = GyroLsq()
         self._moving = MovingBaseLsq()
         self._motion_cache: tuple | None = None
@@ -275,15 +276,19 @@ class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
         self._t0_ns = stamp_ns
         self._att = InertialAttitude(w0)
         self._coarse = CoarseAligner(self._earth, self._f_n_model)
-        self._lsq.add_sums(EncoderLsq.terms(np.array([theta0]), np.asarray(f0, dtype=float)[None])[0])
+        terms0 = EncoderLsq.terms(np.array([theta0]), np.asarray(f0, dtype=float)[None])
+        self._lsq.add(np.zeros(1), terms0, np.zeros(1, dtype=np.int64))
         self._gyro_lsq.add_sums(GyroLsq.terms(np.array([theta0]), np.asarray(w0, dtype=float)[None])[0])
         Q0, w0_b, _ = self._moving.add(np.zeros(1), np.asarray(w0, dtype=float)[None],
-                                       np.asarray(f0, dtype=float)[None], np.array([theta0]), np.eye(3)[None])
+                                       np.asarray(f0, dtype=float)[None], np.array([theta0]), np.eye(3)[None],
+                                       np.zeros(1, dtype=np.int64))
         self._coarse_chunks = [_Chunk(0.0, 0.0, np.zeros(3), np.eye(3), np.eye(3), theta0, Q0[0],
                                       np.zeros((3, 3)), 1, w0_b[0])]
         self._last = (0.0, np.eye(3), np.asarray(f0, dtype=float).copy(), theta0)
         if self._comp is not None:
             self._comp.add_first(0.0, float(w0[2]), theta0)
+            self._comp.add_samples(np.zeros(1), np.array([theta0]), np.asarray(f0, dtype=float)[None],
+                                   np.array([float(w0[2])]), np.zeros(1, dtype=np.int64))
         self.phase = "coarse"
 
     def _process(self, stamps, w, f, th, step) -> None:
@@ -294,7 +299,7 @@ class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
         tt = np.concatenate([[t_prev], t])
         dt = np.diff(tt)
         C = self._att.propagate(w, dt)
-        Q, omega_b, theta_dot = self._moving.add(t, w, f, th, C)
+        Q, omega_b, theta_dot = self._moving.add(t, w, f, th, C, step)
         f_ip0 = np.einsum("kij,kj->ki", C, f)
         ff = np.vstack([f_prev_ip0[None], f_ip0])
         incr = 0.5 * (ff[:-1] + ff[1:]) * dt[:, None]
@@ -305,28 +310,24 @@ class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
         Q_sum = np.add.reduceat(Q, starts, axis=0)
         Qthd_sum = np.add.reduceat(Q * theta_dot[:, None, None], starts, axis=0)
         lsq_terms = EncoderLsq.terms(th, f)
-        lsq_sums = np.add.reduceat(lsq_terms, starts, axis=0)
+        self._lsq.add(t, lsq_terms, step)
         gyro_sums = np.add.reduceat(GyroLsq.terms(th, w), starts, axis=0)
         counts = (ends - starts + 1).astype(float)
         if self._lsq_turning is not None:
-            turning = (np.abs(w[:, 2]) > TURNING_RPS).astype(float)[:, None]
-            turning_sums = np.add.reduceat(lsq_terms * turning, starts, axis=0)
+            self._lsq_turning.add(t, lsq_terms * (np.abs(w[:, 2]) > TURNING_RPS).astype(float)[:, None], step)
         comp = self._comp
         if comp is not None:
-            comp_sums = np.add.reduceat(comp.sample_terms(th, f, w[:, 2]), starts, axis=0)
+            comp.add_samples(t, th, f, w[:, 2], step)
         prev = t_prev
         for j, k1 in enumerate(ends.tolist()):
             chunk = _Chunk(prev, float(t[k1]), S[j], C_sum[j] / counts[j], C[k1], float(th[k1]), Q_sum[j],
                            Qthd_sum[j], int(counts[j]), omega_b[k1])
             prev = chunk.t_end
             self._last = (chunk.t_end, chunk.C_last, f_ip0[k1], chunk.theta_end)
-            self._lsq.add_sums(lsq_sums[j])
             self._gyro_lsq.add_sums(gyro_sums[j])
-            if self._lsq_turning is not None:
-                self._lsq_turning.add_sums(turning_sums[j])
             if comp is not None:
                 k0 = starts[j]
-                comp.add_chunk(t[k0:k1 + 1], w[k0:k1 + 1, 2], th[k0:k1 + 1], comp_sums[j])
+                comp.add_chunk(t[k0:k1 + 1], w[k0:k1 + 1, 2], th[k0:k1 + 1])
             self._stage(chunk)
             if self.phase == "done":
                 dropped = len(t) - 1 - k1

@@ -15,7 +15,7 @@ import numpy as np
 
 from .base_motion import base_model
 from .base_reference import MotionFigures
-from .dov_lsq import dov_from_base_force, systematic_dov_sigma
+from .dov_lsq import dov_from_base_force, lf_ratio, systematic_dov_sigma
 from .heading_lsq import heading_correction
 from .kalman import DG, EPS, NABLA, PHI, PSI, FilterNoise
 from .result import AlignmentResult, DovEstimate
@@ -216,18 +216,23 @@ class ResultAssembly:
         A = self._current_A()
         model, _ = self._motion(A)
         if model == "still":
-            sol = self._lsq_for_dov().solve(sigma)
+            lsq, sums = self._lsq_for_dov()
+            sol = lsq.solve(sigma)
             if sol is None:
                 return None
-            f_b, cov, chi2 = sol.f_b, sol.cov_xy, sol.chi2_dof
+            f_b, cov, chi2, rho = sol.f_b, sol.cov_xy, sol.chi2_dof, lf_ratio(sums.batches(), sol, sigma)
         else:
             msol = self._moving.solve(A.T @ self._omega_ie_n, sigma, self._encoder_offset_s())
             if msol is None:
                 return None
-            f_b, cov, chi2 = msol.f_bref, msol.cov_f, msol.chi2_dof
-        inflate = math.sqrt(max(1.0, chi2))
+            f_b, cov, chi2, rho = msol.f_bref, msol.cov_f, msol.chi2_dof, msol.lf_ratio
+        # The 1-sigma of the average follows the residuals' low-frequency variance (tapered_sums), not
+        # their variance: vibration leaves it alone, a drift or model error widens it (or spoils it).
+        excess = rho if math.isfinite(rho) else chi2
+        inflate = math.sqrt(max(1.0, excess))
         eta, xi, s_eta, s_xi = dov_from_base_force(f_b, cov, C)
-        return DovEstimate(eta, xi, *self._with_systematic(s_eta * inflate, s_xi * inflate)), chi2
+        est = DovEstimate(eta, xi, *self._with_systematic(s_eta * inflate, s_xi * inflate))
+        return est, chi2, rho
 
     def _add_dov_estimates(self, res: AlignmentResult, phi: np.ndarray, with_kalman: bool) -> None:
         cfg = self.cfg
@@ -239,6 +244,6 @@ class ResultAssembly:
             res.dov["kalman"] = DovEstimate(eta + eta_c, xi + xi_c, *self._kalman_dov_sigma())
         lsq = self._lsq_dov()
         if lsq is not None:
-            res.dov["lsq"], res.lsq_chi2_dof = lsq
+            res.dov["lsq"], res.lsq_chi2_dof, res.lsq_lf_ratio = lsq
         order = {"best": ("lsq", "kalman"), "kalman": ("kalman", "lsq"), "lsq": ("lsq", "kalman")}
         res.dov_primary = next((n for n in order[cfg.dov_estimator] if n in res.dov), None)

@@ -8,6 +8,7 @@ A mixin: the methods use the pipeline's state (``_lsq``, ``_kf``, ``_A``, ``_ear
 
 from __future__ import annotations
 
+from .dov_lsq import EncoderLsq
 from .encoder_calib import eps_z_initial, eps_z_observation
 from .kalman import EPS, PHI
 from .rotations import rot_z, rotvec_to_dcm
@@ -31,13 +32,16 @@ class StoppingAndCalibration:
         return False
 
     def _lsq_for_dov(self):
-        """The normal equations behind the lsq DOV: those of the turning samples with
-        ``lsq_turning_only`` once they separate the biases (else all samples), moved by the encoder
-        offset where the pair observed one."""
-        lsq = self._lsq
-        if self._lsq_turning is not None and self._lsq_turning.solve(1.0) is not None:
-            lsq = self._lsq_turning
-        return lsq if self._comp is None else self._comp.lsq(lsq)
+        """(normal equations, their tapered sums) behind the still base's lsq DOV: those of the turning
+        samples with ``lsq_turning_only`` once they separate the biases (else all samples), moved by the
+        encoder offset where the pair observed one."""
+        sums = self._lsq
+        lsq = EncoderLsq.from_sums(sums.total())
+        if self._lsq_turning is not None:
+            turning = EncoderLsq.from_sums(self._lsq_turning.total())
+            if turning.solve(1.0) is not None:
+                lsq, sums = turning, self._lsq_turning
+        return (lsq if self._comp is None else self._comp.lsq(lsq)), sums
 
     def _observe_eps_z(self, cal, rate_rps: float, initial: bool = False) -> None:
         """Kalman update (or, ``initial``, start) of ``eps_z`` with the z drift the pair measured at

@@ -58,6 +58,7 @@ class AlignmentResult:
     time_to_target_s: float | None = None  # when target_dov_sigma_arcsec was reached (s from coarse start)
     encoder_calibration: dict | None = None  # core.encoder_calib.EncoderCalibration.as_dict()
     lsq_chi2_dof: float = math.nan  # horizontal residuals of the lsq model per dof (1 expected)
+    lsq_lf_ratio: float = math.nan  # their low-frequency variance over the white noise (core.tapered_sums)
     kalman_nis: float = math.nan  # mean normalised innovation squared per dof (1 expected)
     heading_estimator: str | None = None  # "kalman" or "lsq" (core.heading_lsq): behind the heading
     heading_lsq_chi2_dof: float = math.nan  # x/y-gyro residuals of the heading lsq per dof (1 expected)

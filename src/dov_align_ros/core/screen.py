@@ -18,7 +18,10 @@ than the floor:
 Effect bound: one accepted sample just under the accelerometer threshold moves a 36,000-sample
 average by ``threshold / N``, i.e. 0.006" for Table 1 sensors; far larger spikes are what this removes.
 The decision for a sample uses the previous samples whatever their verdict (the median does not care
-about a few outliers), so it does not depend on how the stream is cut into blocks.
+about a few outliers), so it does not depend on how the stream is cut into blocks. A gyro sample flagged
+the same way (feature and sign) as the one before it is not rejected: a spike is one sample, while a
+bump of the base turns it over tenths of a second, and its rates must reach the strapdown (only the
+first sample of such a run goes).
 """
 
 from __future__ import annotations
@@ -44,6 +47,7 @@ class SampleScreen:
 
     def reset(self) -> None:
         self._hist = np.empty((0, 6))
+        self._prev_sign: np.ndarray | None = None  # gyro deviation signs of the last row, when flagged
         self._prev: tuple[int, float] | None = None  # stamp and theta of the last sample
 
     def check(self, stamp_ns: np.ndarray, omega_p: np.ndarray, f_p: np.ndarray, theta: np.ndarray,
@@ -73,9 +77,27 @@ class SampleScreen:
                              + [max(K_MAD * sig_g, MAX_TABLE_ACCEL_RPS2 * nominal_dt)])
             out = dev > np.maximum(K_MAD * MAD_TO_SIGMA * mad, floor)
             bad_a[idx[first:]] = out[:, :3].any(axis=1)
-            bad_g[idx[first:]] = out[:, 3:].any(axis=1) & ~bad_a[idx[first:]]
+            g_out = out[:, 3:] & ~bad_a[idx[first:], None]
+            sign = np.where(g_out, np.sign(feats[first:, 3:] - med[:, 3:]), 0.0)
+            bad_g[idx[first:]] = self._spikes(sign)
         self._hist = hist[-WINDOW:]
         return ~(bad_a | bad_g), bad_a, bad_g
+
+    def _spikes(self, sign: np.ndarray) -> np.ndarray:
+        """Gyro outliers among the flagged rows (``sign``: +-1 per flagged feature, 0 elsewhere): a row
+        flagged the same way as the row before it is motion, not a spike (a bump turns the base over a
+        few tenths of a second; a spike is one sample), and is kept."""
+        bad = np.zeros(len(sign), dtype=bool)
+        prev = self._prev_sign
+        for k in range(len(sign)):
+            row = sign[k]
+            if row.any():
+                bad[k] = prev is None or not np.any((row != 0) & (row == prev))
+                prev = row
+            else:
+                prev = None
+        self._prev_sign = prev
+        return bad
 
     def _features(self, t: np.ndarray, w: np.ndarray, f: np.ndarray, th: np.ndarray) -> np.ndarray:
         c, s = np.cos(th), np.sin(th)

@@ -163,6 +163,7 @@ class AlignmentStream:
             "epochs": self.ingest.stats.epochs, "frame_changes": sev.frame_changes,
             "gyro_encoder_windows": ge.windows, "gyro_encoder_bad": ge.bad,
             "gyro_encoder_bad_turning": ge.bad_turning, "lsq_chi2_dof": res.lsq_chi2_dof,
+            "lsq_lf_ratio": res.lsq_lf_ratio,
             "kalman_nis": res.kalman_nis, "heading_lsq_chi2_dof": res.heading_lsq_chi2_dof,
         }
         return res

@@ -16,7 +16,7 @@
     kf_interval_s: 0.1
     target_dov_sigma_arcsec: 0.0      # > 0: stop once the published DOV 1-sigma is this small (time_to_target_s)
     # --- gyro/encoder pair: encoder time offset, z-gyro scale and z drift (heading), compensated
-    encoder_calibration: false
+    encoder_calibration: true         # a late (host-stamped) encoder turns the DOV by ~7"/ms otherwise
     lsq_turning_only: false           # lsq from turning samples only (robust to triad errors, 10% noisier)
     # --- Kalman filter sensor model (paper Table 1)
     gyro_drift_sigma_dph: 0.01

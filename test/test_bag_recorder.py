@@ -19,7 +19,9 @@ from support import run_cli, short_sim
 from synth import RecorderLayout, downgrade_metadata, write_recorder_bag
 
 ARCSEC = math.pi / 180.0 / 3600.0
-CFG = AlignmentConfig().replace(coarse_s=20.0, fine_s=20.0, reuse_s=10.0)
+# Without the gyro/encoder calibration: on this 40-s timeline the (unconverged) filter moves by ~1" with
+# the pair's offset estimate, which the 20 Hz recorder encoder's interpolation error in the ramps sets.
+CFG = AlignmentConfig().replace(coarse_s=20.0, fine_s=20.0, reuse_s=10.0, encoder_calibration=False)
 
 
 @pytest.fixture(scope="module")

@@ -135,7 +135,7 @@ def run_pipeline(imu=None, **cfg_changes):
 
 def test_offset_is_estimated_and_compensated_in_both_estimators():
     imu = {"encoder_time_offset_ms": 3.0, "noise": False}
-    plain, err_plain = run_pipeline(imu)
+    plain, err_plain = run_pipeline(imu, encoder_calibration=False)
     res, err = run_pipeline(imu, encoder_calibration=True)
     _, err_none = run_pipeline({"noise": False}, encoder_calibration=True)  # no offset
     # Uncompensated, 3 ms at 5 deg/s turns the tracked base by ~54" where the table starts (10 s):
@@ -153,7 +153,7 @@ def test_offset_is_estimated_and_compensated_in_both_estimators():
 
 
 def test_calibration_is_neutral_without_offset():
-    _, base = run_pipeline({"noise": False, "gyro_drift_dph": [0.0, 0.0, 0.0]})
+    _, base = run_pipeline({"noise": False, "gyro_drift_dph": [0.0, 0.0, 0.0]}, encoder_calibration=False)
     res, cal = run_pipeline({"noise": False, "gyro_drift_dph": [0.0, 0.0, 0.0]}, encoder_calibration=True)
     # The trapezoid integral of the gyro errs at the kinks of the rate ramps (<= a dt^2 / 8 per kink):
     # at 100 Hz some 10 us of apparent offset, a few hundredths of an arcsecond of DOV.

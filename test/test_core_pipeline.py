@@ -35,7 +35,9 @@ def simulate(overrides=None):
 
 
 def align_cfg(sim, **kw) -> AlignmentConfig:
+    """The paper's pipeline (no gyro/encoder calibration: eq. 60's heading keeps its eps terms)."""
     tr = sim.truth
+    kw.setdefault("encoder_calibration", False)
     return AlignmentConfig(latitude_deg=tr.lat_deg, longitude_deg=tr.lon_deg, height_m=tr.h_m, **kw)
 
 

@@ -66,10 +66,10 @@ class Bump:
 class MotionFigures:
     """The base's motion over the alignment's data, about the reference (rad)."""
 
-    rms_rad: float = 0.0  # rotation about the reference, RMS over the samples
+    rms_rad: float = 0.0  # rotation about the reference, RMS over the samples (sway and vibration)
     sway_rms_rad: float = 0.0  # of the 1-s means (sway band), after a straight line per segment
     vibration_rms_rad: float = 0.0  # within each second, RMS
-    peak_rad: float = 0.0  # largest 1-s mean rotation from the reference plus its within-second spread
+    peak_rad: float = 0.0  # largest 1-s mean rotation (after the line) plus its within-second spread
     bumps: list[dict] = field(default_factory=list)  # time_s, duration_s, size_arcsec
 
     def as_dict(self) -> dict:
@@ -328,7 +328,6 @@ class BaseReference:
         Om = skew(np.asarray(omega_ip0, dtype=float))
         Ls = self.carried(Om, offset_s)
         bumps = self.bumps(offset_s)
-        n_tot, acc = 0, 0.0
         rv_all, w_all, seg_id, spread = [], [], [], []
         for j, (lo, hi) in enumerate(self._segments(bumps)):
             for i in range(lo, hi):
@@ -336,13 +335,10 @@ class BaseReference:
                 S = self._sec[i]
                 mean = Ls[j].T @ _expand(S, Om, offset_s) / n
                 Pm = orthonormalize(mean)
-                acc += n * max(0.0, 3.0 - float(np.trace(P.T @ mean)))
                 spread.append(max(0.0, 3.0 - float(np.trace(Pm.T @ mean))))
-                n_tot += n
                 rv_all.append(dcm_to_rotvec(Pm @ P.T))
                 w_all.append(n)
                 seg_id.append(j)
-        fig.rms_rad = math.sqrt(acc / n_tot) if n_tot else 0.0
         rv = np.array(rv_all)
         w = np.array(w_all, dtype=float)
         sp = np.array(spread)
@@ -357,7 +353,10 @@ class BaseReference:
                 coef, *_ = np.linalg.lstsq(H, rv[sel], rcond=None)
                 resid[sel] = rv[sel] - H @ coef
         fig.sway_rms_rad = math.sqrt(float(np.average((resid**2).sum(axis=1), weights=w)))
-        fig.peak_rad = float(np.max(np.linalg.norm(rv, axis=1) + np.sqrt(sp)))
+        # About the reference, less the straight line per segment (the Earth's rotation about a slightly
+        # wrong axis and the gyros' drift look like a slow steady turn, which no base makes for long).
+        fig.rms_rad = math.hypot(fig.sway_rms_rad, fig.vibration_rms_rad)
+        fig.peak_rad = float(np.max(np.linalg.norm(resid, axis=1) + np.sqrt(sp)))
         arcsec = 180.0 / math.pi * 3600.0
         fig.bumps = [{"time_s": b.t_before_s, "duration_s": b.t_after_s - b.t_before_s,
                       "size_arcsec": float(np.linalg.norm(dcm_to_rotvec(b.rotation(Om)))) * arcsec}

@@ -51,7 +51,7 @@ class AlignmentConfig:
     kf_interval_s: float = 0.1
     target_dov_sigma_arcsec: float = 0.0  # > 0: stop once the primary DOV 1-sigma is this small
     # Gyro/encoder pair (core/encoder_calib.py): encoder time offset, z-gyro scale and drift.
-    encoder_calibration: bool = False
+    encoder_calibration: bool = True  # safe on real hardware; the paper's experiments switch it off
     lsq_turning_only: bool = False
     # Sensor model of the Kalman filter (eqs. 70-75); defaults = paper Table 1.
     gyro_drift_sigma_dph: float = 0.01

@@ -16,7 +16,7 @@ from imu_sim_ros.simulator import Simulator
 
 from ...core.theory import heading_change_from_dov
 from ...core.units import ARCSEC
-from .runner import FULL_MODEL_DG_UGAL, load_scenario, run_alignment
+from .runner import FULL_MODEL_DG_UGAL, PAPER_SETTINGS, load_scenario, run_alignment
 
 ETA_ARCSEC, XI_ARCSEC = -9.81, 25.64
 PAPER_GDV_MGAL = {"dg_E": 46.58, "dg_N": -121.74}
@@ -48,7 +48,8 @@ def run(runs: int, seed: int, progress) -> dict[str, Any]:
         prof: dict[str, Any] = {
             "predicted_heading_change_arcsec": heading_change_from_dov(ETA_ARCSEC * ARCSEC, lat) / ARCSEC}
         for stage, stage_over in STAGES.items():
-            kw = {**align_over, **stage_over, "heading_estimator": "kalman"}  # eq. 60 is the paper's filter
+            # eq. 60 is the paper's filter's
+            kw = {**PAPER_SETTINGS, **align_over, **stage_over, "heading_estimator": "kalman"}
             plain = run_alignment(sc, seed, samples=samples, **kw)
             comp = run_alignment(sc, seed, samples=samples, compensate_dov=True, eta_arcsec=ETA_ARCSEC,
                                  xi_arcsec=XI_ARCSEC, **kw)

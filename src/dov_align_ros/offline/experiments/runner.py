@@ -19,6 +19,9 @@ from ...core.rotations import dcm_to_euler, quat_to_dcm
 from ...core.units import ARCSEC
 
 BLOCK = 6000
+PAPER_SETTINGS = {"encoder_calibration": False}
+"""What the paper's own experiments (Tables 2-6) set beyond the shipped defaults: its IMU has no encoder
+offset to calibrate."""
 FULL_MODEL_DG_UGAL = 10000.0
 """Prior of the gravity-disturbance states when an experiment runs the full 15-state model of eq. 75
 (10 mGal, about 2" of DOV). With them the filter's heading responds to a DOV as eq. 60 says (eta tan L);

@@ -17,7 +17,7 @@ import numpy as np
 from ...core import theory
 from ...core.result import ESTIMATOR_NAMES
 from ...core.units import ARCSEC, DPSH, UG
-from .runner import load_scenario, rms, run_alignment
+from .runner import PAPER_SETTINGS, load_scenario, rms, run_alignment
 
 SCENARIO = "sim_table1.yaml"
 PAPER = {
@@ -47,7 +47,7 @@ def run_case(nabla_z_ug: float, runs: int, seed: int, progress) -> dict[str, Any
     per: dict[str, list[dict[str, Any]]] = {name: [] for name in ESTIMATOR_NAMES}
     truth = (sc.dov.eta_arcsec, sc.dov.xi_arcsec)
     for k in range(runs):
-        run = run_alignment(sc, seed + k)
+        run = run_alignment(sc, seed + k, **PAPER_SETTINGS)
         for name in ESTIMATOR_NAMES:
             if name in run.result.dov:
                 e, x = run.dov_arcsec(name)

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from .prediction import attitude_errors_from_phi, dov_misalignment
-from .runner import FULL_MODEL_DG_UGAL, load_scenario, run_alignment
+from .runner import FULL_MODEL_DG_UGAL, PAPER_SETTINGS, load_scenario, run_alignment
 
 SCENARIO = "sim_dual_position.yaml"
 CASES = {  # eta ("), xi ("), dg (mGal): paper Table 3
@@ -37,7 +37,7 @@ def run(runs: int, seed: int, progress) -> dict[str, Any]:
                                       "gravity.anomaly_mgal": dg})
         r = run_alignment(sc, seed, coarse_s=COARSE_S, reuse_s=COARSE_S, fine_s=sc.time.duration_s,
                           gravity_disturbance_sigma_ugal=FULL_MODEL_DG_UGAL,
-                          heading_estimator="kalman")  # eq. 60 is the paper's filter's
+                          heading_estimator="kalman", **PAPER_SETTINGS)  # eq. 60 is the paper's filter's
         measured = r.attitude_errors_arcsec()
         # eq. 60 with the horizontal sensor errors modulated out (the filter estimates them): the DOV term
         predicted = attitude_errors_from_phi(r.sim.truth.C_b_n, dov_misalignment(r.sim))

@@ -25,8 +25,7 @@
   <exec_depend>python3-yaml</exec_depend>       <!-- configs, parameters files -->
   <exec_depend>python3-matplotlib</exec_depend> <!-- the figures of dov-align replay -->
   <exec_depend>python3-tqdm</exec_depend>       <!-- progress bars of dov-align -->
-  <!-- rosbags (dov-align simulate / replay / play): rosdistro's rosdep/python.yaml has no key for it
-       (checked); install it with pip: pip install -c constraints.txt 'rosbags>=0.11,<0.12' -->
+  <exec_depend>python3-rosbags-pip</exec_depend> <!-- bags (dov-align); rosdep installs it with pip -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -272,9 +272,10 @@ def test_results_are_typed_end_to_end():
         assert not calls, f"{rel}: getattr/hasattr at lines {calls}"
 
 
-# rosdep key of each Python distribution in setup.py's install_requires (None: no key, see package.xml)
+# rosdep key of each Python distribution in setup.py's install_requires, as rosdistro's rosdep/python.yaml
+# has them (rosbags: a pip key, in rosdistro since June 2023; None would mean no key, see package.xml)
 ROSDEP_KEYS = {"numpy": "python3-numpy", "scipy": "python3-scipy", "PyYAML": "python3-yaml",
-               "matplotlib": "python3-matplotlib", "tqdm": "python3-tqdm", "rosbags": None}
+               "matplotlib": "python3-matplotlib", "tqdm": "python3-tqdm", "rosbags": "python3-rosbags-pip"}
 IMPORT_NAMES = {"PyYAML": "yaml"}
 
 

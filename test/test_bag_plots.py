@@ -6,11 +6,13 @@ from pathlib import Path
 
 import matplotlib
 import numpy as np
+import pytest
 import yaml
 
 matplotlib.use("Agg")
 import matplotlib.image as mpimg
 
+from dov_align_ros.core.units import ARCSEC
 from dov_align_ros.offline.plots import FIGURES
 from dov_align_ros.offline.writer import write_simulation
 from imu_sim_ros.simulator import Simulator
@@ -37,6 +39,7 @@ def check_png(path: Path) -> np.ndarray:
     return img
 
 
+@pytest.mark.slow
 def test_plot_writes_every_figure_with_truth(tmp_path):
     bag = tmp_path / "bag"
     write_simulation(short_sim(), bag, "mcap", progress=False)
@@ -48,6 +51,7 @@ def test_plot_writes_every_figure_with_truth(tmp_path):
         check_png(plots / name)
 
 
+@pytest.mark.slow
 def test_plot_without_reference_and_with_eta_xi(tmp_path):
     sim = short_sim()
     write_recorder_bag(sim.blocks(), tmp_path / "noref", sim.truth, "sqlite3",
@@ -61,6 +65,7 @@ def test_plot_without_reference_and_with_eta_xi(tmp_path):
         check_png(plots / name)
 
 
+@pytest.mark.slow
 def test_plots_differ_between_runs(tmp_path):
     """The figures show data: two different seeds give different DOV figures."""
     imgs = []
@@ -73,3 +78,112 @@ def test_plots_differ_between_runs(tmp_path):
         imgs.append(mpimg.imread(tmp_path / f"p{seed}" / "dov.png"))
     assert imgs[0].shape == imgs[1].shape
     assert not np.array_equal(imgs[0], imgs[1])
+
+
+# ------------------------------------------------------------------------------------------------
+# what the figures show (built in this process: offline.plots.figures)
+def _replayed(tmp: Path, accel_z_sigma_ug: float = 0.0):
+    from dov_align_ros.offline.replay import ReplayOptions, replay_bag
+    from dov_align_ros.offline.report import resolve_truth
+
+    bag = tmp / f"bag_z{accel_z_sigma_ug:g}"
+    write_simulation(short_sim(), bag, "mcap", progress=False)
+    p = tmp / f"params_z{accel_z_sigma_ug:g}.yaml"
+    p.write_text(yaml.safe_dump({"/**": {"ros__parameters": {
+        "coarse_s": 20.0, "fine_s": 20.0, "reuse_s": 10.0, "accel_bias_z_sigma_ug": accel_z_sigma_ug}}}))
+    out = replay_bag(bag, ReplayOptions(params_file=str(p), history=True))
+    return out, resolve_truth(bag, None, None, None)
+
+
+def _figures(out, truth):
+    from dov_align_ros.offline.plots import figures
+
+    return figures(out.history, truth, out.reference_q_xyzw, "t", out.site[0])
+
+
+def _lines(ax, label):
+    return [ln for ln in ax.get_lines() if ln.get_label() == label]
+
+
+@pytest.fixture(scope="module")
+def replayed(tmp_path_factory):
+    return _replayed(tmp_path_factory.mktemp("plots"))
+
+
+def test_biases_have_truth_lines_and_no_panel_for_a_state_not_estimated(replayed):
+    out, truth = replayed
+    assert truth.accel_bias_ug == [100.0, 100.0, 0.0] and truth.gyro_bias_dph == [0.01, 0.01, 0.01]
+    figs = _figures(out, truth)
+    acc = figs["accel_bias.png"]
+    assert [ax.get_ylabel() for ax in acc.axes] == ["x (ug)", "y (ug)"]  # z: prior 1-sigma 0
+    assert "z not estimated" in acc.get_suptitle()
+    for fig, want in ((acc, truth.accel_bias_ug), (figs["gyro_bias.png"], truth.gyro_bias_dph)):
+        for k, ax in enumerate(fig.axes):
+            (line,) = _lines(ax, "truth: simulated bias")
+            assert line.get_ydata()[0] == pytest.approx(want[k])
+
+
+@pytest.mark.slow
+def test_every_accelerometer_axis_is_drawn_when_estimated(tmp_path):
+    out, truth = _replayed(tmp_path, accel_z_sigma_ug=100.0)
+    acc = _figures(out, truth)["accel_bias.png"]
+    assert [ax.get_ylabel() for ax in acc.axes] == ["x (ug)", "y (ug)", "z (ug)"]
+    assert "not estimated" not in acc.get_suptitle()
+
+
+def test_fine_phase_on_its_own_axis_and_dov_share_as_truth(replayed):
+    from dov_align_ros.core import theory
+
+    out, truth = replayed
+    fig = _figures(out, truth)["misalignment.png"]
+    axes = np.array(fig.axes).reshape(3, 2)
+    t = np.array([p.t_s for p in out.history])
+    fine = [p.t_s for p in out.history if p.result.phase in ("fine", "done")]
+    assert axes[0, 0].get_xlim() == pytest.approx((t[0], t[-1]))
+    assert axes[0, 1].get_xlim() == pytest.approx((fine[0], fine[-1]))
+    # phi_U: the coarse phase spans thousands of arcsec, the fine column only its own range
+    phi_u = np.array([p.result.misalignment_rad[2] for p in out.history if p.result.phase == "fine"])
+    lo, hi = axes[2, 1].get_ylim()
+    assert hi - lo < np.ptp(axes[2, 0].get_ylim()) / 5
+    assert lo <= phi_u.min() / ARCSEC and phi_u.max() / ARCSEC <= hi
+    share = [-truth.xi_arcsec, truth.eta_arcsec]
+    for r in range(2):
+        (line,) = _lines(axes[r, 0], "truth: the DOV's share (eq. 60)")
+        assert line.get_ydata()[0] == pytest.approx(share[r])
+    heading = out.result.heading_estimator
+    (up,) = _lines(axes[2, 1], "truth: the DOV's share (eq. 60)")
+    from dov_align_ros.core.rotations import quat_to_dcm
+
+    lat = np.radians(out.site[0])
+    want = (theory.lsq_heading_misalignment_from_dov(quat_to_dcm(np.asarray(out.reference_q_xyzw)),
+                                                     truth.eta_arcsec * ARCSEC, truth.xi_arcsec * ARCSEC, lat)
+            if heading == "lsq" else theory.heading_change_from_dov(truth.eta_arcsec * ARCSEC, lat))
+    assert up.get_ydata()[0] == pytest.approx(want / ARCSEC)
+
+
+def test_phases_in_the_legend_and_bands_not_in_phase_colours(replayed):
+    from matplotlib.colors import to_rgb
+
+    from dov_align_ros.offline.plots import PHASE_COLORS
+
+    out, truth = replayed
+    figs = _figures(out, truth)
+    for name in ("attitude.png", "misalignment.png", "dov.png"):
+        texts = [t.get_text() for leg in figs[name].legends for t in leg.get_texts()]
+        assert "coarse alignment" in texts and "fine alignment" in texts, (name, texts)
+    greys = {to_rgb(c) for c in PHASE_COLORS.values()}
+    assert all(len(set(g)) == 1 for g in greys)  # the phases are shaded in greys only
+    for ax in figs["dov.png"].axes:
+        bands = [c for c in ax.collections if c.get_array() is None and len(c.get_facecolor())]
+        assert bands and all(len(set(np.round(c.get_facecolor()[0][:3], 3))) > 1 for c in bands)
+
+
+def test_attitude_in_arcsec_against_the_reference(replayed):
+    out, truth = replayed
+    fig = _figures(out, truth)["attitude.png"]
+    labels = [ax.get_ylabel() for ax in fig.axes]
+    assert labels[0] == "pitch - reference (arcsec)" and all("(arcsec)" in s for s in labels)
+    pitch = np.array([p.result.pitch_deg for p in out.history])
+    ref_pitch = fig.get_suptitle().split("pitch ")[1].split(",")[0]
+    line = next(ln for ln in fig.axes[0].get_lines() if ln.get_label() == "estimate")
+    np.testing.assert_allclose(line.get_ydata(), (pitch - float(ref_pitch)) * 3600.0, atol=2e-3)

@@ -211,7 +211,7 @@ def _run_replay(args: argparse.Namespace) -> int:
     if args.plot:
         from .plots import write_plots
         write_plots(outcome.history, args.plot, truth=truth, reference_q_xyzw=outcome.reference_q_xyzw,
-                    title=Path(args.bag).name)
+                    title=Path(args.bag).name, lat_deg=outcome.site[0])
     if args.json:
         from .jsonio import write_json_atomic
         write_json_atomic(args.json, json_document(outcome, truth))

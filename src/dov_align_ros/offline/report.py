@@ -21,16 +21,30 @@ __all__ = ["dov_errors", "json_document", "load_truth", "resolve_truth", "summar
 
 @dataclass
 class Truth:
-    """Known DOV (arcsec) and optionally base attitude, for comparison and plots."""
+    """Known DOV (arcsec) and optionally base attitude and simulated sensor biases (in p: deg/h, ug),
+    for comparison and plots."""
 
     eta_arcsec: float
     xi_arcsec: float
     q_bn_xyzw: list[float] | None = None
     source: str = ""
+    gyro_bias_dph: list[float] | None = None
+    accel_bias_ug: list[float] | None = None
+
+
+def _floats(value: Any, n: int) -> list[float] | None:
+    """``value`` as ``n`` floats when it is a list of ``n`` numbers, else None."""
+    if not isinstance(value, list) or len(value) != n:
+        return None
+    try:
+        return [float(v) for v in value]
+    except (TypeError, ValueError):
+        return None
 
 
 def load_truth(path: str | Path) -> Truth:
-    """A truth json (``eta_arcsec``, ``xi_arcsec``, optional ``q_bn_xyzw``), as simulate writes it."""
+    """A truth json (``eta_arcsec``, ``xi_arcsec``, optional ``q_bn_xyzw``, ``gyro_drift_dph``,
+    ``accel_bias_ug``), as simulate writes it."""
     path = Path(path)
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
@@ -39,8 +53,8 @@ def load_truth(path: str | Path) -> Truth:
         raise UsageError(f"cannot read truth file {path}: {exc.strerror or exc}") from exc
     except (ValueError, KeyError, TypeError) as exc:
         raise UsageError(f"truth file {path} has no valid eta_arcsec/xi_arcsec ({exc})") from exc
-    q = data.get("q_bn_xyzw")
-    return Truth(eta, xi, [float(v) for v in q] if isinstance(q, list) and len(q) == 4 else None, str(path))
+    return Truth(eta, xi, _floats(data.get("q_bn_xyzw"), 4), str(path),
+                 _floats(data.get("gyro_drift_dph"), 3), _floats(data.get("accel_bias_ug"), 3))
 
 
 def resolve_truth(bag: str | Path, truth_file: str | None, eta: float | None,
@@ -151,8 +165,8 @@ def summary_text(out: ReplayOutcome, truth: Truth | None = None) -> str:
         lines.append("valid     yes (every integrity check passed)")
     else:
         lines.append("valid     NO: " + "; ".join(r.invalid_reasons))
-    for name, why in r.estimator_reasons.items():
-        lines.append(f"          {name} spoiled: " + "; ".join(why))
+    for name, reasons_of in r.estimator_reasons.items():
+        lines.append(f"          {name} spoiled: " + "; ".join(reasons_of))
     return "\n".join(lines)
 
 

@@ -115,8 +115,12 @@ def truth_path_of(bag: str | Path) -> Path:
     return bag.with_name(bag.name.rstrip("/") + ".truth.json")
 
 
-def truth_dict(truth: Any, bag_name: str = "") -> dict[str, Any]:
-    """The sidecar keys (as in ``shared/data/continuous_45n.truth.json``) of a simulator ``Truth``."""
+def truth_dict(truth: Any, bag_name: str = "", imu: Any = None) -> dict[str, Any]:
+    """The sidecar keys (as in ``shared/data/continuous_45n.truth.json``) of a simulator ``Truth``; with
+    the simulator's ``imu`` configuration also its constant sensor biases (``gyro_drift_dph``,
+    ``accel_bias_ug``, in p)."""
+    biases = {} if imu is None else {"gyro_drift_dph": [float(v) for v in imu.gyro_drift_dph],
+                                     "accel_bias_ug": [float(v) for v in imu.accel_bias_ug]}
     return {
         "bag": bag_name,
         "eta_arcsec": float(truth.eta_rad) / ARCSEC,
@@ -129,6 +133,7 @@ def truth_dict(truth: Any, bag_name: str = "") -> dict[str, Any]:
         "pitch_deg": float(truth.pitch_deg),
         "roll_deg": float(truth.roll_deg),
         "heading_deg": float(truth.heading_deg),
+        **biases,
     }
 
 
@@ -177,7 +182,7 @@ def write_simulation(sim: Any, out: str | Path, storage: str = "sqlite3", progre
                     bag.write(t_joint, stamp, m.joint_state_msg(stamp, ["turntable"], [th[k]], [thd[k]]))
                 written += len(stamps)
                 bar.update(len(stamps))
-    info = truth_dict(truth, out.name)
+    info = truth_dict(truth, out.name, sim.cfg.imu)
     write_json_atomic(sidecar, info)
     rate = float(sim.rate_hz)
     return SimulationBag(out, sidecar, written, written / rate if rate > 0 else 0.0, info)

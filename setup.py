@@ -42,7 +42,7 @@ setup(
             "ros-jazzy-common-interfaces>=5.3,<6",
             "ros-jazzy-rmw-fastrtps-cpp>=8.4,<9",
         ],
-        "test": ["pytest>=8,<10", "ruff>=0.5", "colcon-core>=0.15", "colcon-ros>=0.4"],
+        "test": ["pytest>=8,<10", "ruff>=0.5", "mypy>=1.10", "colcon-core>=0.15", "colcon-ros>=0.4"],
     },
     python_requires=">=3.10",
     zip_safe=True,

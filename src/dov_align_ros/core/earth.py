@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .errors import ConfigError
 from .rotations import skew
@@ -40,15 +41,16 @@ def normal_gravity(model: str, lat_rad: float, h_m: float) -> float:
     raise ConfigError(f"unknown gravity model {model!r}")
 
 
-def omega_ie_n(lat_rad: float) -> np.ndarray:
+def omega_ie_n(lat_rad: float) -> NDArray[np.float64]:
     """Earth rate in ENU: ``[0, w cos L, w sin L]``."""
     return np.array([0.0, OMEGA_IE * math.cos(lat_rad), OMEGA_IE * math.sin(lat_rad)])
 
 
-def specific_force_n(g_mps2: float, eta_rad: float = 0.0, xi_rad: float = 0.0) -> np.ndarray:
+def specific_force_n(g_mps2: float, eta_rad: float = 0.0, xi_rad: float = 0.0) -> NDArray[np.float64]:
     """Static specific force in n with a DOV: ``g [eta, xi, 1] / |.|`` (paper eq. 1 direction)."""
     u = np.array([eta_rad, xi_rad, 1.0])
-    return g_mps2 * u / np.linalg.norm(u)
+    f_n: NDArray[np.float64] = g_mps2 * u / np.linalg.norm(u)
+    return f_n
 
 
 class EarthFrameRotation:
@@ -63,22 +65,23 @@ class EarthFrameRotation:
         self.K2 = self.K @ self.K
         self.w = OMEGA_IE
 
-    def C_n_in0(self, t: float) -> np.ndarray:
+    def C_n_in0(self, t: float) -> NDArray[np.float64]:
         wt = self.w * t
         return np.eye(3) + math.sin(wt) / self.w * self.K + (1.0 - math.cos(wt)) / self.w**2 * self.K2
 
-    def C_in0_n(self, t: float) -> np.ndarray:
+    def C_in0_n(self, t: float) -> NDArray[np.float64]:
         """``C_{i_n0}^n(t)`` (paper eq. 5)."""
-        return self.C_n_in0(t).T
+        C: NDArray[np.float64] = self.C_n_in0(t).T
+        return C
 
-    def C_in0_n_many(self, t: np.ndarray) -> np.ndarray:
+    def C_in0_n_many(self, t: np.ndarray) -> NDArray[np.float64]:
         """``C_{i_n0}^n(t_k)`` for an array of times, shape (N, 3, 3) (paper eq. 5)."""
         wt = self.w * np.asarray(t)
         a = (-np.sin(wt) / self.w)[:, None, None]
         b = ((1.0 - np.cos(wt)) / self.w**2)[:, None, None]
         return np.eye(3)[None] + a * self.K[None] + b * self.K2[None]
 
-    def integral_C_n_in0(self, t: float) -> np.ndarray:
+    def integral_C_n_in0(self, t: float) -> NDArray[np.float64]:
         """``int_0^t C_n^{i_n0}(tau) d tau`` in closed form."""
         wt = self.w * t
         return (t * np.eye(3) + (1.0 - math.cos(wt)) / self.w**2 * self.K

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from .input_guard import InputStats
 from .units import ARCSEC, DPH, UG
@@ -56,7 +58,7 @@ class AlignmentResult:
     fine_time_s: float = 0.0
     coarse_time_s: float = 0.0
     time_to_target_s: float | None = None  # when target_dov_sigma_arcsec was reached (s from coarse start)
-    encoder_calibration: dict | None = None  # core.encoder_calib.EncoderCalibration.as_dict()
+    encoder_calibration: dict[str, Any] | None = None  # core.encoder_calib.EncoderCalibration.as_dict()
     lsq_chi2_dof: float = math.nan  # horizontal residuals of the lsq model per dof (1 expected)
     kalman_nis: float = math.nan  # mean normalised innovation squared per dof (1 expected)
     heading_estimator: str | None = None  # "kalman" or "lsq" (core.heading_lsq): behind the heading
@@ -72,12 +74,12 @@ class AlignmentResult:
     def primary_dov(self) -> DovEstimate | None:
         return self.dov.get(self.dov_primary) if self.dov_primary else None
 
-    def to_json_dict(self) -> dict:
+    def to_json_dict(self) -> dict[str, Any]:
         """The replay JSON: the spec's keys (``dov``, ``misalignment_arcsec``, ``attitude``, ``samples``)
         plus ``estimators`` (every DOV estimator side by side), biases, phase and 1-sigmas."""
         prim = self.primary_dov
         nan4 = {"eta_arcsec": None, "xi_arcsec": None, "eta_sigma_arcsec": None, "xi_sigma_arcsec": None}
-        dov = _clean(prim.arcsec_dict()) if prim else dict(nan4)
+        dov: dict[str, float | str | None] = {**(_clean(prim.arcsec_dict()) if prim else nan4)}
         dov["estimator"] = self.dov_primary
         mis = None
         if self.misalignment_rad is not None:
@@ -117,7 +119,7 @@ class AlignmentResult:
         }
 
 
-def _calibration_keys(cal: dict | None) -> dict:
+def _calibration_keys(cal: dict[str, Any] | None) -> dict[str, Any]:
     """``encoder_offset_ms`` (None without the gyro/encoder calibration) and its details."""
     if cal is None:
         return {"encoder_offset_ms": None}
@@ -136,7 +138,7 @@ def _clean(d: dict[str, float]) -> dict[str, float | None]:
     return {k: _num(v) for k, v in d.items()}
 
 
-def covariance_diag(sigmas) -> np.ndarray:
+def covariance_diag(sigmas: ArrayLike) -> NDArray[np.float64]:
     """A 3x3 row-major covariance (9,) with ``sigmas**2`` on the diagonal; NaN sigmas give -1 (unknown)."""
     out = np.zeros(9)
     s = np.asarray(sigmas, dtype=float)

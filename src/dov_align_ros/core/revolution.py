@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 
 import numpy as np
 
@@ -35,7 +36,7 @@ class RevolutionAverage:
         while len(h) > 2 and abs(theta - h[1][0]) >= FULL_TURN:
             h.popleft()
 
-    def transform(self, fn) -> None:
+    def transform(self, fn: Callable[[float, float, np.ndarray], np.ndarray]) -> None:
         """Replace every stored ``C_b^n`` by ``fn(theta, dtheta, C_b^n)``; ``dtheta`` is the angle step
         to that entry from the previous one (the first entry takes its successor's)."""
         h = list(self._hist)

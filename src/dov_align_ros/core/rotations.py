@@ -19,8 +19,10 @@ convention error cannot cancel between the truth and the estimator. The function
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "dcm_to_euler", "dcm_to_quat", "dcm_to_rotvec", "euler_to_dcm", "misalignment", "orthonormalize",
@@ -28,28 +30,28 @@ __all__ = [
 ]
 
 
-def skew(v: np.ndarray) -> np.ndarray:
+def skew(v: np.ndarray) -> NDArray[np.float64]:
     """``[v x]``: the matrix with ``skew(v) @ u == cross(v, u)``."""
     x, y, z = v
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
-def rot_x(a: float) -> np.ndarray:
+def rot_x(a: float) -> NDArray[np.float64]:
     c, s = math.cos(a), math.sin(a)
     return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
 
 
-def rot_y(a: float) -> np.ndarray:
+def rot_y(a: float) -> NDArray[np.float64]:
     c, s = math.cos(a), math.sin(a)
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
-def rot_z(a: float) -> np.ndarray:
+def rot_z(a: float) -> NDArray[np.float64]:
     c, s = math.cos(a), math.sin(a)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def rot_z_many(theta: np.ndarray) -> np.ndarray:
+def rot_z_many(theta: np.ndarray) -> NDArray[np.float64]:
     """``Rz(theta_k)`` for an array of angles, shape (N, 3, 3) (``C_p^b`` of the turntable)."""
     c, s = np.cos(theta), np.sin(theta)
     out = np.zeros((len(theta), 3, 3))
@@ -61,7 +63,7 @@ def rot_z_many(theta: np.ndarray) -> np.ndarray:
     return out
 
 
-def euler_to_dcm(pitch: float, roll: float, heading: float) -> np.ndarray:
+def euler_to_dcm(pitch: float, roll: float, heading: float) -> NDArray[np.float64]:
     """``C_b^n`` from pitch, roll, heading (rad) in the convention of this module."""
     return rot_z(-heading) @ rot_x(pitch) @ rot_y(roll)
 
@@ -74,7 +76,7 @@ def dcm_to_euler(C_b_n: np.ndarray) -> tuple[float, float, float]:
     return pitch, roll, heading
 
 
-def quat_to_dcm(q_xyzw: np.ndarray) -> np.ndarray:
+def quat_to_dcm(q_xyzw: np.ndarray) -> NDArray[np.float64]:
     """DCM of a unit quaternion (x, y, z, w): the rotation child -> parent."""
     x, y, z, w = np.asarray(q_xyzw, dtype=float) / np.linalg.norm(q_xyzw)
     return np.array([
@@ -84,27 +86,27 @@ def quat_to_dcm(q_xyzw: np.ndarray) -> np.ndarray:
     ])
 
 
-def dcm_to_quat(C: np.ndarray) -> np.ndarray:
+def dcm_to_quat(C: np.ndarray) -> NDArray[np.float64]:
     """Unit quaternion (x, y, z, w), w >= 0, of a rotation matrix (Shepperd's method)."""
     tr = C[0, 0] + C[1, 1] + C[2, 2]
     if tr > 0:
         s = 2.0 * math.sqrt(1.0 + tr)
-        q = [(C[2, 1] - C[1, 2]) / s, (C[0, 2] - C[2, 0]) / s, (C[1, 0] - C[0, 1]) / s, 0.25 * s]
+        v = [(C[2, 1] - C[1, 2]) / s, (C[0, 2] - C[2, 0]) / s, (C[1, 0] - C[0, 1]) / s, 0.25 * s]
     elif C[0, 0] > C[1, 1] and C[0, 0] > C[2, 2]:
         s = 2.0 * math.sqrt(1.0 + C[0, 0] - C[1, 1] - C[2, 2])
-        q = [0.25 * s, (C[0, 1] + C[1, 0]) / s, (C[0, 2] + C[2, 0]) / s, (C[2, 1] - C[1, 2]) / s]
+        v = [0.25 * s, (C[0, 1] + C[1, 0]) / s, (C[0, 2] + C[2, 0]) / s, (C[2, 1] - C[1, 2]) / s]
     elif C[1, 1] > C[2, 2]:
         s = 2.0 * math.sqrt(1.0 + C[1, 1] - C[0, 0] - C[2, 2])
-        q = [(C[0, 1] + C[1, 0]) / s, 0.25 * s, (C[1, 2] + C[2, 1]) / s, (C[0, 2] - C[2, 0]) / s]
+        v = [(C[0, 1] + C[1, 0]) / s, 0.25 * s, (C[1, 2] + C[2, 1]) / s, (C[0, 2] - C[2, 0]) / s]
     else:
         s = 2.0 * math.sqrt(1.0 + C[2, 2] - C[0, 0] - C[1, 1])
-        q = [(C[0, 2] + C[2, 0]) / s, (C[1, 2] + C[2, 1]) / s, 0.25 * s, (C[1, 0] - C[0, 1]) / s]
-    q = np.array(q)
+        v = [(C[0, 2] + C[2, 0]) / s, (C[1, 2] + C[2, 1]) / s, 0.25 * s, (C[1, 0] - C[0, 1]) / s]
+    q = np.array(v, dtype=float)
     q /= np.linalg.norm(q)
     return -q if q[3] < 0 else q
 
 
-def rotvec_to_dcm(phi: np.ndarray) -> np.ndarray:
+def rotvec_to_dcm(phi: np.ndarray) -> NDArray[np.float64]:
     """Rodrigues: ``exp([phi x])``."""
     a = float(np.linalg.norm(phi))
     K = skew(phi)
@@ -113,17 +115,17 @@ def rotvec_to_dcm(phi: np.ndarray) -> np.ndarray:
     return np.eye(3) + math.sin(a) / a * K + (1.0 - math.cos(a)) / (a * a) * K @ K
 
 
-def orthonormalize(C: np.ndarray) -> np.ndarray:
+def orthonormalize(C: np.ndarray) -> NDArray[np.float64]:
     """Nearest rotation matrix (polar decomposition by SVD)."""
     u, _, vt = np.linalg.svd(C)
-    R = u @ vt
+    R: NDArray[np.float64] = u @ vt
     if np.linalg.det(R) < 0:
         u[:, -1] *= -1
         R = u @ vt
     return R
 
 
-def misalignment(C_b_n_computed: np.ndarray, C_b_n_reference: np.ndarray) -> np.ndarray:
+def misalignment(C_b_n_computed: np.ndarray, C_b_n_reference: np.ndarray) -> NDArray[np.float64]:
     """``phi`` with ``C_b^n' = (I - [phi x]) C_b^n`` (exact rotation vector of ``C_n^n'``, sign flipped).
 
     ``C_n^n' = C_b^n' C_n^b = exp(-[phi x])``; for small angles the two definitions agree.
@@ -132,7 +134,7 @@ def misalignment(C_b_n_computed: np.ndarray, C_b_n_reference: np.ndarray) -> np.
     return -dcm_to_rotvec(E)
 
 
-def dcm_to_rotvec(C: np.ndarray) -> np.ndarray:
+def dcm_to_rotvec(C: np.ndarray) -> NDArray[np.float64]:
     """Rotation vector of a rotation matrix (inverse of :func:`rotvec_to_dcm`)."""
     q = dcm_to_quat(C)
     v = q[:3]
@@ -143,23 +145,24 @@ def dcm_to_rotvec(C: np.ndarray) -> np.ndarray:
     return v / s * angle
 
 
-def triad(v1_a: np.ndarray, v2_a: np.ndarray, v1_b: np.ndarray, v2_b: np.ndarray) -> np.ndarray:
+def triad(v1_a: np.ndarray, v2_a: np.ndarray, v1_b: np.ndarray, v2_b: np.ndarray) -> NDArray[np.float64]:
     """``C_b^a`` from two vector pairs observed in frames a and b (paper eq. 7, orthonormalised).
 
     Rows of each triad are ``v1``, ``v1 x v2`` and ``(v1 x v2) x v1``, each normalised, so
     ``C_b^a = M_a^T M_b`` (for orthonormal ``M_a``, ``M_a^-1 = M_a^T``).
     """
-    def frame(v1: np.ndarray, v2: np.ndarray) -> np.ndarray:
+    def frame(v1: np.ndarray, v2: np.ndarray) -> NDArray[np.float64]:
         r1 = v1 / np.linalg.norm(v1)
         r2 = np.cross(v1, v2)
         r2 /= np.linalg.norm(r2)
         r3 = np.cross(r2, r1)
         return np.vstack([r1, r2, r3])
 
-    return frame(v1_a, v2_a).T @ frame(v1_b, v2_b)
+    C_b_a: NDArray[np.float64] = frame(v1_a, v2_a).T @ frame(v1_b, v2_b)
+    return C_b_a
 
 
-def quat_times_rz(q_bn_xyzw, theta) -> np.ndarray:
+def quat_times_rz(q_bn_xyzw: Sequence[float] | np.ndarray, theta: ArrayLike) -> NDArray[np.float64]:
     """``q_bn (x) q_z(theta)``: orientation of p in ENU from the base attitude and the table angle(s).
 
     ``C_p^n = C_b^n Rz(theta)``, so ``q_pn = q_bn * (0, 0, sin(theta/2), cos(theta/2))``. ``theta`` is a

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numpy.typing import NDArray
 
 __all__ = [
     "chain_quaternions", "cross_rows", "InertialAttitude", "quat_to_dcm_many", "rotation_increments",
@@ -19,7 +20,8 @@ __all__ = [
 ]
 
 
-def rotation_increments(w_prev: np.ndarray, w: np.ndarray, dt: np.ndarray) -> np.ndarray:
+def rotation_increments(w_prev: NDArray[np.float64], w: NDArray[np.float64],
+                        dt: NDArray[np.float64]) -> NDArray[np.float64]:
     """Rotation vectors of consecutive sample intervals.
 
     ``w_prev`` (N, 3) and ``w`` (N, 3) are the rates at the start and end of each interval (rad/s),
@@ -29,7 +31,7 @@ def rotation_increments(w_prev: np.ndarray, w: np.ndarray, dt: np.ndarray) -> np
     return 0.5 * (w_prev + w) * d + cross_rows(w_prev, w) * (d * d / 12.0)
 
 
-def cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def cross_rows(a: np.ndarray, b: np.ndarray) -> NDArray[np.float64]:
     """Row-wise cross product of (N, 3) arrays (``np.cross`` is several times slower on short arrays)."""
     out = np.empty_like(a)
     out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
@@ -38,7 +40,7 @@ def cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def rotvec_to_quat_many(alpha: np.ndarray) -> np.ndarray:
+def rotvec_to_quat_many(alpha: np.ndarray) -> NDArray[np.float64]:
     """Quaternions (x, y, z, w) of rotation vectors (N, 3)."""
     a = np.linalg.norm(alpha, axis=1)
     half_sinc = 0.5 * np.sinc(a / (2.0 * np.pi))  # sin(a/2)/a, smooth at 0
@@ -48,7 +50,7 @@ def rotvec_to_quat_many(alpha: np.ndarray) -> np.ndarray:
     return out
 
 
-def chain_quaternions(q0: tuple[float, float, float, float], dq: np.ndarray) -> np.ndarray:
+def chain_quaternions(q0: tuple[float, float, float, float], dq: np.ndarray) -> NDArray[np.float64]:
     """``q_k = q_{k-1} * dq_k`` (Hamilton product, x-y-z-w), starting after ``q0``; returns (N, 4).
 
     A plain-float loop (the chain is sequential). Each product is renormalised, so rounding never
@@ -70,7 +72,7 @@ def chain_quaternions(q0: tuple[float, float, float, float], dq: np.ndarray) -> 
     return np.array(out).reshape(len(dq), 4)
 
 
-def quat_to_dcm_many(q: np.ndarray) -> np.ndarray:
+def quat_to_dcm_many(q: np.ndarray) -> NDArray[np.float64]:
     """Rotation matrices (N, 3, 3) of unit quaternions (N, 4) in x-y-z-w order."""
     x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
     C = np.empty((len(q), 3, 3))
@@ -97,7 +99,7 @@ class InertialAttitude:
         self.q = (0.0, 0.0, 0.0, 1.0)
         self.w_last = np.asarray(w0, dtype=float).copy()
 
-    def propagate(self, w: np.ndarray, dt: np.ndarray) -> np.ndarray:
+    def propagate(self, w: np.ndarray, dt: np.ndarray) -> NDArray[np.float64]:
         w_prev = np.vstack([self.w_last[None], w[:-1]])
         alpha = rotation_increments(w_prev, w, dt)
         q = chain_quaternions(self.q, rotvec_to_quat_many(alpha))

@@ -156,8 +156,7 @@ def _run(bag: BagReader, playable: list[TopicInfo], classes: dict[str, Any], rat
 
 def _play_once(bag: BagReader, playable: list[TopicInfo], pubs: dict[str, Any], clock_pub: Any,
                rate: float, stats: PlayStats) -> None:
-    Clock = Time = None
-    if clock_pub is not None:
+    if clock_pub is not None:  # (Clock and Time are used only then)
         from builtin_interfaces.msg import Time
         from rosgraph_msgs.msg import Clock
     t0_bag: int | None = None

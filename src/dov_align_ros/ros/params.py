@@ -94,7 +94,8 @@ def check_node_param(name: str, value: Any) -> str | None:
     if isinstance(spec.default, float) and isinstance(value, (int, float)) and not isinstance(value, bool):
         if not math.isfinite(value):
             return f"{name} must be a finite number, got {value!r}"
-    if spec.low is not None and isinstance(value, (int, float)) and not isinstance(value, bool):
+    if spec.low is not None and spec.high is not None and isinstance(value, (int, float)) \
+            and not isinstance(value, bool):
         if not (spec.low <= value <= spec.high):
             return f"{name} must be in [{spec.low:g}, {spec.high:g}], got {value!r}"
     return None

@@ -123,7 +123,7 @@ def _interrupt_once() -> None:
 
     if threading.current_thread() is not threading.main_thread():
         return
-    seen = []
+    seen: list[int] = []
 
     def handler(signum, frame):
         if not seen:

@@ -220,7 +220,7 @@ def _make_node_class():
             self._blocks = self.sim.blocks(max(100, int(round(self.sim.rate_hz))))
             self._blk = None
             self._blk_start = 0
-            self._blk_lists: tuple | None = None
+            self._blk_lists: tuple[Any, ...] = ()  # the lists of the current block, set with it
             self._wall0 = 0.0
             self._sim0_ns = 0
             self._last_offset_ns = int(self.sim.offsets_ns(self.n - 1, self.n)[0]) if self.n else 0
@@ -265,10 +265,11 @@ def _make_node_class():
                 if self.pub_imu.get_subscription_count() < self.wait_for:
                     return
                 now = time.monotonic()
-                if self.wait_for and self._wait_since is None:
-                    self._wait_since = now  # let the other endpoints of the subscriber match too
-                if self.wait_for and now - self._wait_since < 0.5:
-                    return
+                if self.wait_for:
+                    if self._wait_since is None:
+                        self._wait_since = now  # let the other endpoints of the subscriber match too
+                    if now - self._wait_since < 0.5:
+                        return
                 self.started = True
                 self._wall0, self._sim0_ns = now, 0
                 self.get_logger().info("timeline started")

@@ -12,6 +12,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
+
 from imu_sim_ros.simulator import Simulator
 
 from ...core.theory import heading_change_from_dov
@@ -20,7 +22,7 @@ from .runner import FULL_MODEL_DG_UGAL, load_scenario, run_alignment
 
 ETA_ARCSEC, XI_ARCSEC = -9.81, 25.64
 PAPER_GDV_MGAL = {"dg_E": 46.58, "dg_N": -121.74}
-PROFILES = {
+PROFILES: dict[str, tuple[str, dict[str, Any], dict[str, Any]]] = {
     "single_position": ("sim_dual_position.yaml", {"turntable": {"profile": "static"}}, {}),
     "dual_position": ("sim_dual_position.yaml", {}, {"coarse_s": 120.0, "reuse_s": 120.0, "fine_s": 330.0}),
     "continuous_rotation": ("sim_table1.yaml", {
@@ -33,6 +35,13 @@ STAGES = {"coarse": {"fine_s": 0.0, "reuse_s": 0.0}, "fine": {},
           "fine_dg": {"gravity_disturbance_sigma_ugal": FULL_MODEL_DG_UGAL}}
 """coarse: the inertial-frame alignment eq. 60 is derived for; fine: plus the Kalman filter (default,
 no gravity-disturbance states); fine_dg: the full 15-state filter with the dg^n states."""
+
+
+def _misalignment_arcsec(run: Any) -> np.ndarray:
+    phi = run.result.misalignment_rad
+    assert phi is not None, "the scenario has a reference attitude: the misalignment is known"
+    out: np.ndarray = phi / ARCSEC
+    return out
 
 
 def run(runs: int, seed: int, progress) -> dict[str, Any]:
@@ -53,8 +62,7 @@ def run(runs: int, seed: int, progress) -> dict[str, Any]:
             comp = run_alignment(sc, seed, samples=samples, compensate_dov=True, eta_arcsec=ETA_ARCSEC,
                                  xi_arcsec=XI_ARCSEC, **kw)
             e0, e1 = plain.attitude_errors_arcsec(), comp.attitude_errors_arcsec()
-            m0 = plain.result.misalignment_rad / ARCSEC
-            m1 = comp.result.misalignment_rad / ARCSEC
+            m0, m1 = _misalignment_arcsec(plain), _misalignment_arcsec(comp)
             prof[stage] = {
                 "without": {"attitude_errors_arcsec": dict(zip(("pitch", "roll", "heading"), e0.tolist())),
                             "misalignment_arcsec": dict(zip(("east", "north", "up"), m0.tolist()))},

@@ -88,9 +88,12 @@ def run(runs: int, seed: int, progress) -> dict[str, Any]:
         first = scen.turntable.sequence[0] if scen.turntable.sequence else None
         rest_s = first.duration_s if first is not None and first.kind == "rest" else 0.0
         t_timeline = theory.lsq_time_to_sigma(t_limit, rest_s)
-        times, errs = [], []
+        times: list[float] = []
+        errs = []
         for k in range(runs):
             r = run_alignment(scen, seed + k, fine_s=math.inf, target_dov_sigma_arcsec=TARGET_ARCSEC)
+            if r.result.time_to_target_s is None:
+                raise RuntimeError(f"run {k}: the lsq DOV 1-sigma never reached {TARGET_ARCSEC}\"")
             times.append(r.result.time_to_target_s)
             errs.append(np.array(r.dov_arcsec("lsq")) - [r.truth_eta_arcsec, r.truth_xi_arcsec])
             progress()

@@ -70,8 +70,8 @@ def run_case(imu: dict[str, Any], calibrate: bool, runs: int, seed: int, progres
             offsets.append(cal["encoder_offset_ms"])
         progress()
     out: dict[str, Any] = {"calibration": calibrate}
-    for name, e in err.items():
-        e = np.array(e)
+    for name, runs_err in err.items():
+        e = np.array(runs_err)
         out[name] = {"rmse_eta_arcsec": rms(e[:, 0]), "rmse_xi_arcsec": rms(e[:, 1])}
     h = np.array(heading)
     out["heading"] = {"mean_arcsec": float(h.mean()), "rms_arcsec": rms(h), "runs": heading}

@@ -70,7 +70,9 @@ class Run:
 
     def attitude_errors_arcsec(self) -> np.ndarray:
         """(pitch, roll, heading) computed minus true, arcsec."""
-        return attitude_errors_arcsec(quat_to_dcm(self.result.q_bn_xyzw), self.sim.truth.C_b_n)
+        q = self.result.q_bn_xyzw
+        assert q is not None, "the alignment gave no attitude"
+        return attitude_errors_arcsec(quat_to_dcm(q), self.sim.truth.C_b_n)
 
 
 def attitude_errors_arcsec(C_computed: np.ndarray, C_true: np.ndarray) -> np.ndarray:
@@ -85,7 +87,7 @@ def alignment_config_for(sim: Simulator, **changes: Any) -> AlignmentConfig:
     """The pipeline configured for the simulated site and sensors (filter noise = the sensor's)."""
     tr = sim.truth
     imu = sim.cfg.imu
-    base = dict(
+    base: dict[str, Any] = dict(
         latitude_deg=tr.lat_deg, longitude_deg=tr.lon_deg, height_m=tr.h_m,
         gravity_model=sim.cfg.gravity.model,
         gyro_arw_dpsh=max(float(np.mean(imu.gyro_arw_dpsh)), 1e-6),

@@ -20,7 +20,7 @@ from ...core.units import ARCSEC, DPSH, UG
 from .runner import load_scenario, rms, run_alignment
 
 SCENARIO = "sim_table1.yaml"
-PAPER = {
+PAPER: dict[str, Any] = {
     "runs": [[4.73, 18.03], [5.14, 18.07], [5.53, 16.62], [5.85, 17.91], [5.01, 17.99], [5.03, 18.26],
              [4.85, 17.31], [4.74, 17.67], [5.18, 17.55], [5.05, 17.91]],
     "mean_eta_arcsec": 5.111, "mean_xi_arcsec": 17.732,

@@ -71,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
                                                           args.n))]
 
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=pick_domain(49))
+    rclpy.init(context=context, domain_id=pick_domain("bench.cdr_cost"))
     try:
         node = rclpy.create_node("cdr_cost_bench", context=context)
         pub = node.create_publisher(Imu, "cdr_cost_bench/imu", 10)

@@ -34,6 +34,7 @@ sys.path.insert(0, str(REPO / "test"))  # the node-test harness (test scaffoldin
 
 from harness import (  # noqa: E402
     FastStampCollector,
+    Feeder,
     NodeProcess,
     RosSession,
     module_command,
@@ -69,15 +70,14 @@ def main(argv: list[str] | None = None) -> int:
 
     import numpy as np
     from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import QuaternionStamped
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import Imu, JointState, NavSatFix, NavSatStatus
+    from rclpy.qos import QoSProfile
+    from sensor_msgs.msg import Imu
 
     from dov_align_ros.ros.diagnostics import STATUS_NAME, status_values
     from imu_sim_ros.config import load_sim_config
     from imu_sim_ros.simulator import Simulator
 
-    domain = pick_domain(47)
+    domain = pick_domain("bench.node_latency")
     sim = Simulator(load_sim_config(REPO / "config" / "sim_table1.yaml",
                                     {"time.rate_hz": args.rate, "time.duration_s": args.duration + 1.0}))
     blk = sim.all_samples()
@@ -94,35 +94,18 @@ def main(argv: list[str] | None = None) -> int:
     node = NodeProcess(cmd, ros_env(domain, {"DOV_ALIGN_INPUT": args.input}), log, "alignment_node")
     busy: list[subprocess.Popen] = []
     try:
-        node_ = session.node
-        rel = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        pub_imu = node_.create_publisher(Imu, "imu/data_raw", rel)
-        pub_joint = node_.create_publisher(JointState, "turntable/joint_states", rel)
-        pub_fix = node_.create_publisher(NavSatFix, "fix", latched)
-        pub_ref = node_.create_publisher(QuaternionStamped, "reference/attitude", latched)
+        truth = sim.truth
+        feeder = Feeder(session, "node_latency", (truth.lat_deg, truth.lon_deg, truth.h_m), truth.q_bn_xyzw,
+                        depth=1000)
         diags = session.collect(DiagnosticArray, "/diagnostics", QoSProfile(depth=100))
         back = FastStampCollector(session, Imu, "imu/data", QoSProfile(depth=5000))
-        fix = NavSatFix()
-        fix.status.status = NavSatStatus.STATUS_FIX
-        fix.latitude, fix.longitude, fix.altitude = sim.truth.lat_deg, sim.truth.lon_deg, sim.truth.h_m
-        pub_fix.publish(fix)
-        ref = QuaternionStamped()
-        ref.quaternion.x, ref.quaternion.y, ref.quaternion.z, ref.quaternion.w = \
-            (float(v) for v in sim.truth.q_bn_xyzw)
-        pub_ref.publish(ref)
-        if not wait_until(lambda: pub_imu.get_subscription_count() >= 1 and back.publisher_count() >= 1
-                          and pub_joint.get_subscription_count() >= 1, 30.0):
+        if not wait_until(lambda: feeder.matched() and back.publisher_count() >= 1, 30.0):
             print(f"alignment_node did not connect:\n{node.output()}", file=sys.stderr)
             return 1
         time.sleep(1.0)
         busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(args.busy)]
 
-        imu, joint = Imu(), JointState()
-        imu.header.frame_id = "imu_link"
-        imu.orientation_covariance[0] = -1.0
-        joint.name, joint.position, joint.velocity = ["turntable"], [0.0], [0.0]
+        names = ["turntable"]
         cpu0, wall0 = cpu_seconds(node.pid), time.monotonic()
         period = 1.0 / args.rate
         sent_ns = np.zeros(n, dtype=np.int64)
@@ -133,14 +116,8 @@ def main(argv: list[str] | None = None) -> int:
                 time.sleep(dt)
             s = time.time_ns()
             sent_ns[k] = s
-            sec, nsec = divmod(s, 1_000_000_000)
-            imu.header.stamp.sec, imu.header.stamp.nanosec = sec, nsec
-            imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = omega[k]
-            imu.linear_acceleration.x, imu.linear_acceleration.y, imu.linear_acceleration.z = force[k]
-            pub_imu.publish(imu)
-            joint.header.stamp.sec, joint.header.stamp.nanosec = sec, nsec
-            joint.position[0] = theta[k]
-            pub_joint.publish(joint)
+            feeder.imu(s, omega[k], force[k])
+            feeder.joint(s, names, (theta[k],), (0.0,))
         wall = time.monotonic() - wall0
         time.sleep(1.0)
         cpu = cpu_seconds(node.pid) - cpu0

@@ -6,7 +6,7 @@
 # Both nodes are stopped with SIGINT at the end. Exit status 0 when everything worked.
 #
 # Usage: scripts/demo.sh [--speed N] [--sim-config FILE] [--params-file FILE] [--check-arcsec X]
-# Environment: ROS_DOMAIN_ID (picked if unset), ROS_AUTOMATIC_DISCOVERY_RANGE (default LOCALHOST),
+# Environment: ROS_DOMAIN_ID (picked in 96-101 if unset), ROS_AUTOMATIC_DISCOVERY_RANGE (default LOCALHOST),
 # DEMO_LOG_DIR (node logs; default a temporary directory, kept when something failed),
 # DOV_ALIGN_ENV_READY=1 (skip the venv bootstrap of scripts/env.sh: the environment is ready).
 # shellcheck source=env.sh
@@ -27,7 +27,8 @@ while [ $# -gt 0 ]; do
     *) echo "demo: unknown argument: $1 (see --help)" >&2; exit 2 ;;
   esac
 done
-export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(( ($$ % 90) + 110 ))}
+# A private domain within Linux's 0-101, outside the test suite's blocks (0-95, test/harness.py).
+export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(( ($$ % 6) + 96 ))}
 export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
 export PYTHONUNBUFFERED=1
 

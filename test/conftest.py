@@ -1,5 +1,7 @@
 """Test session set-up: the source tree is imported (``src/`` first on ``sys.path``), ``support``
-(shared helpers) is importable from every test module, and the ``ros2_cli`` fixture."""
+(shared helpers) is importable from every test module, this run's block of ROS domain ids is taken
+(``harness.domain_base``: ``DOV_ALIGN_TEST_DOMAIN_BASE`` or the first free block) and shown, and the
+``ros2_cli`` fixture."""
 
 from __future__ import annotations
 
@@ -23,6 +25,22 @@ for p in (HERE.parent / "src", HERE):
         sys.path.insert(0, str(p))
 
 ROS2CLI_INSTALLER = HERE.parent.parent / "shared" / "ros2cli" / "install.sh"
+
+
+def pytest_sessionstart(session) -> None:
+    """Take the block of ROS domains before any test module starts a process, and say which it is
+    (also under ``-q``)."""
+    import harness
+
+    try:
+        base = harness.domain_base()
+    except RuntimeError as exc:  # a base out of range or held by another run: say so, run nothing
+        pytest.exit(str(exc), returncode=4)
+    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+    if reporter is not None:
+        reporter.write_line(f"ROS domains {base}-{base + harness.DOMAIN_BLOCK - 1} "
+                            f"({harness.BASE_ENV}={base}; bases safe side by side: "
+                            f"{' '.join(map(str, harness.SAFE_BASES))})")
 
 
 def _ros2_cli_ready(prefix: Path) -> bool:

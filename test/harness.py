@@ -1,20 +1,26 @@
 """Process and topic helpers for the node tests and the latency benchmark (test scaffolding, not shipped).
 
 * :func:`ros_env` / :func:`pick_domain`: the environment every ROS process here runs with (NETWORK RULE:
-  ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, a private ``ROS_DOMAIN_ID``).
+  ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, a private ``ROS_DOMAIN_ID`` from this run's block of
+  domain ids, see DOMAIN_SLOTS); :func:`ros2_daemon_running`.
 * :class:`NodeProcess`: one node in its own process (SIGINT to stop, by its pid).
 * :class:`RosSession`: an rclpy context + node + executor thread inside the calling process.
+* :class:`Feeder`: the one way the tests (and benches) publish sensor messages to a node: a driver's
+  imu/data_raw + turntable/joint_states, the latched fix and reference, events paced in wall time.
 * :class:`FastStampCollector`: stamps of a high-rate topic, taken raw without the executor (10 kHz is
   beyond one rclpy callback per message).
 """
 
 from __future__ import annotations
 
+import fcntl
 import os
 import signal
+import socket
 import struct
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -26,20 +32,100 @@ REPO_DIR = SRC_DIR.parent
 LOCALHOST = "LOCALHOST"
 
 
-def pick_domain(offset: int) -> int:
-    """A domain id for one test module: base (``DOV_ALIGN_TEST_DOMAIN_BASE``, else ``ROS_DOMAIN_ID``, else
-    from the pid) + ``offset`` + 20 per pytest-xdist worker, folded into 1..230."""
-    base_txt = os.environ.get("DOV_ALIGN_TEST_DOMAIN_BASE") or os.environ.get("ROS_DOMAIN_ID") or ""
+# -- ROS domains ----------------------------------------------------------------------------------
+# Every ROS process of the test suite runs in a block of DOMAIN_BLOCK consecutive domain ids, one id per
+# slot below (one per test module or bench that starts ROS, plus the session's own ROS_DOMAIN_ID for
+# whatever runs without a slot). The block starts at DOV_ALIGN_TEST_DOMAIN_BASE when the caller sets it;
+# otherwise at the first base of SAFE_BASES no other run on this machine holds (a lock on the range of
+# DOMAIN_LOCK_FILE, released when the test process ends). Runs on different bases of SAFE_BASES never
+# share a domain; everything stays in TEST_DOMAIN_MAX (0-95: Linux allows 0-101, and scripts/demo.sh
+# takes 96-101). A module that starts ROS adds its slot at the end of the tuple.
+DOMAIN_SLOTS = (
+    "session",  # ROS_DOMAIN_ID of the test process itself (dov-align subprocesses, anything unslotted)
+    "test_node_sim",
+    "test_node_alignment",
+    "test_node_faults",
+    "test_node_demo",
+    "test_node_input",
+    "test_node_instances",
+    "test_node_load",
+    "test_ros2_cli",
+    "test_ros2_cli.demo",
+    "test_launch_testing",
+    "test_two_hosts",
+    "test_bag_play",
+    "test_ament_layout",
+    "bench.node_latency",
+    "bench.cdr_cost",
+)
+DOMAIN_BLOCK = len(DOMAIN_SLOTS)
+TEST_DOMAIN_MAX = 95
+SAFE_BASES = tuple(range(0, TEST_DOMAIN_MAX + 2 - DOMAIN_BLOCK, DOMAIN_BLOCK))
+BASE_ENV = "DOV_ALIGN_TEST_DOMAIN_BASE"
+_HELD_ENV = "DOV_ALIGN_TEST_DOMAIN_HELD"  # set for children: an ancestor holds the block's lock
+DOMAIN_LOCK_FILE = Path(tempfile.gettempdir()) / "dov_align_ros-test-domains.lock"
+_lock: dict[str, int] = {}  # "fd": the lock file, open for the life of this process; "base": the block held
+
+
+def _lock_block(base: int) -> bool:
+    """Take the record lock on bytes ``base .. base + DOMAIN_BLOCK - 1`` of DOMAIN_LOCK_FILE (no wait).
+
+    The file stays open until the process ends (closing any descriptor of it would drop every lock this
+    process holds on it), and the lock with it."""
+    if "fd" not in _lock:
+        try:
+            _lock["fd"] = os.open(DOMAIN_LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o666)
+        except OSError:
+            return True  # no shared lock file here: nothing to coordinate with
     try:
-        base = int(base_txt)
-    except ValueError:
-        base = 100 + os.getpid() % 100
-    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
-    try:
-        w = int(worker.lstrip("gw") or 0)
-    except ValueError:
-        w = 0
-    return 1 + (base + offset + 20 * w) % 230
+        fcntl.lockf(_lock["fd"], fcntl.LOCK_EX | fcntl.LOCK_NB, DOMAIN_BLOCK, base, os.SEEK_SET)
+    except OSError:
+        return False
+    _lock["base"] = base
+    return True
+
+
+def domain_base() -> int:
+    """The first domain id of this run's block (see DOMAIN_SLOTS); chosen and locked on first use, then
+    exported (``DOV_ALIGN_TEST_DOMAIN_BASE``, and ``ROS_DOMAIN_ID`` = the session slot) to children."""
+    text = os.environ.get(BASE_ENV, "").strip()
+    if text:
+        try:
+            base = int(text)
+        except ValueError:
+            raise RuntimeError(f"{BASE_ENV}={text!r} is not an integer") from None
+        if not 0 <= base <= TEST_DOMAIN_MAX + 1 - DOMAIN_BLOCK:
+            raise RuntimeError(f"{BASE_ENV}={base}: the block {base}-{base + DOMAIN_BLOCK - 1} leaves the "
+                               f"test domains 0-{TEST_DOMAIN_MAX}; bases safe side by side: "
+                               f"{list(SAFE_BASES)}")
+        held_by_ancestor = os.environ.get(_HELD_ENV, "").strip() == str(base)
+        if _lock.get("base") != base and not held_by_ancestor and not _lock_block(base):
+            raise RuntimeError(f"ROS domains {base}-{base + DOMAIN_BLOCK - 1} ({BASE_ENV}={base}) are held "
+                               f"by another test run on this machine; choose another of {list(SAFE_BASES)} "
+                               f"or leave {BASE_ENV} unset (the first free block is taken)")
+    else:
+        found = next((b for b in SAFE_BASES if _lock_block(b)), None)  # locks the first free one only
+        if found is None:
+            raise RuntimeError(f"every block of ROS domains {list(SAFE_BASES)} (x{DOMAIN_BLOCK}) is held by "
+                               "another test run on this machine")
+        base = found
+    os.environ[BASE_ENV] = os.environ[_HELD_ENV] = str(base)
+    os.environ["ROS_DOMAIN_ID"] = str(base)
+    return base
+
+
+def pick_domain(slot: str) -> int:
+    """The domain id of ``slot`` (a name of DOMAIN_SLOTS, e.g. the test module's name) in this run's block."""
+    if slot not in DOMAIN_SLOTS:
+        raise KeyError(f"pick_domain({slot!r}): add the slot to harness.DOMAIN_SLOTS (one per module)")
+    return domain_base() + DOMAIN_SLOTS.index(slot)
+
+
+def ros2_daemon_running(domain_id: int) -> bool:
+    """Whether a ros2 CLI daemon serves ``domain_id`` (it listens on TCP 127.0.0.1:11511 + domain id)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.settimeout(1.0)
+        return s.connect_ex(("127.0.0.1", 11511 + int(domain_id))) == 0
 
 
 def ros_env(domain_id: int, extra: dict[str, str] | None = None, source_tree: bool = True) -> dict[str, str]:
@@ -231,6 +317,108 @@ class RosSession:
         req.names = list(names)
         res = self.call(GetParameters, f"{node_name}/get_parameters", req, timeout)
         return {n: parameter_value_to_python(v) for n, v in zip(names, res.values)}
+
+
+class Feeder:
+    """A driver's publishers on a node of its own in ``session``'s context: ``imu/data_raw`` and
+    ``turntable/joint_states`` (reliable, or best effort; ``depth``), and, when given, the latched
+    (transient-local) ``fix`` and ``reference/attitude``, published at once.
+
+    :meth:`send` publishes a list of events (``support.sample_events``: ``("j", stamp_ns, names,
+    positions)`` / ``("i", stamp_ns, omega, force, frame_id)``) at ``rate`` messages per second of wall
+    time; :meth:`imu` / :meth:`joint` publish one message. ``imu_msg`` is the IMU message template
+    (``orientation_covariance[0] = -1``, as a raw IMU driver sends it, REP-145).
+    """
+
+    def __init__(self, session: RosSession, name: str, site: Sequence[float] | None = None,
+                 reference_q_xyzw: Sequence[float] | None = None, depth: int = 5000,
+                 best_effort: bool = False):
+        import rclpy
+        from geometry_msgs.msg import QuaternionStamped
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import Imu, JointState, NavSatFix, NavSatStatus
+
+        self.node = rclpy.create_node(f"feeder_{name}", context=session.context)
+        qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT if best_effort
+                         else ReliabilityPolicy.RELIABLE)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.pub_imu = self.node.create_publisher(Imu, "imu/data_raw", qos)
+        self.pub_joint = self.node.create_publisher(JointState, "turntable/joint_states", qos)
+        self._latched = []
+        if site is not None:
+            pub = self.node.create_publisher(NavSatFix, "fix", latched)
+            fix = NavSatFix()
+            fix.status.status = NavSatStatus.STATUS_FIX
+            fix.latitude, fix.longitude, fix.altitude = (float(v) for v in site)
+            pub.publish(fix)
+            self._latched.append(pub)
+        if reference_q_xyzw is not None:
+            pub = self.node.create_publisher(QuaternionStamped, "reference/attitude", latched)
+            ref = QuaternionStamped()
+            q = ref.quaternion
+            q.x, q.y, q.z, q.w = (float(v) for v in reference_q_xyzw)
+            pub.publish(ref)
+            self._latched.append(pub)
+        self.imu_msg, self.joint_msg = Imu(), JointState()
+        self.imu_msg.orientation_covariance[0] = -1.0
+
+    def imu(self, stamp_ns: int, omega: Sequence[float], force: Sequence[float],
+            frame_id: str = "imu_link") -> None:
+        m = self.imu_msg
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(stamp_ns), 10**9)
+        m.header.frame_id = frame_id
+        w, f = m.angular_velocity, m.linear_acceleration
+        w.x, w.y, w.z = (float(v) for v in omega)
+        f.x, f.y, f.z = (float(v) for v in force)
+        self.pub_imu.publish(m)
+
+    def joint(self, stamp_ns: int, names: Sequence[str], positions: Sequence[float],
+              velocities: Sequence[float] = ()) -> None:
+        m = self.joint_msg
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(stamp_ns), 10**9)
+        m.name, m.position, m.velocity = list(names), [float(v) for v in positions], \
+            [float(v) for v in velocities]
+        self.pub_joint.publish(m)
+
+    def matched(self) -> bool:
+        """Whether both sensor publishers have a subscriber."""
+        return self.pub_imu.get_subscription_count() >= 1 and self.pub_joint.get_subscription_count() >= 1
+
+    def wait_matched(self, timeout: float = 30.0, detail: Callable[[], str] = lambda: "") -> None:
+        """Wait until a subscriber (the node) listens to both sensor topics, then 0.5 s more."""
+        ok = wait_until(self.matched, timeout)
+        assert ok, "no subscriber to both imu/data_raw and turntable/joint_states\n" + detail()
+        time.sleep(0.5)
+
+    def send(self, events: Sequence[tuple], rate: float | None = None, pause_at: int | None = None,
+             pause_s: float = 0.0) -> None:
+        """Publish ``events`` in order, at most ``rate`` messages per second of wall time (checked every
+        40 messages; None: as fast as this process publishes), pausing ``pause_s`` after event
+        ``pause_at``."""
+        t0 = time.monotonic()
+        for i, e in enumerate(events):
+            if e[0] == "j":
+                self.joint(e[1], e[2], e[3])
+            else:
+                self.imu(e[1], e[2], e[3], e[4])
+            if i == pause_at:
+                time.sleep(pause_s)
+                t0 += pause_s
+            if rate and i % 40 == 0:
+                time.sleep(max(0.0, t0 + i / rate - time.monotonic()))
+
+    def close(self, wait_acked: bool = True) -> None:
+        """Destroy the node (its publishers leave: end of data for a node listening); first, with
+        ``wait_acked``, wait until every reliable message was acknowledged."""
+        from rclpy.duration import Duration
+
+        # A reliable message still unacknowledged when its writer is deleted may never arrive: seen as
+        # the node missing the last IMU sample (its DOV 0.0014" off the replay's) in a CI run.
+        if wait_acked:
+            for pub in (self.pub_imu, self.pub_joint):
+                assert pub.wait_for_all_acked(Duration(seconds=30.0)), "the feed was not acknowledged"
+        self.node.destroy_node()
 
 
 def wait_until(pred: Callable[[], bool], timeout: float, period: float = 0.05) -> bool:

@@ -1,7 +1,10 @@
-"""Helpers shared by the test modules: paths, running ``dov-align`` in a subprocess, short scenarios."""
+"""Helpers shared by the test modules: paths, running ``dov-align`` (in this process or its own), short
+scenarios, the one event format of the feeds (``sample_events``, ``feed_stream``, ``replay_events``)."""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 import subprocess
 import sys
@@ -9,6 +12,7 @@ from pathlib import Path
 
 import yaml
 
+from harness import pick_domain
 from imu_sim_ros.config import load_sim_config
 from imu_sim_ros.simulator import Simulator
 
@@ -38,11 +42,29 @@ def cli_env() -> dict[str, str]:
     env = dict(os.environ)
     env["PYTHONPATH"] = str(SRC) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env["ROS_DOMAIN_ID"] = env.get("DOV_TEST_ROS_DOMAIN_ID", "57")
+    env["ROS_DOMAIN_ID"] = str(pick_domain("session"))
     return env
 
 
-def run_cli(*args: str, timeout: float = 900) -> subprocess.CompletedProcess:
+def run_cli(*args: object) -> subprocess.CompletedProcess:
+    """``dov-align ARGS`` called in this process (``offline.cli.main``: no interpreter start, no import
+    of numpy/rosbags/matplotlib per call), its exit status and captured stdout/stderr as a
+    CompletedProcess. Where the real process is what is tested (its exit status, everything on its
+    stderr), use :func:`run_cli_process`."""
+    from dov_align_ros.offline.cli import main
+
+    argv = [str(a) for a in args]
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(argv)
+        except SystemExit as exc:  # argparse: --help (0), a usage error (2)
+            code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    return subprocess.CompletedProcess(["dov-align", *argv], code, out.getvalue(), err.getvalue())
+
+
+def run_cli_process(*args: object, timeout: float = 900) -> subprocess.CompletedProcess:
+    """``dov-align ARGS`` in a process of its own (``python -m dov_align_ros.offline.cli``)."""
     return subprocess.run([sys.executable, "-m", "dov_align_ros.offline.cli", *map(str, args)],
                           capture_output=True, text=True, env=cli_env(), timeout=timeout)
 
@@ -70,19 +92,47 @@ def direct_result(sim_config, params_file, seed: int | None = None):
     return sim, stream_result(sim, AlignmentConfig.from_params(load_params_file(params_file).alignment))
 
 
-def stream_result(sim: Simulator, cfg):
-    """The final result of core.stream fed the simulator's samples one message at a time, joint k
-    then IMU k, site and reference from the truth."""
+def sample_events(blk, names=("turntable",), frame_id: str = "imu_link") -> list[tuple]:
+    """The messages of simulator samples as a driver sends them, joint k then IMU k:
+    ``("j", stamp_ns, names, [theta])`` and ``("i", stamp_ns, omega_p, f_p, frame_id)`` (lists of floats).
+    The one event format of the tests: ``feed_stream`` gives it to core.stream, ``harness.Feeder.send``
+    publishes it to a node."""
+    ev: list[tuple] = []
+    omega, force, theta = blk.omega_p.tolist(), blk.f_p.tolist(), blk.theta.tolist()
+    for k, t in enumerate(blk.stamp_ns.tolist()):
+        ev.append(("j", t, list(names), [theta[k]]))
+        ev.append(("i", t, omega[k], force[k], frame_id))
+    return ev
+
+
+def feed_stream(stream, events, process_every: int = 0):
+    """Give ``events`` (see ``sample_events``; None: a message dropped) to a core.stream
+    ``AlignmentStream`` in order, calling ``process()`` after every ``process_every``-th event (0: never);
+    returns the stream."""
+    for i, e in enumerate(events):
+        if e is None:
+            pass
+        elif e[0] == "j":
+            stream.add_joint(e[1], e[2], e[3])
+        else:
+            stream.add_imu(e[1], e[2], e[3], e[4])
+        if process_every and i % process_every == 0:
+            stream.process()
+    return stream
+
+
+def replay_events(events, cfg, truth, process_every: int = 0):
+    """The final result of core.stream fed ``events`` in order (as ``dov-align replay`` feeds a bag), site
+    and reference from the simulator's ``truth``."""
     from dov_align_ros.core.stream import AlignmentStream
 
     stream = AlignmentStream(cfg)
-    tr = sim.truth
-    stream.set_site(tr.lat_deg, tr.lon_deg, tr.h_m)
-    stream.set_reference(tr.q_bn_xyzw)
-    blk = sim.all_samples()
-    for k, t in enumerate(blk.stamp_ns.tolist()):
-        stream.add_joint(t, ["turntable"], [float(blk.theta[k])])
-        stream.add_imu(t, blk.omega_p[k].tolist(), blk.f_p[k].tolist(), "imu_link")
-        if k % 500 == 0:
-            stream.process()
-    return stream.finish()
+    stream.set_site(truth.lat_deg, truth.lon_deg, truth.h_m)
+    stream.set_reference(truth.q_bn_xyzw)
+    return feed_stream(stream, events, process_every).finish()
+
+
+def stream_result(sim: Simulator, cfg):
+    """The final result of core.stream fed the simulator's samples one message at a time, joint k
+    then IMU k, site and reference from the truth."""
+    return replay_events(sample_events(sim.all_samples()), cfg, sim.truth, process_every=1000)

@@ -18,6 +18,8 @@ from pathlib import Path
 
 import pytest
 
+from harness import pick_domain
+
 REPO = Path(__file__).resolve().parents[1]
 EXECUTABLES = ("imu_sim_node", "alignment_node", "dov-align")
 
@@ -53,7 +55,7 @@ def _installed_env() -> dict[str, str]:
     """The environment of a user of the install: no source tree on PYTHONPATH."""
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env.setdefault("ROS_DOMAIN_ID", "44")
+    env["ROS_DOMAIN_ID"] = str(pick_domain("test_ament_layout"))
     return env
 
 
@@ -87,6 +89,7 @@ def test_dov_align_help_via_lib(prefix):
         assert word in r.stdout
 
 
+@pytest.mark.ros  # the nodes start (rclpy) before they refuse the value
 @pytest.mark.parametrize("exe, arg, name", [
     ("alignment_node", "coarse_s:=1.0", "coarse_s"),
     ("imu_sim_node", "speed_factor:=500.0", "speed_factor"),
@@ -122,7 +125,7 @@ def _clean_clone(dest: Path) -> None:
                        capture_output=True, timeout=60) if shutil.which("git") else None
     if r is None or r.returncode != 0:
         ignore = shutil.ignore_patterns(".venv", ".git", "build", "install", "log", "__pycache__",
-                                        "*.egg-info", ".pytest_cache", ".ruff_cache", "out")
+                                        "*.egg-info", ".pytest_cache", ".ruff_cache", ".mypy_cache", "out")
         shutil.copytree(REPO, dest, ignore=ignore, symlinks=True)
         return
     for rel in sorted(set(r.stdout.decode().split("\0")) - {""}):
@@ -134,6 +137,7 @@ def _clean_clone(dest: Path) -> None:
     assert not (dest / ".venv").exists() and (dest / "setup.py").is_file()
 
 
+@pytest.mark.slow
 def test_colcon_build(tmp_path):
     cmd = _colcon()
     if cmd is None:

@@ -20,6 +20,7 @@ pytestmark = pytest.mark.skipif(not (BAG / "metadata.yaml").is_file() or not TRU
                                 reason=f"external test bag {BAG} (and its truth json) not present")
 
 
+@pytest.mark.slow
 def test_external_bag_lands_on_its_truth(tmp_path):
     truth = json.loads(TRUTH.read_text())
     # The bag's gravity is Somigliana; 330 s of data: fine alignment from 60 s to the end.

@@ -5,7 +5,6 @@ on SIGINT. Both processes run with LOCALHOST discovery on a private ROS domain."
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -17,6 +16,7 @@ from dov_align_ros.core.units import stamp_ns
 from dov_align_ros.offline import messages as m
 from dov_align_ros.offline.reader import BagReader
 from dov_align_ros.offline.writer import write_simulation
+from harness import pick_domain, ros_env
 from support import SRC, short_sim
 
 pytestmark = pytest.mark.ros
@@ -80,10 +80,8 @@ rclpy.shutdown()
 '''
 
 
-def ros_env() -> dict[str, str]:
-    env = dict(os.environ, PYTHONPATH=str(SRC), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    env["ROS_DOMAIN_ID"] = str(60 + os.getpid() % 40)  # private to this test run
-    return env
+def play_env() -> dict[str, str]:
+    return ros_env(pick_domain("test_bag_play"), {"PYTHONPATH": str(SRC)})
 
 
 @pytest.fixture(scope="module")
@@ -103,7 +101,7 @@ def short_bag(tmp_path_factory):
 
 def _play_into_subscriber(short_bag, rate: float, clock: bool):
     bag, stamps, script = short_bag
-    env = ros_env()
+    env = play_env()
     expect = {k: len(v) for k, v in stamps.items()}
     sub = subprocess.Popen([sys.executable, str(script), json.dumps(expect), "60"], stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, text=True, env=env)
@@ -147,7 +145,7 @@ def test_play_delivers_every_message_in_order(short_bag, rate):
 def test_sigint_stops_a_looping_play_cleanly(short_bag):
     bag, _, _ = short_bag
     cmd = [sys.executable, "-m", "dov_align_ros.offline.cli", "play", str(bag), "--loop", "--rate", "2"]
-    play = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ros_env())
+    play = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=play_env())
     time.sleep(4.0)
     assert play.poll() is None, play.communicate()
     play.send_signal(signal.SIGINT)
@@ -159,6 +157,6 @@ def test_sigint_stops_a_looping_play_cleanly(short_bag):
 
 def test_play_missing_bag_is_one_line(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "dov_align_ros.offline.cli", "play", str(tmp_path / "none")],
-                          capture_output=True, text=True, env=ros_env(), timeout=60)
+                          capture_output=True, text=True, env=play_env(), timeout=60)
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1 and proc.stderr.startswith("dov-align: error:")

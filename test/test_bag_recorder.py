@@ -5,20 +5,19 @@ metadata layouts (version 4 sqlite3 and version 5 mcap). Topic discovery by name
 from __future__ import annotations
 
 import json
-import math
 
 import pytest
 import yaml
 
 from dov_align_ros.core.config import AlignmentConfig
 from dov_align_ros.core.errors import BagError
+from dov_align_ros.core.units import ARCSEC
 from dov_align_ros.offline.reader import BagReader, TopicInfo, find_topic
 from dov_align_ros.offline.replay import ReplayOptions, replay_bag
 from dov_align_ros.offline.writer import write_simulation
 from support import run_cli, short_sim
 from synth import RecorderLayout, downgrade_metadata, write_recorder_bag
 
-ARCSEC = math.pi / 180.0 / 3600.0
 CFG = AlignmentConfig().replace(coarse_s=20.0, fine_s=20.0, reuse_s=10.0)
 
 

@@ -5,7 +5,6 @@ truth. Every CLI call runs in a subprocess (LOCALHOST discovery, private ROS dom
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +21,6 @@ from imu_sim_ros.config import load_sim_config
 from imu_sim_ros.simulator import Simulator
 from support import ROOT, run_cli, short_sim_dict, stream_result
 
-ARCSEC = math.pi / 180.0 / 3600.0
 SHORT_ALIGN = {"coarse_s": 20.0, "fine_s": 20.0, "reuse_s": 10.0}
 TRUTH_KEYS = {"eta_arcsec", "xi_arcsec", "q_bn_xyzw", "lat_deg", "lon_deg", "h_m", "dg_mgal"}
 

@@ -1,5 +1,10 @@
 """Every user error of ``dov-align replay``/``simulate``: exit status 2, exactly one line on stderr
-(``dov-align: error: ...``, no traceback), and no JSON file left behind."""
+(``dov-align: error: ...``, no traceback), and no JSON file left behind.
+
+The real process is what is tested here (its exit status, everything it writes on stderr, logging and
+warnings at import included): every case runs with ``dov-align`` in a process of its own (marked slow:
+about 1 s each for the interpreter and the imports), and in this process (``main()``, for
+``scripts/test.sh --quick``)."""
 
 from __future__ import annotations
 
@@ -13,7 +18,19 @@ import pytest
 
 from dov_align_ros.offline import messages as m
 from dov_align_ros.offline.writer import LATCHED, BagWriter, write_simulation
-from support import run_cli, short_sim
+from support import run_cli, run_cli_process, short_sim
+
+_RUN = {"cli": run_cli_process}
+
+
+@pytest.fixture(autouse=True, params=["in_process", pytest.param("process", marks=pytest.mark.slow)])
+def runner(request, monkeypatch):
+    """Each test twice: ``dov-align`` called in this process, and as a process of its own."""
+    monkeypatch.setitem(_RUN, "cli", run_cli if request.param == "in_process" else run_cli_process)
+
+
+def cli(*args: object) -> subprocess.CompletedProcess:
+    return _RUN["cli"](*args)
 
 
 def tiny_sim():
@@ -53,7 +70,7 @@ def replay_fails(bag: Path, tmp: Path, *extra: str, needles: tuple[str, ...] = (
     js = tmp / "out.json"
     plots = tmp / "plots"
     site = ("--latitude", "34", "--longitude", "108")
-    proc = run_cli("replay", bag, "--json", js, "--plot", plots, *site, *extra)
+    proc = cli("replay", bag, "--json", js, "--plot", plots, *site, *extra)
     line = assert_one_line_error(proc, *needles)
     assert not js.exists(), "no JSON may be left behind"
     assert not [p for p in tmp.iterdir() if p.name.startswith(".out.json")], "no temporary file either"
@@ -130,7 +147,7 @@ def test_wrong_joint_name(good, tmp_path):
     write_recorder_bag(sim.blocks(), tmp_path / "two", sim.truth, "mcap",
                        RecorderLayout(joint_names=("a", "b"), extra_topics=False))
     js = tmp_path / "two.json"
-    proc = run_cli("replay", tmp_path / "two", "--json", js, "--latitude", "34", "--longitude", "108")
+    proc = cli("replay", tmp_path / "two", "--json", js, "--latitude", "34", "--longitude", "108")
     assert proc.returncode == 3, proc.stderr
     assert "joint 'turntable'" in proc.stderr
     doc = json.loads(js.read_text())
@@ -172,38 +189,38 @@ def test_no_site_anywhere(tmp_path):
     write_recorder_bag(sim.blocks(), tmp_path / "nofix", sim.truth, "sqlite3",
                        RecorderLayout(with_fix=False, extra_topics=False))
     js = tmp_path / "out.json"
-    proc = run_cli("replay", tmp_path / "nofix", "--json", js)
+    proc = cli("replay", tmp_path / "nofix", "--json", js)
     assert_one_line_error(proc, "no site")
     assert not js.exists()
 
 
 def test_latitude_without_longitude(good, tmp_path):
     js = tmp_path / "out.json"
-    proc = run_cli("replay", good / "sqlite3", "--latitude", "34", "--json", js)
+    proc = cli("replay", good / "sqlite3", "--latitude", "34", "--json", js)
     assert_one_line_error(proc, "--latitude and --longitude")
     assert not js.exists()
 
 
 def test_latitude_out_of_range(good, tmp_path):
     js = tmp_path / "out.json"
-    proc = run_cli("replay", good / "sqlite3", "--latitude", "95", "--longitude", "10", "--json", js)
+    proc = cli("replay", good / "sqlite3", "--latitude", "95", "--longitude", "10", "--json", js)
     assert_one_line_error(proc, "latitude_deg")
     assert not js.exists()
 
 
 def test_json_into_a_missing_folder(good, tmp_path):
-    proc = run_cli("replay", good / "sqlite3", "--json", tmp_path / "no" / "out.json")
+    proc = cli("replay", good / "sqlite3", "--json", tmp_path / "no" / "out.json")
     assert_one_line_error(proc, "does not exist")
 
 
 def test_simulate_missing_config(tmp_path):
-    proc = run_cli("simulate", "--config", tmp_path / "none.yaml", "--out", tmp_path / "bag")
+    proc = cli("simulate", "--config", tmp_path / "none.yaml", "--out", tmp_path / "bag")
     assert_one_line_error(proc, "none.yaml")
     assert not (tmp_path / "bag").exists()
 
 
 def test_extension_placeholders_do_not_crash():
-    proc = run_cli("--help")
+    proc = cli("--help")
     assert proc.returncode == 0
     for name in ("simulate", "replay", "play", "experiment", "bench"):
         assert name in proc.stdout

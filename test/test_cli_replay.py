@@ -66,6 +66,7 @@ def test_json_has_the_spec_keys_and_is_replaced_atomically(bag, tmp_path):
         assert text in proc.stdout, text
 
 
+@pytest.mark.slow
 def test_site_precedence(bag, tmp_path):
     out = replay_bag(bag, ReplayOptions(config=CFG))
     assert out.site_source.startswith("fix") and out.site[0] == pytest.approx(34.03)
@@ -148,6 +149,7 @@ def test_nan_samples_are_warned_and_counted(tmp_path):
     assert doc["dov"]["eta_arcsec"] is not None and math.isfinite(doc["dov"]["eta_arcsec"])
 
 
+@pytest.mark.slow
 def test_joint_choice(tmp_path):
     sim = Simulator(load_sim_config(sim_dict()))
     write_recorder_bag(sim.blocks(), tmp_path / "joints", sim.truth, "mcap",

@@ -21,6 +21,7 @@ from scipy.linalg import expm
 
 from dov_align_ros.core import earth as E
 from dov_align_ros.core.rotations import skew
+from dov_align_ros.core.units import ARCSEC
 
 DEG = math.pi / 180.0
 W = 7.292115e-5
@@ -68,7 +69,7 @@ def test_somigliana_vs_grs80_series_and_eq2_offset():
 def test_omega_ie_n_and_specific_force():
     L = 34.03 * DEG
     np.testing.assert_allclose(E.omega_ie_n(L), [0.0, W * math.cos(L), W * math.sin(L)], rtol=1e-15)
-    eta, xi, g = 5.0 / 206264.806, 18.0 / 206264.806, 9.8
+    eta, xi, g = 5.0 * ARCSEC, 18.0 * ARCSEC, 9.8
     f = E.specific_force_n(g, eta, xi)
     assert np.linalg.norm(f) == pytest.approx(g, rel=1e-15)
     assert f[0] / f[2] == pytest.approx(eta, rel=1e-12)  # plumb line up ~ [eta, xi, 1]

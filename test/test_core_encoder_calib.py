@@ -133,6 +133,7 @@ def run_pipeline(imu=None, **cfg_changes):
     return res, {n: np.array(e) / ARCSEC for n, e in err.items()}
 
 
+@pytest.mark.slow
 def test_offset_is_estimated_and_compensated_in_both_estimators():
     imu = {"encoder_time_offset_ms": 3.0, "noise": False}
     plain, err_plain = run_pipeline(imu)

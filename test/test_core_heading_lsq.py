@@ -95,6 +95,7 @@ def test_sums_over_any_grouping_give_the_same_solution():
     np.testing.assert_allclose(a.w_b_xy, b.w_b_xy, rtol=1e-9, atol=0)
 
 
+@pytest.mark.slow
 def test_one_sigma_is_right_over_noise_draws():
     """40 draws of Table 1's noise: the normalised heading errors have RMS ~1 (40 draws: +-11 %), and the
     1-sigma is the gyrocompass limit over the 300 s of rotation."""

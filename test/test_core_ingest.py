@@ -18,7 +18,7 @@ from dov_align_ros.core.health import ERROR, OK, WARN, status_level
 from dov_align_ros.core.ingest import CONFIRM_SAMPLES, Ingest, StampSequence, pick_joint
 from dov_align_ros.core.stream import AlignmentStream
 from dov_align_ros.core.units import ARCSEC
-from support import short_sim
+from support import feed_stream, sample_events, short_sim
 
 CFG = AlignmentConfig().replace(coarse_s=20.0, fine_s=30.0, reuse_s=10.0)
 
@@ -53,25 +53,24 @@ def interleave(n: int, seed: int | None, max_lag: int):
 def feed(sim, b, order=None, process_every: int = 37, imu=None, joint=None, cfg=CFG, names=("turntable",)):
     """Run the stream over the samples in ``order``; ``imu(k, t, w, f)`` / ``joint(k, t, th)`` may
     rewrite a message (return None to drop it)."""
-    st = AlignmentStream(cfg)
-    tr = sim.truth
-    st.set_site(tr.lat_deg, tr.lon_deg, tr.h_m)
-    st.set_reference(tr.q_bn_xyzw)
-    n = len(b)
-    for i, (s, k) in enumerate(order or interleave(n, None, 0)):
+    events = []
+    for s, k in order or interleave(len(b), None, 0):
         t = int(b.stamp_ns[k])
         if s == "j":
             msg = (t, float(b.theta[k])) if joint is None else joint(k, t, float(b.theta[k]))
-            if msg is not None:
-                st.add_joint(msg[0], list(names), [msg[1]])
+            events.append(None if msg is None else ("j", msg[0], list(names), [msg[1]]))
         else:
             msg = (t, b.omega_p[k].tolist(), b.f_p[k].tolist()) if imu is None else \
                 imu(k, t, b.omega_p[k].tolist(), b.f_p[k].tolist())
-            if msg is not None:
-                st.add_imu(msg[0], msg[1], msg[2], "imu_link")
-        if i % process_every == 0:
-            st.process()
-    return st.finish()
+            events.append(None if msg is None else ("i", *msg, "imu_link"))
+    return feed_stream(stream_at_truth(sim, cfg), events, process_every).finish()
+
+
+def stream_at_truth(sim, cfg=CFG):
+    st = AlignmentStream(cfg)
+    st.set_site(sim.truth.lat_deg, sim.truth.lon_deg, sim.truth.h_m)
+    st.set_reference(sim.truth.q_bn_xyzw)
+    return st
 
 
 @pytest.fixture(scope="module")
@@ -105,7 +104,8 @@ def test_clean_run_is_valid_and_right(clean, sim):
     assert set(clean.estimator_reasons) <= {"kalman"}
 
 
-@pytest.mark.parametrize("seed", [1, 2, 3, 4])
+@pytest.mark.parametrize("seed", [pytest.param(1, marks=pytest.mark.slow),
+                                  pytest.param(2, marks=pytest.mark.slow), 3, 4])
 def test_any_interleaving_and_lag_gives_bit_identical_numbers(clean, sim, samples, seed):
     # lags up to 150 messages (1.5 s of data, below the 2 s turntable timeout), random process() calls
     res = feed(sim, samples, interleave(len(samples), seed, 150), process_every=[1, 13, 500, 5000][seed - 1])
@@ -229,13 +229,9 @@ def test_stale_encoder_angle_is_invalid(sim, samples):
 
 
 def test_frame_id_mixing_is_invalid(sim, samples):
-    st = AlignmentStream(CFG)
-    st.set_site(sim.truth.lat_deg, sim.truth.lon_deg, sim.truth.h_m)
-    st.set_reference(sim.truth.q_bn_xyzw)
-    for k, t in enumerate(samples.stamp_ns.tolist()):
-        st.add_joint(t, ["turntable"], [float(samples.theta[k])])
-        st.add_imu(t, samples.omega_p[k].tolist(), samples.f_p[k].tolist(), "imu_a" if k % 2 else "imu_b")
-    res = st.finish()
+    events = [e[:4] + ("imu_a" if i % 4 == 3 else "imu_b",) if e[0] == "i" else e
+              for i, e in enumerate(sample_events(samples))]  # IMU k is event 2k + 1: "imu_a" for odd k
+    res = feed_stream(stream_at_truth(sim), events).finish()
     assert res.checks["frame_changes"] > 1000 and not res.valid
 
 
@@ -245,6 +241,7 @@ def test_all_identical_stamps_are_invalid_not_nan(sim, samples):
     assert not res.valid and "no attitude yet" in res.invalid_reasons
 
 
+@pytest.mark.slow
 def test_a_bag_loop_restarts_and_pairs_the_right_loop(clean, sim, samples):
     n = len(samples)
     order = interleave(n, None, 0)

@@ -64,6 +64,7 @@ def test_transition_matches_matrix_exponential_of_eqs_70_71():
     np.testing.assert_allclose(Phi[3:6, 9:12], C * T, rtol=0, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_joseph_update_equals_optimal_form_and_keeps_P_spd():
     kf = K.FineAlignmentFilter(table1_noise(), omega_ie_n(LAT))
     C_b_n = euler_to_dcm(10 * DEG, 0.0, 30 * DEG)

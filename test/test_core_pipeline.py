@@ -281,6 +281,7 @@ def compensation_runs():
     return sim, plain, comp
 
 
+@pytest.mark.slow
 def test_dov_compensation(compensation_runs):
     sim, plain, comp = compensation_runs
     eta, xi, lat = sim.truth.eta_rad, sim.truth.xi_rad, math.radians(sim.truth.lat_deg)
@@ -295,6 +296,7 @@ def test_dov_compensation(compensation_runs):
     assert d_up == pytest.approx(-predicted, abs=0.3)
 
 
+@pytest.mark.slow
 def test_dov_compensation_kalman_heading_follows_eq60():
     sim, blk = simulate()
     cfg = dict(heading_estimator="kalman")

@@ -13,9 +13,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from dov_align_ros.core import rotations as R
+from dov_align_ros.core.units import ARCSEC
 
 DEG = math.pi / 180.0
-ARCSEC = DEG / 3600.0
 
 
 def random_rotations(n: int, seed: int = 0) -> np.ndarray:

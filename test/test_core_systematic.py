@@ -30,6 +30,7 @@ def test_systematic_sigma_is_scale_times_tilt_and_vanishes_level():
     assert math.hypot(s_eta, s_xi) == pytest.approx(10 * ARCSEC * math.sin(tilt), rel=1e-3)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("declared", [False, True])
 def test_scale_error_on_the_tilted_base_is_inside_the_declared_sigma(declared):
     # 50/30/10 ppm: horizontal minus vertical 30 ppm, about 1.08" of DOV on the 10 deg tilt

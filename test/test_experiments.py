@@ -9,6 +9,8 @@ import pytest
 from dov_align_ros.offline.cli import main
 from dov_align_ros.offline.experiments.cli import run_experiment
 
+pytestmark = pytest.mark.slow  # the paper's Monte Carlo experiments (~100 s of CPU)
+
 
 @pytest.fixture(scope="module")
 def table2():

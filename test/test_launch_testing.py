@@ -7,6 +7,7 @@ post-shutdown test checks every exit code (0 after launch_testing's SIGINT).
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -29,9 +30,10 @@ def test_demo_launch_under_launch_testing(ros2_cli, tmp_path):
     sim.write_text(yaml.safe_dump(short_sim_dict(duration_s=60.0, rest_s=5.0, move_deg=660.0, move_s=55.0)))
     params.write_text(yaml.safe_dump({"/**": {"ros__parameters": {"coarse_s": 20.0, "fine_s": 20.0,
                                                                   "reuse_s": 10.0}}}))
-    env = ros_env(pick_domain(53), {"DOV_DEMO_SIM_CONFIG": str(sim), "DOV_DEMO_PARAMS_FILE": str(params),
-                                    "RCUTILS_COLORIZED_OUTPUT": "0",
-                                    "PATH": f"{Path(sys.prefix) / 'bin'}:{ros_env(0)['PATH']}"})
+    env = ros_env(pick_domain("test_launch_testing"),
+                  {"DOV_DEMO_SIM_CONFIG": str(sim), "DOV_DEMO_PARAMS_FILE": str(params),
+                   "RCUTILS_COLORIZED_OUTPUT": "0",
+                   "PATH": f"{Path(sys.prefix) / 'bin'}{os.pathsep}{os.environ['PATH']}"})
     r = subprocess.run([str(launch_test), str(HERE / "launch_checks" / "demo_launch_check.py")],
                        capture_output=True, text=True, timeout=600, env=env, cwd=tmp_path)
     out = r.stdout + r.stderr

@@ -7,7 +7,6 @@ arcsec), which also proves that it used every sample.
 
 from __future__ import annotations
 
-import math
 import time
 from pathlib import Path
 
@@ -16,6 +15,7 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
+from dov_align_ros.core.units import ARCSEC  # noqa: E402
 from harness import (  # noqa: E402
     REPO_DIR,
     NodeProcess,
@@ -28,8 +28,7 @@ from harness import (  # noqa: E402
 )
 
 pytestmark = pytest.mark.ros
-DOMAIN = pick_domain(42)
-ARCSEC = math.pi / 180.0 / 3600.0
+DOMAIN = pick_domain("test_node_alignment")
 SPEED = 20.0
 SEED = 3
 PARAMS_FILE = REPO_DIR / "config" / "alignment.yaml"

@@ -21,7 +21,7 @@ from harness import pick_domain, ros_env  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 REPO = Path(__file__).resolve().parents[1]
-DOMAIN = pick_domain(45)
+DOMAIN = pick_domain("test_node_demo")
 
 
 def test_demo_runs_and_exits_0(tmp_path):
@@ -31,6 +31,7 @@ def test_demo_runs_and_exits_0(tmp_path):
         distribution("dov_align_ros")
     except PackageNotFoundError:
         pytest.skip("dov_align_ros is not installed in this venv (scripts/test.sh installs it)")
+    ready_before = os.environ.get("DOV_ALIGN_ENV_READY")
     env = ros_env(DOMAIN, {"DOV_ALIGN_ENV_READY": "1", "DEMO_LOG_DIR": str(tmp_path / "logs"),
                            "DOV_ALIGN_VENV": sys.prefix})
     r = subprocess.run(["bash", str(REPO / "scripts" / "demo.sh")], env=env, capture_output=True,
@@ -45,4 +46,4 @@ def test_demo_runs_and_exits_0(tmp_path):
     logs = {p.name: p.read_text() for p in (tmp_path / "logs").glob("*.log")}
     assert "done:" in logs.get("alignment_node.log", ""), logs
     assert "Traceback" not in "".join(logs.values()), logs
-    assert not os.environ.get("DOV_ALIGN_ENV_READY")  # the test did not leak its settings
+    assert os.environ.get("DOV_ALIGN_ENV_READY") == ready_before  # the test did not leak its settings

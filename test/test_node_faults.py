@@ -10,14 +10,16 @@ back-jumped stamp, a spike, duplicates, 10 % random loss) must give a valid, rig
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
+from dov_align_ros.core.config import AlignmentConfig  # noqa: E402
+from dov_align_ros.core.units import ARCSEC  # noqa: E402
 from harness import (  # noqa: E402
+    Feeder,
     NodeProcess,
     RosSession,
     alignment_status,
@@ -26,10 +28,10 @@ from harness import (  # noqa: E402
     ros_env,
     wait_until,
 )
+from support import replay_events, sample_events  # noqa: E402
 
 pytestmark = pytest.mark.ros
-DOMAIN = pick_domain(43)
-ARCSEC = math.pi / 180.0 / 3600.0
+DOMAIN = pick_domain("test_node_faults")
 RATE = 2000.0  # messages per stream per second of wall time: 20x real time at 100 Hz
 ALIGN = {"coarse_s": 20.0, "fine_s": 30.0, "reuse_s": 10.0}
 
@@ -57,96 +59,9 @@ def blk(sim):
     return sim.all_samples()
 
 
-
-
-def clean_events(blk, names=("turntable",)):
-    """joint k then IMU k, for every sample: ("j", stamp, names, [theta]) / ("i", stamp, w, f, frame)."""
-    ev = []
-    for k, t in enumerate(blk.stamp_ns.tolist()):
-        ev.append(("j", t, list(names), [float(blk.theta[k])]))
-        ev.append(("i", t, blk.omega_p[k].tolist(), blk.f_p[k].tolist(), "imu_link"))
-    return ev
-
-
 def replay_of(events, sim):
-    from dov_align_ros.core.config import AlignmentConfig
-    from dov_align_ros.core.stream import AlignmentStream
-
-    st = AlignmentStream(AlignmentConfig().replace(**ALIGN))
-    st.set_site(sim.truth.lat_deg, sim.truth.lon_deg, sim.truth.h_m)
-    st.set_reference(sim.truth.q_bn_xyzw)
-    for e in events:
-        if e[0] == "j":
-            st.add_joint(e[1], e[2], e[3])
-        else:
-            st.add_imu(e[1], e[2], e[3], e[4])
-    return st.finish()
-
-
-class Feeder:
-    """Publishes imu/data_raw + turntable/joint_states (reliable, as a driver) and latched fix/reference."""
-
-    def __init__(self, session: RosSession, suffix: str, truth):
-        from geometry_msgs.msg import QuaternionStamped
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-        from sensor_msgs.msg import Imu, JointState, NavSatFix, NavSatStatus
-
-        self.node = rclpy.create_node(f"feeder_{suffix}", context=session.context)
-        rel = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.pub_imu = self.node.create_publisher(Imu, "imu/data_raw", rel)
-        self.pub_joint = self.node.create_publisher(JointState, "turntable/joint_states", rel)
-        self.pub_fix = self.node.create_publisher(NavSatFix, "fix", latched)
-        self.pub_ref = self.node.create_publisher(QuaternionStamped, "reference/attitude", latched)
-        fix = NavSatFix()
-        fix.latitude, fix.longitude, fix.altitude = truth.lat_deg, truth.lon_deg, truth.h_m
-        fix.status.status = NavSatStatus.STATUS_FIX
-        self.pub_fix.publish(fix)
-        ref = QuaternionStamped()
-        q = ref.quaternion
-        q.x, q.y, q.z, q.w = (float(v) for v in truth.q_bn_xyzw)
-        self.pub_ref.publish(ref)
-        self.imu, self.joint = Imu(), JointState()
-        self.imu.orientation_covariance[0] = -1.0
-
-    def wait_matched(self) -> None:
-        ok = wait_until(lambda: self.pub_imu.get_subscription_count() >= 1
-                        and self.pub_joint.get_subscription_count() >= 1, 30.0)
-        assert ok, "alignment_node did not subscribe"
-        time.sleep(0.5)
-
-    def send(self, events, pause_at: int | None = None, pause_s: float = 0.0) -> None:
-        t0 = time.monotonic()
-        for i, e in enumerate(events):
-            if e[0] == "j":
-                m = self.joint
-                m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(e[1]), 10**9)
-                m.name, m.position = e[2], e[3]
-                self.pub_joint.publish(m)
-            else:
-                m = self.imu
-                m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(e[1]), 10**9)
-                m.header.frame_id = e[4]
-                w, f = m.angular_velocity, m.linear_acceleration
-                w.x, w.y, w.z = e[2]
-                f.x, f.y, f.z = e[3]
-                self.pub_imu.publish(m)
-            if i == pause_at:
-                time.sleep(pause_s)
-                t0 += pause_s
-            if i % 40 == 0:
-                due = t0 + i / (2 * RATE)
-                time.sleep(max(0.0, due - time.monotonic()))
-
-    def close(self) -> None:
-        from rclpy.duration import Duration
-
-        # A reliable message still unacknowledged when its writer is deleted may never arrive: seen as
-        # the node missing the last IMU sample (its DOV 0.0014" off the replay's) in a CI run.
-        for pub in (self.pub_imu, self.pub_joint):
-            assert pub.wait_for_all_acked(Duration(seconds=30.0)), "the node did not acknowledge the feed"
-        self.node.destroy_node()  # the publishers leave: end of data for the node
+    """The replay of the very messages the node was sent (core.stream fed in send order)."""
+    return replay_events(events, AlignmentConfig().replace(**ALIGN), sim.truth)
 
 
 def run_node_on(session, tmp_path, name, events, sim, pause_at=None, pause_s=0.0):
@@ -158,10 +73,11 @@ def run_node_on(session, tmp_path, name, events, sim, pause_at=None, pause_s=0.0
     args = [a for k, v in ALIGN.items() for a in ("-p", f"{k}:={v}")]
     node = NodeProcess(module_command("dov_align_ros.ros.alignment_node:main", args), ros_env(DOMAIN),
                        tmp_path / f"{name}.log", "alignment_node")
-    feeder = Feeder(session, name, sim.truth)
+    truth = sim.truth
+    feeder = Feeder(session, name, (truth.lat_deg, truth.lon_deg, truth.h_m), truth.q_bn_xyzw)
     try:
-        feeder.wait_matched()
-        feeder.send(events, pause_at, pause_s)
+        feeder.wait_matched(detail=node.output)
+        feeder.send(events, 2 * RATE, pause_at, pause_s)
         feeder.close()
         done = wait_until(lambda: (alignment_status(diags) or (0, "", {}))[2].get("phase") == "done", 60.0)
         assert done, f"{alignment_status(diags)}\n{node.output()}"
@@ -197,7 +113,7 @@ def check_same_as_replay(vec, level, values, want, sim, message=""):
 
 def test_single_sample_faults_right_and_equal_to_replay(session, tmp_path, sim, blk):
     rng = np.random.default_rng(42)
-    ev = clean_events(blk)
+    ev = sample_events(blk)
     imu_at = [i for i, e in enumerate(ev) if e[0] == "i"]
     lost = set(rng.choice(imu_at[100:], len(imu_at) // 10, replace=False).tolist())
     spike, jump = imu_at[2500], imu_at[3000]
@@ -222,7 +138,7 @@ def test_single_sample_faults_right_and_equal_to_replay(session, tmp_path, sim, 
 
 
 def test_turntable_stream_stopping_spoils_lsq_only(session, tmp_path, sim, blk):
-    ev = [e for e in clean_events(blk) if not (e[0] == "j" and e[1] > blk.stamp_ns[2500])]
+    ev = [e for e in sample_events(blk) if not (e[0] == "j" and e[1] > blk.stamp_ns[2500])]
     want = replay_of(ev, sim)
     assert "lsq" in want.estimator_reasons
     vec, level, message, values, log = run_node_on(session, tmp_path, "stop", ev, sim)
@@ -231,7 +147,7 @@ def test_turntable_stream_stopping_spoils_lsq_only(session, tmp_path, sim, blk):
 
 
 def test_turning_table_without_encoder_is_invalid(session, tmp_path, sim, blk):
-    ev = [e for e in clean_events(blk) if e[0] == "i"]
+    ev = [e for e in sample_events(blk) if e[0] == "i"]
     want = replay_of(ev, sim)
     assert not want.valid
     vec, level, message, values, log = run_node_on(session, tmp_path, "noenc", ev, sim)
@@ -240,7 +156,7 @@ def test_turning_table_without_encoder_is_invalid(session, tmp_path, sim, blk):
 
 
 def test_wrong_joint_name_is_invalid(session, tmp_path, sim, blk):
-    ev = clean_events(blk, names=("pan", "tilt"))
+    ev = sample_events(blk, names=("pan", "tilt"))
     ev = [(e[0], e[1], e[2], e[3] * 2) if e[0] == "j" else e for e in ev]
     want = replay_of(ev, sim)
     vec, level, message, values, log = run_node_on(session, tmp_path, "joint", ev, sim)
@@ -250,7 +166,7 @@ def test_wrong_joint_name_is_invalid(session, tmp_path, sim, blk):
 
 def test_alternating_frame_id_is_invalid_and_logged_once(session, tmp_path, sim, blk):
     ev = [e[:4] + (("imu_a" if (e[1] // 10**7) % 2 else "imu_b"),) if e[0] == "i" else e
-          for e in clean_events(blk)]
+          for e in sample_events(blk)]
     want = replay_of(ev, sim)
     vec, level, message, values, log = run_node_on(session, tmp_path, "frames", ev, sim)
     check_same_as_replay(vec, level, values, want, sim, message)
@@ -259,7 +175,7 @@ def test_alternating_frame_id_is_invalid_and_logged_once(session, tmp_path, sim,
 
 
 def test_bag_loop_restarts_and_cpu_stall_does_not_end_the_run(session, tmp_path, sim, blk):
-    ev = clean_events(blk)
+    ev = sample_events(blk)
     k15 = 2 * int(np.searchsorted(blk.stamp_ns, blk.stamp_ns[0] + 15 * 10**9))
     looped = ev[:2 * 3000] + ev[k15:]  # 30 s, then back to 15 s (a loop), to the end
     want = replay_of(looped, sim)

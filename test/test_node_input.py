@@ -16,6 +16,7 @@ rclpy = pytest.importorskip("rclpy")
 from dov_align_ros.ros import input_pump  # noqa: E402
 from dov_align_ros.ros.qos_match import BEST_EFFORT, RELIABLE, matched_reliability  # noqa: E402
 from harness import (  # noqa: E402
+    Feeder,
     NodeProcess,
     RosSession,
     module_command,
@@ -25,7 +26,7 @@ from harness import (  # noqa: E402
 )
 
 pytestmark = pytest.mark.ros
-DOMAIN = pick_domain(48)
+DOMAIN = pick_domain("test_node_input")
 
 
 def test_matched_reliability_as_the_recorder():
@@ -57,15 +58,9 @@ def session():
     s.close()
 
 
-def _imu(stamp_ns: int, x: float):
-    from sensor_msgs.msg import Imu
-
-    m = Imu()
-    m.header.frame_id = "imu_link"
-    m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp_ns, 10**9)
-    m.angular_velocity.x = x
-    m.linear_acceleration.z = 9.8
-    return m
+def _imu(stamp_ns: int, x: float) -> tuple:
+    """An IMU event (``support.sample_events``): angular_velocity.x = ``x``, linear_acceleration.z = 9.8."""
+    return ("i", stamp_ns, [x, 0.0, 0.0], [0.0, 0.0, 9.8], "imu_link")
 
 
 def _subscription_reliability(session, topic: str, node_name: str):
@@ -77,7 +72,7 @@ def _subscription_reliability(session, topic: str, node_name: str):
 def test_pump_delivers_every_message_and_follows_publisher_qos(session, mode, monkeypatch):
     """In-process: a pump on a node of the session's context; 3000 IMU + 300 joint messages in bursts;
     then a best-effort publisher appears and the subscription is re-created best effort."""
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.qos import ReliabilityPolicy
     from sensor_msgs.msg import Imu, JointState
 
     from dov_align_ros.core import cdr
@@ -99,22 +94,17 @@ def test_pump_delivers_every_message_and_follows_publisher_qos(session, mode, mo
     pump = input_pump.make_pump(parent, Imu, JointState, 5000, on_batch, lock, mode=mode)
     assert pump.mode == ("executor" if mode == "auto" else mode)
     pump.start()
-    rel = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
-    pub_imu = session.node.create_publisher(Imu, "imu/data_raw", rel)
-    pub_joint = session.node.create_publisher(JointState, "turntable/joint_states", rel)
-    pub_be = None
+    feeder = Feeder(session, f"pump_{mode}")
+    be = None
     try:
-        assert wait_until(lambda: pub_imu.get_subscription_count() >= 1
-                          and pub_joint.get_subscription_count() >= 1, 20.0)
+        feeder.wait_matched(20.0)
         t0 = 1_000_000_000_000
+        events = []
         for k in range(3000):
-            pub_imu.publish(_imu(t0 + k * 10_000_000, k * 1e-3))
+            events.append(_imu(t0 + k * 10_000_000, k * 1e-3))
             if k % 10 == 0:
-                js = JointState()
-                js.name, js.position = ["turntable"], [float(k)]
-                pub_joint.publish(js)
-            if k % 500 == 499:
-                time.sleep(0.05)
+                events.append(("j", 0, ["turntable"], [float(k)]))
+        feeder.send(events, rate=10000.0)  # in bursts of 40
         assert wait_until(lambda: len(got_imu) >= 3000 and len(got_joint) >= 300, 30.0), \
             (len(got_imu), len(got_joint))
         with lock:
@@ -125,21 +115,20 @@ def test_pump_delivers_every_message_and_follows_publisher_qos(session, mode, mo
             lambda: pump.publishers(input_pump.IMU_TOPIC) == 1, 5.0)
         assert _subscription_reliability(session, "/imu/data_raw", f"pump_{mode}_input") == \
             ReliabilityPolicy.RELIABLE
-        pub_be = session.node.create_publisher(
-            Imu, "imu/data_raw", QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+        be = Feeder(session, f"pump_{mode}_best_effort", depth=10, best_effort=True)
         assert wait_until(lambda: _subscription_reliability(session, "/imu/data_raw", f"pump_{mode}_input")
                           == ReliabilityPolicy.BEST_EFFORT, 20.0)
         assert pump.qos_changes >= 1 and pump.reliability(input_pump.IMU_TOPIC) == BEST_EFFORT
         n = len(got_imu)
-        assert wait_until(lambda: pub_be.get_subscription_count() >= 1, 20.0)
-        pub_be.publish(_imu(t0, 0.5))
+        assert wait_until(lambda: be.pub_imu.get_subscription_count() >= 1, 20.0)
+        be.send([_imu(t0, 0.5)])
         assert wait_until(lambda: len(got_imu) > n, 20.0)  # the best-effort publisher is heard
         assert pump.error is None
     finally:
         pump.destroy()
-        for p in (pub_imu, pub_joint, pub_be):
-            if p is not None:
-                session.node.destroy_publisher(p)
+        for f in (feeder, be):
+            if f is not None:
+                f.close(wait_acked=False)
         parent.destroy_node()
     assert not pump._thread.is_alive()
 
@@ -160,22 +149,13 @@ def test_node_input_modes(session, tmp_path, mode):
     (same stamps and rates, orientation covariance set), then SIGINT during a fast feed: exit 0, no
     traceback."""
     from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import Imu, JointState, NavSatFix, NavSatStatus
+    from rclpy.qos import QoSProfile
+    from sensor_msgs.msg import Imu
 
     diags = session.collect(DiagnosticArray, "/diagnostics", QoSProfile(depth=50))
     back = session.collect(Imu, "imu/data", QoSProfile(depth=10000))
-    feeder = rclpy.create_node(f"feeder_{mode}", context=session.context)
-    rel = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
-    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    pub_imu = feeder.create_publisher(Imu, "imu/data_raw", rel)
-    pub_joint = feeder.create_publisher(JointState, "turntable/joint_states", rel)
-    pub_fix = feeder.create_publisher(NavSatFix, "fix", latched)
-    fix = NavSatFix()
-    fix.status.status = NavSatStatus.STATUS_FIX
-    fix.latitude, fix.longitude, fix.altitude = 32.0, 118.8, 20.0
-    pub_fix.publish(fix)
+    feeder = Feeder(session, mode, site=(32.0, 118.8, 20.0))
+    feeder.imu_msg.orientation_covariance[0] = 0.0  # so that the -1 on imu/data is the node's doing
     cmd = module_command("dov_align_ros.ros.alignment_node:main", ["-p", "finish_timeout_s:=0.0"])
     node = NodeProcess(cmd,
                        ros_env(DOMAIN, {input_pump.MODE_ENV: mode}), tmp_path / f"node_{mode}.log",
@@ -184,19 +164,14 @@ def test_node_input_modes(session, tmp_path, mode):
     t0 = 1_000_000_000_000
     stop_feed = threading.Event()
     try:
-        assert wait_until(lambda: pub_imu.get_subscription_count() >= 1
-                          and pub_joint.get_subscription_count() >= 1, 30.0), node.output()
-        time.sleep(0.5)
-        js = JointState()
-        js.name, js.position = ["turntable"], [0.0]
+        feeder.wait_matched(detail=node.output)
+        events = []
         for k in range(n + 10):
             stamp = t0 + k * 10_000_000
-            js.header.stamp.sec, js.header.stamp.nanosec = divmod(stamp, 10**9)
-            pub_joint.publish(js)
+            events.append(("j", stamp, ["turntable"], [0.0]))
             if k < n:
-                pub_imu.publish(_imu(stamp, k * 1e-6))
-            if k % 200 == 199:
-                time.sleep(0.1)
+                events.append(_imu(stamp, k * 1e-6))
+        feeder.send(events, rate=4000.0)
         assert wait_until(lambda: _status(diags).get("imu messages") == str(n), 30.0), \
             (_status(diags), node.output())
         assert wait_until(lambda: len(back) >= n - 5, 20.0), (len(back), node.output())
@@ -211,7 +186,7 @@ def test_node_input_modes(session, tmp_path, mode):
         def flood():  # as fast as this process publishes
             k = n
             while not stop_feed.is_set():
-                pub_imu.publish(_imu(t0 + k * 10_000_000, 0.0))
+                feeder.send([_imu(t0 + k * 10_000_000, 0.0)])
                 k += 1
 
         feeder_thread = threading.Thread(target=flood, daemon=True)
@@ -228,4 +203,4 @@ def test_node_input_modes(session, tmp_path, mode):
     finally:
         stop_feed.set()
         node.stop()
-        feeder.destroy_node()
+        feeder.close(wait_acked=False)

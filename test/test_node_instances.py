@@ -13,7 +13,7 @@ rclpy = pytest.importorskip("rclpy")
 from harness import NodeProcess, RosSession, module_command, pick_domain, ros_env, wait_until  # noqa: E402
 
 pytestmark = pytest.mark.ros
-DOMAIN = pick_domain(71)
+DOMAIN = pick_domain("test_node_instances")
 NODE = "dov_align_ros.ros.alignment_node:main"
 
 

@@ -14,6 +14,7 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
+from dov_align_ros.core.units import ARCSEC  # noqa: E402
 from dov_align_ros.offline.writer import write_simulation  # noqa: E402
 from harness import (  # noqa: E402
     NodeProcess,
@@ -27,8 +28,7 @@ from harness import (  # noqa: E402
 from support import SRC, run_cli, short_sim_dict  # noqa: E402
 
 pytestmark = pytest.mark.ros
-DOMAIN = pick_domain(97)
-ARCSEC = math.pi / 180.0 / 3600.0
+DOMAIN = pick_domain("test_node_load")
 ALIGN = {"coarse_s": 30.0, "fine_s": 60.0, "reuse_s": 20.0}
 
 

@@ -23,7 +23,7 @@ from harness import (  # noqa: E402
 )
 
 pytestmark = pytest.mark.ros
-DOMAIN = pick_domain(41)
+DOMAIN = pick_domain("test_node_sim")
 SIM = "dov_align_ros.ros.sim_node:main"
 
 

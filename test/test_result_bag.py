@@ -24,6 +24,8 @@ from imu_sim_ros.config import load_sim_config
 from imu_sim_ros.simulator import Simulator
 from support import run_cli, short_sim_dict
 
+pytestmark = pytest.mark.slow  # one replay with --out-bag shared by the module (~12 s of CPU)
+
 # long enough for a valid result (a shorter fine alignment leaves the Kalman DOV off its own sigma:
 # then the node, and so the result bag, publishes NaN attitude; test_invalid_result_carries_nan)
 SHORT = {"coarse_s": 40.0, "fine_s": 60.0, "reuse_s": 20.0}

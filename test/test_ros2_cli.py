@@ -13,7 +13,7 @@ the venv from ``../shared/ros2cli`` (scripts/env.sh normally did it) and skips w
   sends it) stops every process with status 0.
 
 Every process runs with LOCALHOST discovery on a private domain; the ros2 daemon is never used
-(``--no-daemon`` where the verb has it).
+(``--no-daemon`` where the verb has it; checked: no daemon serves the domain afterwards).
 """
 
 from __future__ import annotations
@@ -32,11 +32,12 @@ import yaml
 
 rclpy = pytest.importorskip("rclpy")
 
+import harness  # noqa: E402
 from harness import NodeProcess, RosSession, pick_domain, ros_env, wait_until  # noqa: E402
 from support import short_sim_dict  # noqa: E402
 
 pytestmark = pytest.mark.ros
-DOMAIN = pick_domain(50)
+DOMAIN = pick_domain("test_ros2_cli")
 NS = "cli"
 SPEED = 4.0
 # long enough for a valid result (both estimators sound), so that every output carries finite numbers
@@ -149,8 +150,9 @@ def live(ros2_cli, tmp_path_factory):
 
 def _echo(lv: Live, topic: str, *extra: str) -> dict:
     name = topic if topic.startswith("/") else f"/{NS}/{topic}"
-    for _ in range(4):  # echo asks the ros2 daemon, which it starts: its graph may be incomplete at first
-        r = ros2(lv.exe, "topic", "echo", "--once", *extra, name, timeout=90.0)
+    for _ in range(4):  # the echo's own node may not have discovered the publisher yet: retried
+        r = ros2(lv.exe, "topic", "echo", "--once", "--no-daemon", "--spin-time", "3", *extra, name,
+                 timeout=90.0)
         if r.returncode == 0 or "does not appear to be published yet" not in r.stdout:
             break
         time.sleep(2.0)
@@ -261,6 +263,14 @@ def test_service_call_restart(live):
     assert wait_until(lambda: _restarts(live) > before, 30.0), _phase_status(live.diag)
 
 
+def test_zz_no_ros2_daemon_started(live):
+    """Every ros2 verb here ran without the daemon (``--no-daemon``, or verbs that never use it): none
+    serves this module's domain, so no daemon outlives the tests."""
+    assert not harness.ros2_daemon_running(DOMAIN), f"a ros2 daemon serves domain {DOMAIN}"
+    r = ros2(live.exe, "daemon", "status")
+    assert r.returncode == 0 and "The daemon is not running" in r.stdout, (r.stdout, r.stderr)
+
+
 def test_zz_sigint_stops_launch_and_node_cleanly(live):
     """Last of the live tests: SIGINT to ``ros2 run`` (its group) and to ``ros2 launch`` alone (launch
     forwards it to the node): exit 0 each, no process of either left."""
@@ -280,7 +290,7 @@ def test_demo_launch_prints_dov_and_ctrl_c_stops_everything(ros2_cli, tmp_path):
     """The main job through ``ros2 launch`` (a 60 s run at speed x8 here), stopped as a terminal's Ctrl-C
     stops it: SIGINT to the whole process group."""
     sim_file, params = _write_files(tmp_path, duration_s=60.0)
-    env = cli_env(pick_domain(51))
+    env = cli_env(pick_domain("test_ros2_cli.demo"))
     proc = NodeProcess([str(ros2_cli), "launch", "dov_align_ros", "demo.launch.py", "speed:=8",
                         f"config:={sim_file}", f"params_file:={params}"],
                        env, tmp_path / "demo.log", "ros2 launch demo", group=True)

@@ -7,13 +7,13 @@ import math
 import numpy as np
 import pytest
 
+from dov_align_ros.core.units import ARCSEC
 from imu_sim_ros.config import ConfigError, SimConfig, load_sim_config
 from imu_sim_ros.sensors import GaussMarkov, small_rotation
 from imu_sim_ros.simulator import Simulator
 from support import ERROR_FREE, TABLE1
 
-ARCSEC = math.pi / 180.0 / 3600.0
-DPH = ARCSEC
+DPH = ARCSEC  # deg/h -> rad/s is arcsec -> rad
 
 
 def sim_with(imu: dict, **overrides) -> Simulator:

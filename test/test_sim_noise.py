@@ -8,12 +8,12 @@ import math
 import numpy as np
 import pytest
 
+from dov_align_ros.core.units import ARCSEC
 from imu_sim_ros.config import load_sim_config
 from imu_sim_ros.simulator import Simulator
 from support import ERROR_FREE, TABLE1
 
 DEG = math.pi / 180.0
-ARCSEC = DEG / 3600.0
 UG = 9.80665e-6
 
 
@@ -42,7 +42,7 @@ def allan_dev(x: np.ndarray, rate_hz: float, tau_s: float) -> float:
 # ---------------------------------------------------------------------------------------------- white noise
 
 
-@pytest.mark.parametrize("rate_hz", [100.0, 400.0])
+@pytest.mark.parametrize("rate_hz", [100.0, pytest.param(400.0, marks=pytest.mark.slow)])
 def test_white_noise_std_and_allan_deviation(rate_hz):
     arw_dpsh = [0.001, 0.003, 0.0005]
     vrw_ug = [10.0, 4.0, 25.0]
@@ -124,6 +124,7 @@ def _concat(sim: Simulator, size: int):
     )
 
 
+@pytest.mark.slow
 def test_same_seed_same_output_whatever_the_block_size():
     cfg = load_sim_config(TABLE1, {"time.duration_s": 100.0, "imu.encoder_noise_arcsec": 1.0})
     ref = _concat(Simulator(cfg), 10_000_000)

@@ -11,12 +11,12 @@ import time
 import numpy as np
 import pytest
 
+from dov_align_ros.core.units import ARCSEC
 from imu_sim_ros.config import load_sim_config
 from imu_sim_ros.simulator import Simulator
 from support import ERROR_FREE, TABLE1
 
 DEG = math.pi / 180.0
-ARCSEC = DEG / 3600.0
 OMEGA_IE = 7.292115e-5
 
 

@@ -33,6 +33,7 @@ import yaml
 
 rclpy = pytest.importorskip("rclpy")
 
+from dov_align_ros.core.units import ARCSEC  # noqa: E402
 from harness import (  # noqa: E402
     NodeProcess,
     module_command,
@@ -44,8 +45,7 @@ from support import direct_result, short_sim_dict  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 HERE = Path(__file__).resolve().parent
-ARCSEC = math.pi / 180.0 / 3600.0
-DOMAIN = pick_domain(52)
+DOMAIN = pick_domain("test_two_hosts")
 ADDR = {"sim": "10.203.0.1/24", "align": "10.203.0.2/24"}
 SEED = 5
 # the run: 10 s at rest, then continuous rotation; coarse 30 s, fine 40 s (reuse 15 s): on shorter

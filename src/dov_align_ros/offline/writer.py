@@ -115,10 +115,14 @@ def truth_path_of(bag: str | Path) -> Path:
     return bag.with_name(bag.name.rstrip("/") + ".truth.json")
 
 
-def truth_dict(truth: Any, bag_name: str = "", motion: dict[str, Any] | None = None) -> dict[str, Any]:
+def truth_dict(truth: Any, bag_name: str = "", motion: dict[str, Any] | None = None, imu: Any = None
+               ) -> dict[str, Any]:
     """The sidecar keys (as in ``shared/data/continuous_45n.truth.json``) of a simulator ``Truth``;
     ``q_bn_xyzw`` and the Euler angles are the reference attitude (the base's mean over the run, before a
-    bump), ``motion`` the simulator's ``motion_summary()`` when given."""
+    bump), ``motion`` the simulator's ``motion_summary()`` when given; with the simulator's ``imu``
+    configuration also its constant sensor biases (``gyro_drift_dph``, ``accel_bias_ug``, in p)."""
+    biases = {} if imu is None else {"gyro_drift_dph": [float(v) for v in imu.gyro_drift_dph],
+                                     "accel_bias_ug": [float(v) for v in imu.accel_bias_ug]}
     out = {
         "bag": bag_name,
         "eta_arcsec": float(truth.eta_rad) / ARCSEC,
@@ -131,6 +135,7 @@ def truth_dict(truth: Any, bag_name: str = "", motion: dict[str, Any] | None = N
         "pitch_deg": float(truth.pitch_deg),
         "roll_deg": float(truth.roll_deg),
         "heading_deg": float(truth.heading_deg),
+        **biases,
     }
     if motion is not None:
         out["motion"] = motion
@@ -182,7 +187,7 @@ def write_simulation(sim: Any, out: str | Path, storage: str = "sqlite3", progre
                     bag.write(t_joint, stamp, m.joint_state_msg(stamp, ["turntable"], [th[k]], [thd[k]]))
                 written += len(stamps)
                 bar.update(len(stamps))
-    info = truth_dict(truth, out.name, sim.motion_summary())
+    info = truth_dict(truth, out.name, sim.motion_summary(), sim.cfg.imu)
     write_json_atomic(sidecar, info)
     rate = float(sim.rate_hz)
     return SimulationBag(out, sidecar, written, written / rate if rate > 0 else 0.0, info)

@@ -13,6 +13,7 @@ import yaml
 
 from dov_align_ros.core.config import AlignmentConfig
 from dov_align_ros.core.pipeline import AlignmentPipeline
+from dov_align_ros.core.units import ARCSEC
 from dov_align_ros.offline import messages as m
 from dov_align_ros.offline.jsonio import to_jsonable
 from dov_align_ros.offline.reader import BagReader

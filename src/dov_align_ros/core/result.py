@@ -65,7 +65,7 @@ class AlignmentResult:
     heading_estimator: str | None = None  # "kalman" or "lsq" (core.heading_lsq): behind the heading
     heading_lsq_chi2_dof: float = math.nan  # x/y-gyro residuals of the heading lsq per dof (1 expected)
     base_model: str = "still"  # core.base_motion.base_model: "still" or "moving"
-    base_motion: dict = field(default_factory=dict)  # core.base_reference.MotionFigures.as_dict()
+    base_motion: dict[str, Any] = field(default_factory=dict)  # core.base_reference.MotionFigures.as_dict()
     # Validity (core.health): a result is right within its 1-sigma or marked invalid with reasons.
     valid: bool = False
     attitude_valid: bool = False  # attitude and misalignment sound (Kalman filter; lsq heading checks)

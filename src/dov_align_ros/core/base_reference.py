@@ -106,10 +106,11 @@ class BaseReference:
     def __init__(self) -> None:
         # per second: (6, 3, 3) sums of Q weighted [1, a, b] and theta_dot [1, a, b]
         self._sec: list[np.ndarray] = []
-        self._sec_n: list[int] = []
+        self._sec_n: list[float] = []  # the seconds' weights (s, ~1)
         self._sec_t: list[float] = []  # mean time of each second's samples
         self._cur_s: int | None = None
         self._cur_buf: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # the open second's rows
+        self._t_before: float | None = None  # the last sample before the open second
         self._ten_t: list[float] = []  # per 0.1 s: mean time, sums [1, theta_dot] of Q, count
         self._ten_S: list[np.ndarray] = []
         self._ten_nn: list[int] = []
@@ -135,7 +136,7 @@ class BaseReference:
         for lo, hi in _runs(sec):
             s = int(sec[lo])
             if self._cur_s is not None and s != self._cur_s:
-                self._close_second()
+                self._close_second(float(t_s[lo]))
             for a, b in _runs(ten[lo:hi]):
                 i = int(ten[lo + a])
                 if self._ten_i is not None and i != self._ten_i:
@@ -157,17 +158,24 @@ class BaseReference:
         self._ten_S.append(np.stack([Q.sum(axis=0), np.einsum("k,kij->ij", d, Q)]))
         self._ten_nn.append(len(t))
 
-    def _second_sums(self) -> tuple[np.ndarray, int, float]:
-        """(sums (6, 3, 3), samples, mean time) of the second still open."""
+    def _second_sums(self, t_next: float | None = None) -> tuple[np.ndarray, float, float]:
+        """(sums (6, 3, 3), their weight (s), mean time) of the second still open, each sample weighted by
+        the time it stands for (half the intervals to its neighbours; ``t_next``: the first sample after
+        the second, None at the end of data): a lost or rejected sample is bridged by its neighbours, so
+        the mean is the base's mean over time as the truth's over the sample instants of a complete run,
+        not moved by a sample's absence (5 deg of sway over 36,000 samples: 0.5" per missing sample)."""
         if not self._cur_buf:
-            return np.zeros((6, 3, 3)), 0, 0.0
+            return np.zeros((6, 3, 3)), 0.0, 0.0
         t = np.concatenate([r[0] for r in self._cur_buf])
         Q = np.concatenate([r[1] for r in self._cur_buf])
         w6 = np.concatenate([r[2] for r in self._cur_buf])
-        return np.einsum("kw,kij->wij", w6, Q), len(t), float(t.mean())
+        w = _time_weights(t, self._t_before, t_next)
+        return np.einsum("kw,kij->wij", w6 * w[:, None], Q), float(w.sum()), float(t.mean())
 
-    def _close_second(self) -> None:
-        S, n, t_mean = self._second_sums()
+    def _close_second(self, t_next: float | None = None) -> None:
+        S, n, t_mean = self._second_sums(t_next)
+        if self._cur_buf:
+            self._t_before = float(self._cur_buf[-1][0][-1])
         self._cur_buf = []
         if not n:
             return
@@ -362,6 +370,17 @@ class BaseReference:
                       "size_arcsec": float(np.linalg.norm(dcm_to_rotvec(b.rotation(Om)))) * arcsec}
                      for b in bumps]
         return fig
+
+
+def _time_weights(t: np.ndarray, t_before: float | None, t_after: float | None) -> np.ndarray:
+    """Half the intervals to each sample's neighbours (s); a missing neighbour at the ends of the data
+    mirrors the interval on the other side (so a uniform run weighs every sample by its period)."""
+    if len(t) == 1 and t_before is None and t_after is None:
+        return np.ones(1)
+    first = t_before if t_before is not None else 2 * t[0] - (t[1] if len(t) > 1 else t_after)
+    prev = np.concatenate([[first], t[:-1]])
+    nxt = np.concatenate([t[1:], [t_after if t_after is not None else 2 * t[-1] - prev[-1]]])
+    return 0.5 * (nxt - prev)
 
 
 def _runs(idx: np.ndarray) -> list[tuple[int, int]]:

@@ -6,7 +6,8 @@ import argparse
 import sys
 from importlib import import_module
 
-HELP = "run an experiment (table2, table3, compensation, convergence, robustness, heading) on the simulator"
+HELP = ("run an experiment (table2, table3, compensation, convergence, robustness, heading, motion) on the "
+        "simulator")
 EXPERIMENTS = {
     "table2": "dov_align_ros.offline.experiments.table2",
     "table3": "dov_align_ros.offline.experiments.table3",
@@ -14,6 +15,7 @@ EXPERIMENTS = {
     "convergence": "dov_align_ros.offline.experiments.convergence",
     "robustness": "dov_align_ros.offline.experiments.robustness",
     "heading": "dov_align_ros.offline.experiments.heading",
+    "motion": "dov_align_ros.offline.experiments.motion",
 }
 
 
@@ -24,9 +26,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "and error against time beside the averaging limit, time to a target sigma; "
                         "robustness: error sources beyond Table 1 (encoder offset, quantization, scale "
                         "factors, misalignments, bias instability); heading: both heading estimators on "
-                        "the same draws beside the gyrocompass limit")
+                        "the same draws beside the gyrocompass limit; motion: both estimators on a moving "
+                        "base (sway, vibration, bumps, a floating base) beside the still base on the same "
+                        "draws")
     p.add_argument("--runs", type=int, default=10, metavar="N",
-                   help="Monte Carlo runs (table2, convergence, robustness, heading; default 10)")
+                   help="Monte Carlo runs (table2, convergence, robustness, heading, motion; default 10)")
     p.add_argument("--seed", type=int, default=1, metavar="S", help="first noise seed (default 1)")
     p.add_argument("--json", metavar="FILE", help="also write the results as JSON (atomically)")
     p.add_argument("--plot", metavar="DIR", help="also write the experiment's figures (convergence)")

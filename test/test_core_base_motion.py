@@ -1,0 +1,204 @@
+"""The moving base: tracked base attitude, reference, bumps, tapered sums and the estimators on it
+(dov_align_ros.core.base_motion, base_reference, tapered_sums, mean_attitude).
+
+The truth is the simulator's (imu_sim_ros.motion, written independently): its reference is the chordal
+mean of the exact base attitude over the sample instants, before the first bump.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from dov_align_ros.core.base_motion import MovingBaseLsq, base_model
+from dov_align_ros.core.base_reference import MotionFigures
+from dov_align_ros.core.config import AlignmentConfig
+from dov_align_ros.core.dov_lsq import dov_from_base_force
+from dov_align_ros.core.earth import omega_ie_n
+from dov_align_ros.core.pipeline import AlignmentPipeline
+from dov_align_ros.core.rotations import misalignment, quat_to_dcm, rot_z
+from dov_align_ros.core.strapdown import InertialAttitude
+from dov_align_ros.core.tapered_sums import TAPER_S, TaperedSums, lf_variance_ratio, taper_weight
+from dov_align_ros.core.units import ARCSEC
+from imu_sim_ros.config import load_sim_config
+from imu_sim_ros.simulator import Simulator
+from support import ERROR_FREE, TABLE1
+
+SWAY = [{"axis": "pitch", "amplitude_deg": 5.0, "period_s": 15.0},
+        {"axis": "roll", "amplitude_deg": 3.0, "period_s": 12.0},
+        {"axis": "yaw", "amplitude_deg": 2.0, "period_s": 30.0}]
+SHORT = {"time.duration_s": 150.0,
+         "turntable.sequence": [{"rest_s": 20.0}, {"move_deg": 1500.0, "duration_s": 130.0}]}
+
+
+def sim_of(motion: dict | None = None, quiet: bool = False, seed: int = 1, short: bool = True) -> Simulator:
+    over: dict = dict(SHORT) if short else {}
+    if motion:
+        over["motion"] = motion
+    if quiet:
+        over["imu"] = dict(ERROR_FREE)
+    return Simulator(load_sim_config(TABLE1, over), seed=seed)
+
+
+def moving_lsq(sim: Simulator, keep: np.ndarray | None = None, block: int = 3000
+               ) -> tuple[MovingBaseLsq, np.ndarray]:
+    """The moving least squares fed the simulator's samples (strapdown from the gyros), and the Earth axis
+    in i_p0 from the truth (the pipeline takes it from the alignment)."""
+    b = sim.all_samples()
+    keep = np.ones(len(b), dtype=bool) if keep is None else keep
+    t, w, f, th = b.t_s[keep], b.omega_p[keep], b.f_p[keep], b.theta[keep]
+    att = InertialAttitude(w[0])
+    M = np.concatenate([np.eye(3)[None], att.propagate(w[1:], np.diff(t))])
+    groups = np.floor(t * 10.0).astype(np.int64)
+    lsq = MovingBaseLsq()
+    for k in range(0, len(t), block):
+        sl = slice(k, k + block)
+        lsq.add(t[sl], w[sl], f[sl], th[sl], M[sl], groups[sl])
+    lsq.reference_sums.close()
+    A = sim.base_C_b_n(np.array([float(t[0])]))[0] @ rot_z(float(th[0]))  # C_{i_p0}^{i_n0} = C_p^n(t0)
+    return lsq, A.T @ omega_ie_n(math.radians(sim.truth.lat_deg))
+
+
+def dov_error_arcsec(sim: Simulator, lsq: MovingBaseLsq, w_ip0: np.ndarray) -> np.ndarray:
+    sol = lsq.solve(w_ip0, 1e-3)
+    eta, xi, _, _ = dov_from_base_force(sol.f_bref, sol.cov_f, sim.truth.C_b_n)
+    return np.array([eta - sim.truth.eta_rad, xi - sim.truth.xi_rad]) / ARCSEC
+
+
+def test_moving_lsq_is_exact_on_a_noise_free_swaying_base_with_lever_arm():
+    sim = sim_of({"sway": SWAY, "lever_arm_m": [0.2, -0.3, 1.0]}, quiet=True)
+    lsq, w_ip0 = moving_lsq(sim)
+    err = dov_error_arcsec(sim, lsq, w_ip0)
+    # The sway's second-order terms (~1000") are tracked; what is left (0.03") is the lever arm's kinematics
+    # from 100 Hz rates (differenced angular acceleration), a third of the noise's 1-sigma.
+    assert np.all(np.abs(err) < 0.05), err
+    sol = lsq.solve(w_ip0, 1e-3)
+    np.testing.assert_allclose(sol.lever_arm_m, [0.2, -0.3, 1.0], atol=4e-3)  # measured 2 mm off
+    # The reference is the truth's (the chordal mean over the samples), to within the strapdown's own
+    # error from 100 Hz rates of a turning, swaying IMU (0.15" in heading over the run, measured), which
+    # the model's frame shares and the DOV does not see.
+    P = lsq.reference_sums.reference(w_ip0)
+    A = sim.base_C_b_n(np.array([0.0]))[0] @ rot_z(float(sim.all_samples().theta[0]))
+    mis = misalignment(A @ P, sim.truth.C_b_n) / ARCSEC
+    assert np.all(np.abs(mis) < 0.3), mis
+
+
+def test_moving_lsq_does_not_depend_on_the_block_split():
+    sim = sim_of({"sway": SWAY})
+    a, w = moving_lsq(sim, block=3000)
+    b, _ = moving_lsq(sim, block=777)
+    np.testing.assert_array_equal(a.sums.total(), b.sums.total())
+    assert a.solve(w, 1e-3).f_bref.tolist() == b.solve(w, 1e-3).f_bref.tolist()
+
+
+def test_a_missing_sample_under_large_sway_does_not_move_the_reference():
+    """The mean is over time: a lost sample's neighbours stand in for it (over samples, 5 deg of sway and
+    15,000 samples would move the mean by ~1")."""
+    sim = sim_of({"sway": SWAY}, quiet=True)
+    full, w = moving_lsq(sim)
+    keep = np.ones(len(sim.all_samples()), dtype=bool)
+    keep[[5000, 9000, 9001]] = False
+    gaps, _ = moving_lsq(sim, keep=keep)
+    d = misalignment(full.reference_sums.reference(w), gaps.reference_sums.reference(w)) / ARCSEC
+    assert np.all(np.abs(d) < 0.01), d
+
+
+@pytest.mark.parametrize("t_bump, size", [(70.0, [20.0, -10.0, 20.0]), (3.0, [5.0, 0.0, 0.0])])
+def test_a_bump_is_found_and_the_data_after_it_carried_back(t_bump, size):
+    sim = sim_of({"bumps": [{"time_s": t_bump, "duration_s": 0.5, "rotation_arcsec": size}]})
+    lsq, w = moving_lsq(sim)
+    fig = lsq.reference_sums.figures(w)
+    assert len(fig.bumps) == 1, fig.bumps
+    assert abs(fig.bumps[0]["time_s"] - t_bump) < 1.0
+    assert abs(fig.bumps[0]["size_arcsec"] - float(np.linalg.norm(size))) < 0.3
+    assert base_model(fig) == "moving"
+    # the reference is the mean before the bump (the truth's), the DOV as on the still base
+    err = dov_error_arcsec(sim, lsq, w)
+    still, w0 = moving_lsq(sim_of(None))
+    assert np.all(np.abs(err - dov_error_arcsec(sim_of(None), still, w0)) < 0.15)
+
+
+def test_a_still_noisy_base_has_no_bump_and_stays_still():
+    sim = sim_of(None)
+    lsq, w = moving_lsq(sim)
+    fig = lsq.reference_sums.figures(w)
+    assert fig.bumps == [] and base_model(fig) == "still"
+    assert fig.rms_rad < 2.0 * ARCSEC  # the gyros' random walk over the run, a fraction of an arcsecond
+    assert base_model(MotionFigures(sway_rms_rad=6 * ARCSEC)) == "moving"
+
+
+def test_taper_weights_and_tapered_sums():
+    assert taper_weight(np.array([0.0]))[0] == 0.0 and taper_weight(np.array([TAPER_S]))[0] == 1.0
+    t = np.arange(0, 50.0, 0.01)
+    rows = np.column_stack([np.ones_like(t), t])
+    ts = TaperedSums(2, [0])
+    for k in range(0, len(t), 700):
+        ts.add(t[k:k + 700], rows[k:k + 700], np.floor(t[k:k + 700] * 10).astype(np.int64))
+    w = taper_weight(t) * taper_weight(t[-1] - t)
+    np.testing.assert_allclose(ts.total(), w @ rows, rtol=1e-12)
+    B, sw, sw2 = ts.batches()
+    assert len(sw) == 4  # complete 10-s batches (the fifth is still open)
+
+
+def test_vibration_averages_out_in_the_tapered_mean_and_leaves_the_low_frequency_ratio_at_one():
+    """A 10.3 Hz, 0.05 g acceleration over 200.07 s: the plain mean leaks (v(T) - v(0)) / T, the tapered
+    one does not; its batch means are white noise's."""
+    rng = np.random.default_rng(3)
+    dt, sigma = 0.01, 1e-3
+    t = np.arange(0.0, 200.07, dt)
+    a = 0.05 * 9.80665 * np.cos(2 * math.pi * 10.3 * t + 0.4)
+    x = a + sigma * rng.standard_normal(len(t))
+    ts = TaperedSums(2, [0, 1])
+    ts.add(t, np.column_stack([np.ones_like(t), x]), np.floor(t * 10).astype(np.int64))
+    tot = ts.total()
+    assert abs(a.mean()) > 4e-5  # the plain mean: the edge leakage, 0.9"-worth of tilt
+    assert abs(tot[1] / tot[0]) < 3 * sigma / math.sqrt(len(t))  # tapered: the white noise only
+    B, sw, sw2 = ts.batches()
+    rho = lf_variance_ratio((B[:, 1:2] - (tot[1] / tot[0]) * B[:, 0:1]) / sw[:, None], sw, sw2, sigma)
+    assert 0.4 < rho < 2.0
+    # a wave-period acceleration does not average out: the ratio says so
+    y = 0.3 * np.cos(2 * math.pi * t / 7.0) + sigma * rng.standard_normal(len(t))
+    ts2 = TaperedSums(2, [0, 1])
+    ts2.add(t, np.column_stack([np.ones_like(t), y]), np.floor(t * 10).astype(np.int64))
+    B, sw, sw2 = ts2.batches()
+    tot2 = ts2.total()
+    resid = (B[:, 1:2] - (tot2[1] / tot2[0]) * B[:, 0:1]) / sw[:, None]
+    assert lf_variance_ratio(resid, sw, sw2, sigma) > 100
+
+
+def pipeline_result(sim: Simulator, **cfg_changes):
+    tr = sim.truth
+    cfg = AlignmentConfig(latitude_deg=tr.lat_deg, longitude_deg=tr.lon_deg, height_m=tr.h_m, **cfg_changes)
+    p = AlignmentPipeline(cfg)
+    p.set_reference(tr.q_bn_xyzw)
+    b = sim.all_samples()
+    for k in range(0, len(b), 5000):
+        p.push(b.stamp_ns[k:k + 5000], b.omega_p[k:k + 5000], b.f_p[k:k + 5000], b.theta[k:k + 5000])
+    return p.finish()
+
+
+def test_both_estimators_on_a_swaying_base_report_the_mean_attitude():
+    """Table 1 timeline, PSINS-demo sway with a 1 m lever arm: both DOVs within 3 of their 1-sigmas of the
+    truth, the Kalman filter's mean attitude (psi) within its heading 1-sigma; a still base on the same
+    noise draw gives the still estimators."""
+    res = pipeline_result(sim_of({"sway": SWAY, "lever_arm_m": [0.0, 0.0, 1.0]}, short=False))
+    tr = sim_of({"sway": SWAY}, short=False).truth
+    assert res.base_model == "moving" and res.base_motion["sway_rms_arcsec"] > 3600.0
+    for name in ("kalman", "lsq"):
+        e = res.dov[name]
+        assert abs(e.eta_rad - tr.eta_rad) < 3 * e.eta_sigma_rad, name
+        assert abs(e.xi_rad - tr.xi_rad) < 3 * e.xi_sigma_rad, name
+    mis = misalignment(quat_to_dcm(res.q_bn_xyzw), tr.C_b_n)
+    assert abs(mis[2]) < 3 * res.attitude_sigma_rad[2] and res.heading_estimator == "kalman"
+    still = pipeline_result(sim_of(None, short=False))
+    assert still.base_model == "still" and still.heading_estimator == "lsq"
+
+
+def test_kalman_mean_attitude_is_exact_without_noise():
+    res = pipeline_result(sim_of({"sway": SWAY}, quiet=True, short=False), gyro_arw_dpsh=1e-4,
+                          accel_vrw_ug_rthz=1.0)
+    tr = sim_of({"sway": SWAY}, quiet=True, short=False).truth
+    e = res.dov["kalman"]
+    assert abs(e.eta_rad - tr.eta_rad) / ARCSEC < 0.05 and abs(e.xi_rad - tr.xi_rad) / ARCSEC < 0.05

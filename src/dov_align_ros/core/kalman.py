@@ -85,6 +85,7 @@ class FineAlignmentFilter:
         self._W_ie = -skew(omega_ie_n)
         self._R = np.eye(2) * noise.zupt_sigma_mps**2
         self._innov: deque[tuple[np.ndarray, np.ndarray]] = deque()  # (innovation^2, H P H^T) per update
+        self._innov_sum = np.zeros(2)  # running sum of innovation^2 - H P H^T over them
         self._dg_on = noise.dg0_mps2 > 0.0
         self._F = np.zeros((N_STATES, N_STATES))
         self._F[PSI, PHI] = np.eye(3)
@@ -138,9 +139,12 @@ class FineAlignmentFilter:
         # Normalised innovation squared (2 degrees of freedom): the filter's consistency check.
         self.nis_sum += float(innovation @ np.linalg.solve(S, innovation))
         self.nis_count += 1
-        self._innov.append((innovation * innovation, np.diag(self.P[3:5, 3:5]).copy()))
+        item = (innovation * innovation, np.diag(self.P[3:5, 3:5]).copy())
+        self._innov.append(item)
+        self._innov_sum = self._innov_sum + (item[0] - item[1])
         if len(self._innov) > ADAPT_STEPS:
-            self._innov.popleft()
+            old = self._innov.popleft()
+            self._innov_sum = self._innov_sum - (old[0] - old[1])
         self.x = self.x + K @ innovation
         IKH = _I - K @ H
         P = IKH @ self.P @ IKH.T + K @ R @ K.T
@@ -149,9 +153,7 @@ class FineAlignmentFilter:
     def _adapted_R(self) -> np.ndarray:
         if len(self._innov) < ADAPT_STEPS:
             return self._R
-        nu2 = np.mean([a for a, _ in self._innov], axis=0)
-        hph = np.mean([b for _, b in self._innov], axis=0)
-        excess = nu2 - hph
+        excess = self._innov_sum / ADAPT_STEPS  # mean innovation^2 minus mean H P H^T
         r0 = np.diag(self._R)
         if not np.any(excess > ADAPT_FACTOR * r0):
             return self._R

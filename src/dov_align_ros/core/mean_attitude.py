@@ -16,9 +16,8 @@ data. Frame k and the final frame differ by the feedback still to come,
 
     R = exp([(psi / T - mean_k f_k) x]) A_end P.
 
-``mean_k F_k`` is linear in ``A_end``: ``sum_k n_k E_k A_end B_k`` with ``E_k = C_{i_n0}^n(t_k)``,
-``B_k = A_k^T E_k^T`` is ``K vec(A_end)`` with ``K = sum_k n_k (B_k^T kron E_k)``, accumulated per
-step (81 numbers), so ``A_end`` enters only at the end.
+``mean_k F_k = sum_k n_k E_k A_end B_k / n`` with ``E_k = C_{i_n0}^n(t_k)``, ``B_k = A_k^T E_k^T``, kept
+per step (18 numbers), so ``A_end`` enters only at the end.
 """
 
 from __future__ import annotations
@@ -29,22 +28,33 @@ __all__ = ["FrameHistory"]
 
 
 class FrameHistory:
-    """``K = sum_k n_k (B_k^T kron E_k)`` over the filter steps (and the data before the filter)."""
+    """Per filter step (and the data before the filter): ``n_k``, ``E_k`` and ``B_k = A_k^T E_k^T``; the
+    sum ``sum_k n_k E_k A_end B_k`` is formed when asked for (``K vec(A_end)`` in the module docstring)."""
 
     def __init__(self) -> None:
-        self.K = np.zeros((9, 9))
-        self.n = 0
+        self._E: list[np.ndarray] = []
+        self._B: list[np.ndarray] = []
+        self._n: list[float] = []
+        self._arrays: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def add(self, E: np.ndarray, A_k: np.ndarray, n: int) -> None:
         """One step of ``n`` samples computed in frame ``A_k`` at a moment where ``C_{i_n0}^n = E``."""
-        B = A_k.T @ E.T
-        self.K += n * np.kron(B.T, E)
-        self.n += int(n)
+        self._E.append(E)
+        self._B.append(A_k.T @ E.T)
+        self._n.append(float(n))
+        self._arrays = None
+
+    @property
+    def n(self) -> int:
+        return int(round(sum(self._n)))
 
     def mean_feedback(self, A_end: np.ndarray) -> np.ndarray:
         """``mean_k f_k`` (rad, in n): the antisymmetric part of ``mean_k F_k``."""
-        if not self.n:
+        if not self._n:
             return np.zeros(3)
-        X = (self.K @ A_end.reshape(-1, order="F")).reshape(3, 3, order="F") / self.n
+        if self._arrays is None:
+            self._arrays = (np.array(self._E), np.array(self._B), np.array(self._n))
+        E, B, n = self._arrays
+        X = np.einsum("k,kij,jl,klm->im", n, E, A_end, B) / n.sum()
         W = 0.5 * (X - X.T)
         return np.array([W[2, 1], W[0, 2], W[1, 0]])

@@ -410,7 +410,8 @@ class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
         which is exact to first order since the step's specific force is symmetric about it.
         """
         T = ch.t_end - ch.t_prev
-        C_ip0_n = self._earth.C_in0_n(0.5 * (ch.t_prev + ch.t_end)) @ self._A
+        E_mid = self._earth.C_in0_n(0.5 * (ch.t_prev + ch.t_end))
+        C_ip0_n = E_mid @ self._A
         # Velocity error in n (eq. 71). The vertical channel is not observed (Z = [V_E, V_N]) and only
         # integrates the gravity-model error (a gravity anomaly): it is held at zero so that it cannot
         # leak into the horizontal through Coriolis terms; with ~mm/s horizontal errors the Coriolis
@@ -419,16 +420,16 @@ class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
         self._v[2] = 0.0
         kf = self._kf
         # The frame this step's samples were computed in (before feedback), for the mean attitude.
-        self._frames.add(self._earth.C_in0_n(0.5 * (ch.t_prev + ch.t_end)), self._A, ch.n)
+        self._frames.add(E_mid, self._A, ch.n)
         kf.predict(C_ip0_n @ ch.C_mean, self._f_n_model, T)
         v_obs = self._v[:2]
+        C_n_in0 = self._earth.C_n_in0(ch.t_end)
         if self._lever_m.any():  # the IMU point moves on a turning base: omega x r (in b), into n
-            C_b_n_end = self._earth.C_in0_n(ch.t_end) @ self._A @ ch.C_last @ rot_z(ch.theta_end).T
+            C_b_n_end = C_n_in0.T @ self._A @ ch.C_last @ rot_z(ch.theta_end).T
             v_obs = v_obs - (C_b_n_end @ np.cross(ch.omega_b_last, self._lever_m))[:2]
         kf.update(v_obs)
         phi, dv = kf.take_feedback()
         self._v = self._v - dv
-        C_n_in0 = self._earth.C_n_in0(ch.t_end)
         self._A = C_n_in0 @ rotvec_to_dcm(phi) @ C_n_in0.T @ self._A
         C_b_n = C_n_in0.T @ self._A @ ch.C_last @ rot_z(ch.theta_end).T
         self._revolution.add(ch.theta_end, C_b_n)

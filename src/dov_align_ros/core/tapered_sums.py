@@ -44,99 +44,106 @@ class TaperedSums:
     group ids (the filter step of each sample, non-decreasing); read :meth:`total` (end-tapered at the
     latest time) and :meth:`batches`. ``batch_cols``: the columns summed per batch (None: no batches).
 
-    Rows are summed a whole group at a time, in group order, whatever blocks they came in: the sums are
-    bit for bit the same for any split of the data (the node and ``dov-align replay`` agree exactly).
+    Every group is summed from all its rows at once and the group sums are added in order, whatever
+    blocks the rows came in: the sums are bit for bit the same for any split of the data (the node and
+    ``dov-align replay`` agree exactly).
     """
 
     def __init__(self, width: int, batch_cols: np.ndarray | list[int] | None = None) -> None:
         self.width = int(width)
         self._committed = np.zeros(self.width)
-        self._ring: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # closed groups: (t, rows, sum)
+        # closed groups not yet committed, per block: (times, start-tapered rows, group starts (row index),
+        # group ends (time), group sums)
+        self._ring: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         self._open_g: int | None = None
-        self._open: list[tuple[np.ndarray, np.ndarray]] = []
+        self._open_t = np.zeros(0)
+        self._open_raw = np.zeros((0, self.width))
         self._t_last: float | None = None
         self._cols = None if batch_cols is None else np.asarray(batch_cols, dtype=np.int64)
-        self._batch_rows: list[np.ndarray] = []  # completed batches: Hann-weighted column sums
-        self._batch_w: list[tuple[float, float]] = []  # (sum w, sum w^2)
-        self._cur_b: int | None = None
-        self._cur = None if self._cols is None else np.zeros(len(self._cols))
-        self._cur_w = [0.0, 0.0]
+        self._batch_sums: dict[int, np.ndarray] = {}  # batch index -> Hann-weighted column sums, w, w^2
+        self._batch_open: int | None = None
 
     def add(self, t_s: np.ndarray, rows: np.ndarray, groups: np.ndarray) -> None:
         t = np.asarray(t_s, dtype=float)
         if not len(t):
             return
-        rows = np.asarray(rows, dtype=float)
+        raw = np.asarray(rows, dtype=float)
         g = np.asarray(groups)
-        starts = np.flatnonzero(np.concatenate([[True], g[1:] != g[:-1]]))
-        ends = np.concatenate([starts[1:], [len(g)]])
-        for lo, hi in zip(starts.tolist(), ends.tolist()):
-            gi = int(g[lo])
-            if self._open_g is not None and gi != self._open_g:
-                self._close_group()
-            self._open_g = gi
-            self._open.append((t[lo:hi], rows[lo:hi]))
+        if self._open_g is not None and g[0] == self._open_g:  # the open group goes on
+            t = np.concatenate([self._open_t, t])
+            raw = np.concatenate([self._open_raw, raw])
+            g = np.concatenate([np.full(len(self._open_t), self._open_g), g])
+        elif self._open_g is not None:
+            self._close(self._open_t, self._open_raw, np.full(len(self._open_t), self._open_g))
+        last = int(np.searchsorted(g, g[-1]))  # the last group may go on in the next block
+        self._open_g = int(g[-1])
+        self._open_t, self._open_raw = t[last:], raw[last:]
+        if last:
+            self._close(t[:last], raw[:last], g[:last])
         self._t_last = float(t[-1])
         self._commit()
 
-    def _close_group(self) -> None:
-        if not self._open:
-            return
-        t = np.concatenate([a for a, _ in self._open])
-        raw = np.concatenate([b for _, b in self._open])
-        self._open = []
+    def _close(self, t: np.ndarray, raw: np.ndarray, g: np.ndarray) -> None:
+        """Complete groups (whole, in order): their start-tapered sums into the ring, their rows into the
+        batches."""
+        starts = np.flatnonzero(np.concatenate([[True], g[1:] != g[:-1]]))
         rows = raw * taper_weight(t)[:, None]  # from the start
-        self._ring.append((t, rows, rows.sum(axis=0)))
+        sums = np.add.reduceat(rows, starts, axis=0)
+        ends = t[np.concatenate([starts[1:], [len(t)]]) - 1]
+        self._ring.append((t, rows, starts, ends, sums))
         if self._cols is not None:
-            self._add_batches(t, raw[:, self._cols])
+            self._add_batches(t, raw[:, self._cols], g)
 
     def _commit(self) -> None:
-        """Fold the closed groups ending TAPER_S or more before the latest sample into the sums."""
+        """Fold the closed groups ending TAPER_S or more before the latest sample into the sums, one group
+        after the other."""
         limit = self._t_last - TAPER_S
-        while self._ring and self._ring[0][0][-1] < limit:
-            self._committed += self._ring.pop(0)[2]
+        while self._ring:
+            t, rows, starts, ends, sums = self._ring[0]
+            k = int(np.searchsorted(ends, limit))  # groups ending before the limit
+            for j in range(k):
+                self._committed += sums[j]
+            if k < len(ends):
+                cut = int(starts[k])
+                self._ring[0] = (t[cut:], rows[cut:], starts[k:] - cut, ends[k:], sums[k:])
+                break
+            self._ring.pop(0)
 
     def total(self) -> np.ndarray:
-        """The sums with both ends tapered (the end at the latest sample)."""
+        """The sums with both ends tapered (the end at the latest sample), group by group in order."""
         out = self._committed.copy()
-        for t, rows, _ in self._ring:
-            out += taper_weight(self._t_last - t) @ rows
-        if self._open:
-            t = np.concatenate([a for a, _ in self._open])
-            rows = np.concatenate([b for _, b in self._open]) * taper_weight(t)[:, None]
-            out += taper_weight(self._t_last - t) @ rows
+        for t, rows, starts, _, _ in self._ring:
+            for gs in np.add.reduceat(rows * taper_weight(self._t_last - t)[:, None], starts, axis=0):
+                out += gs
+        if len(self._open_t):
+            w = taper_weight(self._open_t) * taper_weight(self._t_last - self._open_t)
+            out += np.add.reduceat(self._open_raw * w[:, None], [0], axis=0)[0]
         return out
 
     # ------------------------------------------------------------------ batches
-    def _add_batches(self, t: np.ndarray, rows: np.ndarray) -> None:
-        """One closed group's rows into their Hann-weighted batches."""
+    def _add_batches(self, t: np.ndarray, rows: np.ndarray, g: np.ndarray) -> None:
+        """Complete groups' rows into their Hann-weighted batches: per (group, batch) piece, then the
+        pieces added in order."""
         b = np.floor(t / BATCH_S).astype(np.int64)
         w = np.sin(math.pi * (t / BATCH_S - b)) ** 2
-        starts = np.flatnonzero(np.concatenate([[True], b[1:] != b[:-1]]))
-        ends = np.concatenate([starts[1:], [len(b)]])
-        for lo, hi in zip(starts.tolist(), ends.tolist()):
-            bi = int(b[lo])
-            if self._cur_b is not None and bi != self._cur_b:
-                self._close_batch()
-            self._cur_b = bi
-            self._cur = self._cur + w[lo:hi] @ rows[lo:hi]
-            self._cur_w[0] += float(w[lo:hi].sum())
-            self._cur_w[1] += float((w[lo:hi] ** 2).sum())
-
-    def _close_batch(self) -> None:
-        if self._cur_w[0] > 0.0:
-            self._batch_rows.append(self._cur.copy())
-            self._batch_w.append((self._cur_w[0], self._cur_w[1]))
-        self._cur = np.zeros(len(self._cols))
-        self._cur_w = [0.0, 0.0]
+        key = np.concatenate([[True], (b[1:] != b[:-1]) | (g[1:] != g[:-1])])
+        starts = np.flatnonzero(key)
+        ext = np.column_stack([rows * w[:, None], w, w * w])
+        sums = np.add.reduceat(ext, starts, axis=0)
+        for j, bi in enumerate(b[starts].tolist()):
+            acc = self._batch_sums.get(bi)
+            self._batch_sums[bi] = sums[j].copy() if acc is None else acc + sums[j]
+        self._batch_open = int(b[-1])
 
     def batches(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Completed batches: (column sums (B, k), sum of weights (B,), sum of squared weights (B,))."""
-        if not self._batch_rows:
-            k = 0 if self._cols is None else len(self._cols)
+        """Completed batches (the one still filling left out): (column sums (B, k), sum of weights (B,),
+        sum of squared weights (B,))."""
+        done = [self._batch_sums[k] for k in sorted(self._batch_sums) if k != self._batch_open]
+        k = 0 if self._cols is None else len(self._cols)
+        if not done:
             return np.zeros((0, k)), np.zeros(0), np.zeros(0)
-        w = np.array(self._batch_w)
-        return np.array(self._batch_rows), w[:, 0], w[:, 1]
+        arr = np.array(done)
+        return arr[:, :k], arr[:, k], arr[:, k + 1]
 
 
 def lf_variance_ratio(batch_means: np.ndarray, sw: np.ndarray, sw2: np.ndarray, sample_sigma: float

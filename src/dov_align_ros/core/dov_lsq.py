@@ -23,7 +23,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["MIN_CONDITION", "dov_from_base_force", "EncoderLsq", "LsqSolution", "systematic_dov_sigma"]
+__all__ = [
+    "MIN_CONDITION", "dov_and_covariance", "dov_from_base_force", "EncoderLsq", "LsqSolution",
+    "systematic_dov_covariance", "systematic_dov_sigma",
+]
 
 MIN_CONDITION = 1e-3
 
@@ -92,6 +95,15 @@ class EncoderLsq:
 def dov_from_base_force(f_b: np.ndarray, cov_xy: np.ndarray, C_b_n: np.ndarray
                         ) -> tuple[float, float, float, float]:
     """(eta, xi, sigma_eta, sigma_xi) in rad from the base-frame specific force and ``C_b^n``."""
+    eta, xi, cov = dov_and_covariance(f_b, cov_xy, C_b_n)
+    return eta, xi, float(np.sqrt(cov[0, 0])), float(np.sqrt(cov[1, 1]))
+
+
+def dov_and_covariance(f_b: np.ndarray, cov_xy: np.ndarray, C_b_n: np.ndarray
+                       ) -> tuple[float, float, np.ndarray]:
+    """(eta, xi, 2x2 covariance of (eta, xi)) in rad and rad^2 from the base-frame specific force, its
+    horizontal covariance and ``C_b^n``: first-order propagation through ``eta = f^n_E / f^n_U``,
+    ``xi = f^n_N / f^n_U``."""
     f_n = C_b_n @ f_b
     eta = f_n[0] / f_n[2]
     xi = f_n[1] / f_n[2]
@@ -100,8 +112,7 @@ def dov_from_base_force(f_b: np.ndarray, cov_xy: np.ndarray, C_b_n: np.ndarray
         (C_b_n[0, :2] - eta * C_b_n[2, :2]) / f_n[2],
         (C_b_n[1, :2] - xi * C_b_n[2, :2]) / f_n[2],
     ])
-    cov = J @ cov_xy @ J.T
-    return float(eta), float(xi), float(np.sqrt(cov[0, 0])), float(np.sqrt(cov[1, 1]))
+    return float(eta), float(xi), J @ cov_xy @ J.T
 
 
 def systematic_dov_sigma(C_b_n: np.ndarray, g: float, scale_diff_sigma: float, z_rotation_sigma_rad: float
@@ -113,9 +124,15 @@ def systematic_dov_sigma(C_b_n: np.ndarray, g: float, scale_diff_sigma: float, z
     accelerometer triad about z against the encoder zero turns it: ``d f^b_xy = alpha [-f_y, f_x]``. On a
     level base both vanish. Both estimators see the same error (the same accelerometers level both).
     """
+    cov = systematic_dov_covariance(C_b_n, g, scale_diff_sigma, z_rotation_sigma_rad)
+    return float(np.sqrt(cov[0, 0])), float(np.sqrt(cov[1, 1]))
+
+
+def systematic_dov_covariance(C_b_n: np.ndarray, g: float, scale_diff_sigma: float,
+                              z_rotation_sigma_rad: float) -> np.ndarray:
+    """The 2x2 covariance of (eta, xi), rad^2, behind :func:`systematic_dov_sigma`."""
     f_b = np.asarray(C_b_n, dtype=float).T @ np.array([0.0, 0.0, g])
     u = f_b[:2]
     v = np.array([-u[1], u[0]])
     cov_xy = scale_diff_sigma**2 * np.outer(u, u) + z_rotation_sigma_rad**2 * np.outer(v, v)
-    _, _, s_eta, s_xi = dov_from_base_force(f_b, cov_xy, C_b_n)
-    return s_eta, s_xi
+    return dov_and_covariance(f_b, cov_xy, C_b_n)[2]

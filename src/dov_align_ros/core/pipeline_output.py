@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from .dov_lsq import dov_from_base_force, systematic_dov_sigma
+from .dov_lsq import dov_and_covariance, systematic_dov_covariance
 from .heading_lsq import heading_correction
 from .kalman import DG, EPS, NABLA, PHI, FilterNoise
 from .result import AlignmentResult, DovEstimate
@@ -138,25 +138,49 @@ class ResultAssembly:
         shift, _ = self._level_shift()
         return rotvec_to_dcm(-shift) @ C_b_n  # C' = (I - [shift x]) C
 
-    def _level_sigma(self) -> np.ndarray:
+    def _level_covariance(self) -> np.ndarray:
+        """3x3 covariance of the plumb-line level (E, N) and heading angles, rad^2."""
         _, J = self._level_shift()
-        return np.sqrt(np.diag(J @ self._kf.P @ J.T))
+        return J @ self._kf.P @ J.T
+
+    def _level_sigma(self) -> np.ndarray:
+        return np.sqrt(np.diag(self._level_covariance()))
+
+    def _systematic_covariance(self) -> np.ndarray:
+        """2x2 covariance (rad^2) of the declared accelerometer errors no rotation separates
+        (:func:`~.dov_lsq.systematic_dov_covariance`; zero without a reference attitude)."""
+        if self._C_b_n_ref is None:
+            return np.zeros((2, 2))
+        cfg = self.cfg
+        return systematic_dov_covariance(self._C_b_n_ref, float(self._f_n_model[2]),
+                                         cfg.accel_scale_diff_sigma_ppm * 1e-6,
+                                         cfg.accel_z_rotation_sigma_arcsec * ARCSEC)
 
     def _with_systematic(self, s_eta: float, s_xi: float) -> tuple[float, float]:
         """DOV 1-sigmas (rad) widened in quadrature by the declared accelerometer errors no rotation
-        separates (:func:`~.dov_lsq.systematic_dov_sigma`; none without a reference attitude)."""
+        separates (:meth:`_systematic_covariance`; none without a reference attitude)."""
         if self._C_b_n_ref is None:
             return s_eta, s_xi
-        cfg = self.cfg
-        sys_eta, sys_xi = systematic_dov_sigma(self._C_b_n_ref, float(self._f_n_model[2]),
-                                               cfg.accel_scale_diff_sigma_ppm * 1e-6,
-                                               cfg.accel_z_rotation_sigma_arcsec * ARCSEC)
-        return math.hypot(s_eta, sys_eta), math.hypot(s_xi, sys_xi)
+        sys_cov = self._systematic_covariance()
+        return math.hypot(s_eta, math.sqrt(sys_cov[0, 0])), math.hypot(s_xi, math.sqrt(sys_cov[1, 1]))
+
+    def _dov_correlation(self, noise_cov_eta_xi: float, s_eta: float, s_xi: float) -> float:
+        """Correlation of eta and xi: the estimator's covariance term plus the systematic one, over the
+        widened 1-sigmas (0 where they are not finite and positive)."""
+        off = noise_cov_eta_xi + float(self._systematic_covariance()[0, 1])
+        den = s_eta * s_xi
+        if not (math.isfinite(off) and math.isfinite(den) and den > 0.0):
+            return 0.0
+        return max(-1.0, min(1.0, off / den))
 
     def _kalman_dov_sigma(self) -> tuple[float, float]:
         """(sigma_eta, sigma_xi) of eq. 60's DOV: the plumb-line level 1-sigma (N, E), widened."""
         level = self._level_sigma()
         return self._with_systematic(float(level[1]), float(level[0]))
+
+    def _kalman_dov_correlation(self, s_eta: float, s_xi: float) -> float:
+        """eta = phi_N, xi = -phi_E (eq. 60): cov(eta, xi) = -cov(phi_N, phi_E)."""
+        return self._dov_correlation(-float(self._level_covariance()[0, 1]), s_eta, s_xi)
 
     def _lsq_dov(self) -> tuple[DovEstimate, float] | None:
         """The encoder lsq DOV with its 1-sigma (residuals larger than the configured noise widen it,
@@ -167,8 +191,11 @@ class ResultAssembly:
             return None
         inflate = math.sqrt(max(1.0, sol.chi2_dof))
         C = self._C_b_n_ref if self._C_b_n_ref is not None else np.eye(3)
-        eta, xi, s_eta, s_xi = dov_from_base_force(sol.f_b, sol.cov_xy, C)
-        return DovEstimate(eta, xi, *self._with_systematic(s_eta * inflate, s_xi * inflate)), sol.chi2_dof
+        eta, xi, cov = dov_and_covariance(sol.f_b, sol.cov_xy, C)
+        s_eta, s_xi = float(np.sqrt(cov[0, 0])), float(np.sqrt(cov[1, 1]))
+        w_eta, w_xi = self._with_systematic(s_eta * inflate, s_xi * inflate)
+        corr = self._dov_correlation(float(cov[0, 1]) * inflate * inflate, w_eta, w_xi)
+        return DovEstimate(eta, xi, w_eta, w_xi, corr), sol.chi2_dof
 
     def _add_dov_estimates(self, res: AlignmentResult, phi: np.ndarray, with_kalman: bool) -> None:
         cfg = self.cfg
@@ -177,7 +204,9 @@ class ResultAssembly:
         if with_kalman:
             # Eq. 60 with the horizontal biases modulated out: eta = phi_N, xi = -phi_E.
             eta, xi = dov_from_misalignment(phi)
-            res.dov["kalman"] = DovEstimate(eta + eta_c, xi + xi_c, *self._kalman_dov_sigma())
+            s_eta, s_xi = self._kalman_dov_sigma()
+            res.dov["kalman"] = DovEstimate(eta + eta_c, xi + xi_c, s_eta, s_xi,
+                                            self._kalman_dov_correlation(s_eta, s_xi))
         lsq = self._lsq_dov()
         if lsq is not None:
             res.dov["lsq"], res.lsq_chi2_dof = lsq

@@ -17,12 +17,18 @@ ESTIMATOR_NAMES = ("kalman", "lsq")
 
 @dataclass(frozen=True)
 class DovEstimate:
-    """Deflection of the vertical (geodetic sign), rad, with 1-sigma."""
+    """Deflection of the vertical (geodetic sign), rad, with 1-sigma and the correlation of eta and xi."""
 
     eta_rad: float
     xi_rad: float
     eta_sigma_rad: float
     xi_sigma_rad: float
+    eta_xi_corr: float = 0.0
+
+    def covariance_rad2(self) -> np.ndarray:
+        """2x2 covariance of (eta, xi), rad^2."""
+        c = self.eta_xi_corr * self.eta_sigma_rad * self.xi_sigma_rad
+        return np.array([[self.eta_sigma_rad ** 2, c], [c, self.xi_sigma_rad ** 2]])
 
     def arcsec_dict(self) -> dict[str, float]:
         return {
@@ -30,6 +36,7 @@ class DovEstimate:
             "xi_arcsec": self.xi_rad / ARCSEC,
             "eta_sigma_arcsec": self.eta_sigma_rad / ARCSEC,
             "xi_sigma_arcsec": self.xi_sigma_rad / ARCSEC,
+            "eta_xi_corr": self.eta_xi_corr,
         }
 
 
@@ -76,7 +83,8 @@ class AlignmentResult:
         """The replay JSON: the spec's keys (``dov``, ``misalignment_arcsec``, ``attitude``, ``samples``)
         plus ``estimators`` (every DOV estimator side by side), biases, phase and 1-sigmas."""
         prim = self.primary_dov
-        nan4 = {"eta_arcsec": None, "xi_arcsec": None, "eta_sigma_arcsec": None, "xi_sigma_arcsec": None}
+        nan4 = {"eta_arcsec": None, "xi_arcsec": None, "eta_sigma_arcsec": None, "xi_sigma_arcsec": None,
+                "eta_xi_corr": None}
         dov = _clean(prim.arcsec_dict()) if prim else dict(nan4)
         dov["estimator"] = self.dov_primary
         mis = None

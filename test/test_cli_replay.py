@@ -12,6 +12,7 @@ import pytest
 import yaml
 
 from dov_align_ros.core.config import AlignmentConfig
+from dov_align_ros.core.errors import UsageError
 from dov_align_ros.offline.replay import ReplayOptions, load_params_file, replay_bag
 from dov_align_ros.offline.writer import write_simulation
 from imu_sim_ros.config import load_sim_config
@@ -89,12 +90,16 @@ def test_params_file_layouts(tmp_path):
     node.write_text(yaml.safe_dump({
         "imu_sim_node": {"ros__parameters": {"rate_hz": 100.0}},
         "/robot1/alignment_node": {"ros__parameters": {"coarse_s": 200.0, "turntable_joint": "table",
-                                                       "publish_rate_hz": 5.0, "frobnicate": 1}}}))
+                                                       "publish_rate_hz": 5.0}}}))
     pf = load_params_file(node)
     assert pf.alignment == {"coarse_s": 200.0}
     assert pf.node == {"turntable_joint": "table"}
-    # the node's own parameters mean nothing offline and pass silently; anything else is reported
-    assert pf.ignored == ["frobnicate"]
+    # the node's own parameters mean nothing offline and pass silently; anything else is refused, named
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump({"/**": {"ros__parameters": {"coarse_sec": 20.0, "frobnicate": 1}}}))
+    with pytest.raises(UsageError, match="unknown parameters 'coarse_sec' \\(did you mean 'coarse_s'\\?\\), "
+                                         "'frobnicate'"):
+        load_params_file(bad)
     pf = load_params_file(ROOT / "config" / "alignment.yaml")
     cfg, default = AlignmentConfig.from_params(pf.alignment), AlignmentConfig()
     no_site = {"latitude_deg": 0.0, "longitude_deg": 0.0}

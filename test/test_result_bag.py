@@ -28,7 +28,10 @@ from support import run_cli, short_sim_dict
 # then the node, and so the result bag, publishes NaN attitude; test_invalid_result_carries_nan)
 SHORT = {"coarse_s": 40.0, "fine_s": 60.0, "reuse_s": 20.0}
 OUTPUTS = ("alignment/attitude", "alignment/misalignment", "alignment/dov", "alignment/gyro_bias",
-           "alignment/accel_bias")
+           "alignment/accel_bias", "alignment/gravity_disturbance", "alignment/pose")
+TYPES = {"alignment/attitude": m.QUATERNION_STAMPED,
+         "alignment/gravity_disturbance": "geometry_msgs/msg/AccelWithCovarianceStamped",
+         "alignment/pose": "geometry_msgs/msg/PoseWithCovarianceStamped"}
 
 
 def _read(path) -> tuple[dict, dict[str, list], str]:
@@ -63,9 +66,8 @@ def replayed(tmp_path_factory):
 def test_topics_types_qos_and_storage(replayed):
     topics = replayed["topics"]
     assert replayed["storage"] == "mcap"  # the default
-    want = {"/robot1/imu/data": m.IMU, "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
-            "/robot1/alignment/attitude": m.QUATERNION_STAMPED}
-    want.update({f"/robot1/{t}": "geometry_msgs/msg/Vector3Stamped" for t in OUTPUTS[1:]})
+    want = {"/robot1/imu/data": m.IMU, "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray"}
+    want.update({f"/robot1/{t}": TYPES.get(t, "geometry_msgs/msg/Vector3Stamped") for t in OUTPUTS})
     assert {n: t.msgtype for n, t in topics.items()} == want
     for name in OUTPUTS:
         qos = topics[f"/robot1/{name}"].qos[0]
@@ -97,6 +99,30 @@ def test_final_values_equal_the_replay_json(replayed):
             assert t_bag == stamp_ns(msg.header.stamp) and t_bag in in_stamps, name
     # biases only from the fine alignment on: fewer messages than the attitude (coarse has it too)
     assert len(msgs["/robot1/alignment/gyro_bias"]) < len(msgs["/robot1/alignment/attitude"])
+    # the gravity disturbance and the pose: NaN until the final result, then the result with its sigmas
+    t_final = msgs["/robot1/alignment/dov"][-1][0]  # the final result's stamp (snapshots at done share it)
+    dgs = [g for _, g in msgs["/robot1/alignment/gravity_disturbance"]]
+    running = [g for t, g in msgs["/robot1/alignment/gravity_disturbance"] if t < t_final]
+    assert len(running) > 10 and all(math.isnan(g.accel.accel.linear.x) and g.accel.covariance[0] == -1.0
+                                     for g in running)
+    g = dgs[-1].accel
+    grav = -g.accel.linear.x / (doc["dov"]["eta_arcsec"] * ARCSEC)
+    assert 9.79 < grav < 9.80 and -g.accel.linear.y / grav / ARCSEC == pytest.approx(doc["dov"]["xi_arcsec"])
+    cov = np.asarray(g.covariance).reshape(6, 6)
+    assert math.sqrt(cov[0, 0]) / grav / ARCSEC == pytest.approx(doc["dov"]["eta_sigma_arcsec"])
+    assert math.sqrt(cov[1, 1]) / grav / ARCSEC == pytest.approx(doc["dov"]["xi_sigma_arcsec"])
+    assert cov[0, 1] / math.sqrt(cov[0, 0] * cov[1, 1]) == pytest.approx(doc["dov"]["eta_xi_corr"])
+    assert cov[2, 2] == -1.0 and cov[3, 3] == -1.0 and g.accel.linear.z == 0.0
+    poses = [p for _, p in msgs["/robot1/alignment/pose"]]
+    assert all(math.isnan(p.pose.pose.orientation.w)
+               for t, p in msgs["/robot1/alignment/pose"] if t < t_final)
+    pose = poses[-1].pose
+    o = pose.pose.orientation
+    assert [o.x, o.y, o.z, o.w] == pytest.approx(doc["attitude"]["quaternion_xyzw"], abs=1e-12)
+    pcov = np.asarray(pose.covariance).reshape(6, 6)
+    sig = doc["attitude"]["sigma_arcsec"]
+    assert pcov[0, 0] == -1.0 and np.sqrt(np.diag(pcov)[3:]) / ARCSEC == pytest.approx(
+        [sig["east"], sig["north"], sig["up"]])
 
 
 def test_imu_data_is_the_input_with_the_orientation_known_at_its_stamp(replayed):

@@ -8,10 +8,13 @@ checks values from this table.
 
 from __future__ import annotations
 
+import difflib
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["NODE_PARAMS", "NODE_PARAM_NAMES", "STAMP_SOURCES", "NodeParam"]
+__all__ = ["NODE_PARAMS", "NODE_PARAM_NAMES", "ROS_PARAM_NAMES", "STAMP_SOURCES", "NodeParam",
+           "unknown_parameters_text"]
 
 STAMP_SOURCES = ("header", "receive")
 
@@ -52,3 +55,18 @@ NODE_PARAMS: tuple[NodeParam, ...] = (
               read_only=True),
 )
 NODE_PARAM_NAMES = frozenset(p.name for p in NODE_PARAMS)
+ROS_PARAM_NAMES = frozenset({"use_sim_time", "start_type_description_service"})
+"""Parameters rclpy declares on every node (a parameters file may set them)."""
+
+
+def unknown_parameters_text(unknown: Iterable[str], known: Iterable[str], where: str) -> str:
+    """One line refusing parameters nothing declares, each with the nearest known name: a misspelt key
+    (``coarse_sec``) must not pass silently, in the node (start-up) as in ``dov-align replay``."""
+    known = sorted(set(known))
+    parts = []
+    for name in sorted(set(unknown)):
+        near = difflib.get_close_matches(name, known, n=1, cutoff=0.6)
+        parts.append(f"'{name}'" + (f" (did you mean '{near[0]}'?)" if near else ""))
+    s = "s" if len(parts) > 1 else ""
+    return f"{where}: unknown parameter{s} " + ", ".join(parts) + " (the parameters are those of " \
+        "config/alignment.yaml)"

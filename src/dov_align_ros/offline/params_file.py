@@ -12,19 +12,20 @@ import yaml
 
 from ..core.config import AlignmentConfig
 from ..core.errors import UsageError
-from ..core.node_params import NODE_PARAM_NAMES
+from ..core.node_params import NODE_PARAM_NAMES, ROS_PARAM_NAMES, unknown_parameters_text
 
 __all__ = ["REPLAY_NODE_PARAMS", "SILENT_NODE_PARAMS", "ParamsFile", "load_params_file"]
 
 # Parameters the node declares beside the AlignmentConfig fields that replay uses itself.
 REPLAY_NODE_PARAMS = {"turntable_joint": "turntable"}
 # Parameters that mean nothing offline (the node's own, ROS's) and are dropped without a warning.
-SILENT_NODE_PARAMS = {"use_sim_time"} | (set(NODE_PARAM_NAMES) - set(REPLAY_NODE_PARAMS))
+SILENT_NODE_PARAMS = set(ROS_PARAM_NAMES) | (set(NODE_PARAM_NAMES) - set(REPLAY_NODE_PARAMS))
 
 
 @dataclass
 class ParamsFile:
-    """A ROS 2 parameters file split into AlignmentConfig values and the node's other parameters."""
+    """A ROS 2 parameters file split into AlignmentConfig values and the node's other parameters
+    (``ignored``: always empty, an unknown key is refused)."""
 
     path: Path
     alignment: dict[str, Any]
@@ -61,7 +62,8 @@ def load_params_file(path: str | Path) -> ParamsFile:
     """Read ``/**: ros__parameters:`` or ``<node>: ros__parameters:`` (namespaces allowed).
 
     Sections for ``/**`` and for a node named ``alignment_node`` are used when there are any (merged in
-    file order), else every section. Unreadable files and bad values raise :class:`UsageError`.
+    file order), else every section. Unreadable files, bad values and keys that are no parameter of
+    ``alignment_node`` (as the node refuses them at start-up) raise :class:`UsageError`.
     """
     path = Path(path)
     try:
@@ -87,12 +89,15 @@ def load_params_file(path: str | Path) -> ParamsFile:
     names = {f.name for f in fields(AlignmentConfig)}
     alignment = {k: v for k, v in merged.items() if k in names}
     node = {k: v for k, v in merged.items() if k in REPLAY_NODE_PARAMS}
-    ignored = sorted(k for k in merged if k not in names and k not in REPLAY_NODE_PARAMS
+    unknown = sorted(k for k in merged if k not in names and k not in REPLAY_NODE_PARAMS
                      and k not in SILENT_NODE_PARAMS)
+    if unknown:
+        raise UsageError(unknown_parameters_text(unknown, names | set(NODE_PARAM_NAMES),
+                                                 f"parameters file {path}"))
     try:
         AlignmentConfig.from_params(alignment)
     except ValueError as exc:
         raise UsageError(f"parameters file {path}: {exc}") from exc
-    return ParamsFile(path, alignment, node, ignored)
+    return ParamsFile(path, alignment, node, [])
 
 

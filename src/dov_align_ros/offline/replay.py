@@ -10,6 +10,7 @@ history (one ``result()`` per second of data) for the plots.
 
 from __future__ import annotations
 
+import copy
 import math
 import sys
 from collections.abc import Callable
@@ -21,6 +22,7 @@ import numpy as np
 
 from ..core.config import AlignmentConfig
 from ..core.errors import BagError, UsageError
+from ..core.ingest import IngestStats
 from ..core.result import AlignmentResult
 from ..core.stream import AlignmentStream
 from ..core.units import NS_PER_S, stamp_ns
@@ -67,10 +69,12 @@ class ReplayOptions:
 
 @dataclass
 class HistoryPoint:
-    """One snapshot of the running alignment: seconds of data since the first IMU sample, result."""
+    """One snapshot of the running alignment: seconds of data since the first IMU sample, result, and the
+    front end's counters then (for the ``/diagnostics`` of ``--out-bag``)."""
 
     t_s: float
     result: AlignmentResult
+    ingest: IngestStats = field(default_factory=IngestStats)
 
 
 @dataclass
@@ -96,6 +100,7 @@ class ReplayOutcome:
     held: int = 0
     first_stamp_ns: int | None = None
     history: list[HistoryPoint] = field(default_factory=list)
+    ingest: IngestStats = field(default_factory=IngestStats)  # the front end's final counters
     warnings: list[str] = field(default_factory=list)
 
 
@@ -105,10 +110,7 @@ def _resolve_config(opts: ReplayOptions, warn: Callable[[str], None]) -> tuple[A
     if opts.config is not None:
         cfg = opts.config
     elif opts.params_file is not None:
-        pf = load_params_file(opts.params_file)
-        if pf.ignored:
-            warn(f"ignoring node parameter(s) of {pf.path.name} that replay does not use: "
-                 f"{', '.join(pf.ignored)}")
+        pf = load_params_file(opts.params_file)  # an unknown key is refused there, as the node does
         cfg = AlignmentConfig.from_params(pf.alignment)
         if joint is None and "turntable_joint" in pf.node:
             joint = str(pf.node["turntable_joint"])
@@ -269,7 +271,7 @@ def replay_bag(path: str | Path, opts: ReplayOptions | None = None,
             bar.close()
         out.result = stream.finish()
         feeder.snapshot(out.result)
-        ing = stream.ingest.stats
+        ing = out.ingest = copy.deepcopy(stream.ingest.stats)
         out.zero_stamps, out.held = ing.zero_stamps, ing.held
 
     if out.zero_stamps:
@@ -326,4 +328,4 @@ class _Feeder:
         if not self.history or self.out.first_stamp_ns is None or result.stamp_ns is None:
             return
         self.out.history.append(HistoryPoint((int(result.stamp_ns) - self.out.first_stamp_ns) / NS_PER_S,
-                                             result))
+                                             result, copy.deepcopy(self.stream.ingest.stats)))

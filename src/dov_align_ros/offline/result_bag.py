@@ -9,8 +9,10 @@ publishes them):
   attitude variances from the fine alignment on; ``[0] = -1`` before). Attitude and variances are those
   of the latest result at or before the sample, as on the node;
 * ``alignment/attitude``, ``alignment/misalignment``, ``alignment/dov``, ``alignment/gyro_bias``,
-  ``alignment/accel_bias`` (transient-local, depth 1, as the node offers them) and ``/diagnostics``: one
-  message per result snapshot (one per second of data,
+  ``alignment/accel_bias``, ``alignment/gravity_disturbance``, ``alignment/pose`` (transient-local, depth
+  1, as the node offers them; the numbers from :func:`dov_align_ros.core.published.published_values`, as
+  the node's) and ``/diagnostics`` (keys from :func:`dov_align_ros.core.status.status_report`, as the
+  node's): one message per result snapshot (one per second of data,
   :data:`~dov_align_ros.offline.replay.HISTORY_PERIOD_NS`, and the final one), stamped and timed at
   the stamp of the last sample the result includes.
 
@@ -20,7 +22,6 @@ on the time axis of the recording. The input bag is read a second time (the repl
 
 from __future__ import annotations
 
-import math
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,25 +29,35 @@ from typing import Any
 
 import numpy as np
 
-from ..core.health import status_level
-from ..core.ingest import Ingest
+from ..core.gravity_disturbance import site_gravity
+from ..core.ingest import Ingest, IngestStats
+from ..core.published import OUTPUT_TOPICS, published_values
 from ..core.result import AlignmentResult, covariance_diag
 from ..core.rotations import quat_times_rz
-from ..core.units import ARCSEC, stamp_ns
+from ..core.status import StatusFacts, status_report
+from ..core.units import stamp_ns
 from . import messages as m
 from .reader import BagReader
 from .writer import LATCHED, RELIABLE, BagWriter
 
 __all__ = [
-    "DIAGNOSTIC_ARRAY", "ENU_FRAME", "OUTPUTS", "ResultBagInfo", "UNKNOWN_COVARIANCE",
-    "VECTOR3_STAMPED", "diagnostics_msg", "namespace_of", "result_outputs", "write_result_bag",
+    "ACCEL_WITH_COVARIANCE_STAMPED", "DIAGNOSTIC_ARRAY", "ENU_FRAME", "OUTPUTS", "OUTPUT_TYPES",
+    "POSE_WITH_COVARIANCE_STAMPED", "ResultBagInfo", "UNKNOWN_COVARIANCE", "VECTOR3_STAMPED",
+    "diagnostics_msg", "namespace_of", "result_outputs", "write_result_bag",
 ]
 
 DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
 VECTOR3_STAMPED = "geometry_msgs/msg/Vector3Stamped"
 ENU_FRAME = "enu"
-OUTPUTS = ("alignment/attitude", "alignment/misalignment", "alignment/dov", "alignment/gyro_bias",
-           "alignment/accel_bias")
+OUTPUTS = OUTPUT_TOPICS
+ACCEL_WITH_COVARIANCE_STAMPED = "geometry_msgs/msg/AccelWithCovarianceStamped"
+POSE_WITH_COVARIANCE_STAMPED = "geometry_msgs/msg/PoseWithCovarianceStamped"
+OUTPUT_TYPES = {
+    "alignment/attitude": m.QUATERNION_STAMPED, "alignment/misalignment": VECTOR3_STAMPED,
+    "alignment/dov": VECTOR3_STAMPED, "alignment/gyro_bias": VECTOR3_STAMPED,
+    "alignment/accel_bias": VECTOR3_STAMPED, "alignment/gravity_disturbance": ACCEL_WITH_COVARIANCE_STAMPED,
+    "alignment/pose": POSE_WITH_COVARIANCE_STAMPED,
+}
 UNKNOWN_COVARIANCE = np.array([-1.0, 0, 0, 0, 0, 0, 0, 0, 0])
 
 _T = m.TYPESTORE.types
@@ -55,6 +66,14 @@ _Vector3Stamped = _T[VECTOR3_STAMPED]
 _DiagnosticArray = _T[DIAGNOSTIC_ARRAY]
 _DiagnosticStatus = _T["diagnostic_msgs/msg/DiagnosticStatus"]
 _KeyValue = _T["diagnostic_msgs/msg/KeyValue"]
+_Accel = _T["geometry_msgs/msg/Accel"]
+_AccelWithCovariance = _T["geometry_msgs/msg/AccelWithCovariance"]
+_AccelWithCovarianceStamped = _T[ACCEL_WITH_COVARIANCE_STAMPED]
+_Point = _T["geometry_msgs/msg/Point"]
+_Quaternion = _T["geometry_msgs/msg/Quaternion"]
+_Pose = _T["geometry_msgs/msg/Pose"]
+_PoseWithCovariance = _T["geometry_msgs/msg/PoseWithCovariance"]
+_PoseWithCovarianceStamped = _T[POSE_WITH_COVARIANCE_STAMPED]
 _ORIENTATION = struct.Struct("<13d")  # quaternion (4) + its covariance (9), little-endian CDR
 
 
@@ -81,60 +100,45 @@ def _vector3_stamped(stamp: int, values: Any, frame_id: str) -> Any:
     return _Vector3Stamped(header=m.header(stamp, frame_id), vector=_Vector3(x=x, y=y, z=z))
 
 
-def _fmt(value: float | None, digits: int) -> str:
-    return "n/a" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
+def _vector3(values: Any) -> Any:
+    x, y, z = (float(v) for v in values)
+    return _Vector3(x=x, y=y, z=z)
 
 
-def result_outputs(result: AlignmentResult, imu_frame: str) -> dict[str, Any]:
-    """The ``alignment/*`` messages the node publishes for ``result`` (topic -> rosbags message).
-
-    As the node publishes them (ros/outputs.py): NaN in the DOV while the result is invalid, NaN in the
-    attitude and misalignment while they are (``attitude_valid``); sensor biases from the fine alignment
-    on only.
-    """
+def result_outputs(result: AlignmentResult, imu_frame: str, g: float | None = None) -> dict[str, Any]:
+    """The ``alignment/*`` messages the node publishes for ``result`` (topic -> rosbags message): the
+    numbers of :func:`~dov_align_ros.core.published.published_values` (NaN while invalid; the gravity
+    disturbance, scaled by ``g``, and the pose only once final)."""
     stamp = int(result.stamp_ns or 0)
     out: dict[str, Any] = {}
-    if result.q_bn_xyzw is None:
-        return out
-    att_ok = result.attitude_valid
-    q = [float(v) for v in result.q_bn_xyzw] if att_ok else [math.nan] * 4
-    out["alignment/attitude"] = m.quaternion_stamped_msg(stamp, q, ENU_FRAME)
-    if result.misalignment_rad is not None:
-        mis = result.misalignment_rad if att_ok else [math.nan] * 3
-        out["alignment/misalignment"] = _vector3_stamped(stamp, mis, ENU_FRAME)
-    prim = result.primary_dov
-    if result.dov:
-        dov = (prim.eta_rad, prim.xi_rad, 0.0) if result.valid and prim is not None else [math.nan] * 3
-        out["alignment/dov"] = _vector3_stamped(stamp, dov, ENU_FRAME)
-    if result.phase in ("fine", "done"):
-        out["alignment/gyro_bias"] = _vector3_stamped(stamp, result.gyro_bias_rps, imu_frame)
-        out["alignment/accel_bias"] = _vector3_stamped(stamp, result.accel_bias_mps2, imu_frame)
+    for topic, value in published_values(result, g).items():
+        hdr = m.header(stamp, imu_frame if topic.endswith("_bias") else ENU_FRAME)
+        if topic == "alignment/attitude":
+            out[topic] = m.quaternion_stamped_msg(stamp, list(value), ENU_FRAME)
+        elif topic == "alignment/gravity_disturbance":
+            linear, cov = value
+            accel = _Accel(linear=_vector3(linear), angular=_vector3((0.0, 0.0, 0.0)))
+            out[topic] = _AccelWithCovarianceStamped(header=hdr, accel=_AccelWithCovariance(
+                accel=accel, covariance=np.asarray(cov, dtype=np.float64)))
+        elif topic == "alignment/pose":
+            q, cov = value
+            pose = _Pose(position=_Point(x=0.0, y=0.0, z=0.0),
+                         orientation=_Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]))
+            out[topic] = _PoseWithCovarianceStamped(header=hdr, pose=_PoseWithCovariance(
+                pose=pose, covariance=np.asarray(cov, dtype=np.float64)))
+        else:
+            out[topic] = _Vector3Stamped(header=hdr, vector=_vector3(value))
     return out
 
 
-def diagnostics_msg(result: AlignmentResult, status_name: str, hardware_id: str) -> Any:
-    """``/diagnostics`` for ``result``: phase, samples, every DOV estimate with 1-sigma, attitude.
-
-    Level and message as the node's (:func:`dov_align_ros.core.health.status_level`).
-    """
-    stats = result.stats
-    kv = [("phase", result.phase), ("samples used", str(stats.used)),
-          ("samples rejected", str(stats.rejected)), ("gaps", str(stats.gaps)),
-          ("restarts", str(stats.restarts)), ("DOV estimator", str(result.dov_primary or "n/a"))]
-    prim = result.primary_dov
-    for label, est in [("DOV", prim)] + [(f"DOV {n}", e) for n, e in sorted(result.dov.items())]:
-        vals = (None,) * 4 if est is None else (est.eta_rad, est.xi_rad, est.eta_sigma_rad, est.xi_sigma_rad)
-        for key, v in zip(("eta", "xi", "eta 1-sigma", "xi 1-sigma"), vals):
-            kv.append((f"{label} {key} (arcsec)", _fmt(None if v is None else v / ARCSEC, 3)))
-    sig = np.asarray(result.attitude_sigma_rad, dtype=float) / ARCSEC
-    kv += [("heading 1-sigma (arcsec)", _fmt(float(sig[2]), 2)),
-           ("level E 1-sigma (arcsec)", _fmt(float(sig[0]), 3)),
-           ("level N 1-sigma (arcsec)", _fmt(float(sig[1]), 3)),
-           ("heading (deg)", _fmt(result.heading_deg, 6)), ("pitch (deg)", _fmt(result.pitch_deg, 6)),
-           ("roll (deg)", _fmt(result.roll_deg, 6))]
-    kv.append(("valid", "true" if result.valid else "false"))
-    level, message = status_level(result)
-    status = _DiagnosticStatus(level=level, name=status_name, message=message, hardware_id=hardware_id,
+def diagnostics_msg(result: AlignmentResult, status_name: str, hardware_id: str,
+                    ingest: IngestStats | None = None, facts: StatusFacts | None = None) -> Any:
+    """``/diagnostics`` for ``result``: level, message and keys as the node's
+    (:func:`dov_align_ros.core.status.status_report`)."""
+    facts = facts or StatusFacts(name=status_name, imu_frame=hardware_id, imu_publishers=None,
+                                 input_mode="bag")
+    level, message, kv = status_report(result, ingest or IngestStats(), facts)
+    status = _DiagnosticStatus(level=level, name=status_name, message=message, hardware_id=status_name,
                                values=[_KeyValue(key=k, value=v) for k, v in kv])
     return _DiagnosticArray(header=m.header(int(result.stamp_ns or 0), ""), status=[status])
 
@@ -159,10 +163,11 @@ def _with_orientation(data: bytes, topic: Any, q_xyzw: Any, cov: np.ndarray) -> 
 class _ResultStream:
     """The result snapshots in stamp order; :meth:`advance` writes those up to a stamp."""
 
-    def __init__(self, bag: BagWriter, results: list[AlignmentResult], ns: str, status_name: str,
-                 counts: dict[str, int]) -> None:
-        self.bag, self.ns, self.status_name, self.counts = bag, ns, status_name, counts
-        self.results = sorted((r for r in results if r.stamp_ns is not None), key=lambda r: int(r.stamp_ns))
+    def __init__(self, bag: BagWriter, results: list[tuple[AlignmentResult, IngestStats]], ns: str,
+                 facts: StatusFacts, g: float, counts: dict[str, int]) -> None:
+        self.bag, self.ns, self.facts, self.g, self.counts = bag, ns, facts, g, counts
+        self.results = sorted((r for r in results if r[0].stamp_ns is not None),
+                              key=lambda r: int(r[0].stamp_ns))
         self.next = 0
         self.q_bn: np.ndarray | None = None
         self.cov = UNKNOWN_COVARIANCE.copy()
@@ -170,18 +175,21 @@ class _ResultStream:
 
     def advance(self, stamp: int | None) -> None:
         while self.next < len(self.results):
-            res = self.results[self.next]
+            res, ingest = self.results[self.next]
             if stamp is not None and int(res.stamp_ns) > stamp:
                 return
             self.next += 1
             t = int(res.stamp_ns)
-            for topic, msg in result_outputs(res, self.imu_frame).items():
+            for topic, msg in result_outputs(res, self.imu_frame, self.g).items():
                 self._write(self.ns + topic, t, msg)
-            self._write("/diagnostics", t, diagnostics_msg(res, self.status_name, self.imu_frame))
-            if res.q_bn_xyzw is not None:
+            self.facts.imu_frame = self.imu_frame
+            self._write("/diagnostics", t, diagnostics_msg(res, self.facts.name, self.imu_frame, ingest,
+                                                           self.facts))
+            if res.q_bn_xyzw is not None:  # as the node fills imu/data
                 self.q_bn = np.asarray(res.q_bn_xyzw, dtype=float)
                 fine = res.phase in ("fine", "done")
-                self.cov = covariance_diag(res.attitude_sigma_rad) if fine else UNKNOWN_COVARIANCE.copy()
+                self.cov = covariance_diag(res.attitude_sigma_rad) if fine and res.attitude_valid \
+                    else UNKNOWN_COVARIANCE.copy()
 
     def _write(self, topic: str, t: int, msg: Any) -> None:
         self.bag.write(topic, t, msg)
@@ -197,9 +205,15 @@ def write_result_bag(outcome: Any, out: str | Path, storage: str = "mcap",
     and the input bag is read again for ``imu/data``. Raises :class:`BagError`; leaves no half bag.
     """
 
-    results = [p.result for p in outcome.history]
-    if outcome.result is not None and (not results or results[-1] is not outcome.result):
-        results.append(outcome.result)
+    results = [(p.result, p.ingest) for p in outcome.history]
+    if outcome.result is not None and (not results or results[-1][0] is not outcome.result):
+        results.append((outcome.result, outcome.ingest))
+    lat, _, h = outcome.site
+    facts = StatusFacts(name=status_name, site=f"{lat:.6f}, {outcome.site[1]:.6f}, {h:.1f} m "
+                                                 f"({outcome.site_source})",
+                        reference="topic" if outcome.reference_q_xyzw is not None else "none",
+                        imu_publishers=None, input_mode="bag")
+    g = site_gravity(outcome.config.gravity_model, lat, h)
     ns = namespace_of(outcome.topics["imu"])
     info = ResultBagInfo(Path(out), storage)
     with BagReader(outcome.bag) as src, BagWriter(out, storage) as bag:
@@ -208,10 +222,9 @@ def write_result_bag(outcome: Any, out: str | Path, storage: str = "mcap",
         table = by_name.get(outcome.topics.get("turntable") or "")
         bag.add_topic(ns + "imu/data", m.IMU, RELIABLE)
         for topic in OUTPUTS:
-            bag.add_topic(ns + topic, m.QUATERNION_STAMPED if topic.endswith("attitude") else VECTOR3_STAMPED,
-                          LATCHED)
+            bag.add_topic(ns + topic, OUTPUT_TYPES[topic], LATCHED)
         bag.add_topic("/diagnostics", DIAGNOSTIC_ARRAY, RELIABLE)
-        stream = _ResultStream(bag, results, ns, status_name, info.counts)
+        stream = _ResultStream(bag, results, ns, facts, g, info.counts)
         cfg = outcome.config
         ingest = Ingest(outcome.turntable_joint or "turntable", cfg.turntable_timeout_s, cfg.max_gap_s)
         pending: dict[int, bytes] = {}  # input bytes by stamp until the ingest releases the sample

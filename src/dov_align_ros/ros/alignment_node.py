@@ -27,7 +27,7 @@ import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+from geometry_msgs.msg import QuaternionStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -35,11 +35,13 @@ from sensor_msgs.msg import Imu, NavSatFix
 from std_srvs.srv import Trigger
 
 from ..core.config import AlignmentConfig
+from ..core.gravity_disturbance import site_gravity
 from ..core.stream import AlignmentStream
 from .conversions import UNKNOWN_COVARIANCE, covariance_diag, quat_times_rz, unit_quaternion
 from .diagnostics import NodeFacts, build_status
+from .input_pump import IMU_TOPIC, JOINT_TOPIC, requested_mode
 from .inputs import InputStreams
-from .outputs import final_summary, result_messages
+from .outputs import OUTPUT_TOPICS, OUTPUT_TYPES, final_summary, output_messages, restart_messages
 from .params import (
     changed_values,
     declare_parameters,
@@ -47,7 +49,8 @@ from .params import (
     split_changes,
     validate_changes,
 )
-from .runtime import latched_qos, reliable_qos, run_node
+from .remap_check import unfollowed_remap_text, unfollowed_remaps
+from .runtime import StartupError, latched_qos, reliable_qos, run_node
 
 NODE_NAME = "alignment_node"
 ENU_FRAME = "enu"
@@ -63,6 +66,7 @@ class AlignmentNode(Node):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
         cfg, self.np = declare_parameters(self)
+        self._check_remaps()
         self._lock = threading.RLock()
         self.facts = NodeFacts(name=self.get_fully_qualified_name())
         self._q_ref_param = reference_from_param(self.np["reference_q_xyzw"])
@@ -78,11 +82,8 @@ class AlignmentNode(Node):
         latched = latched_qos()
         pub = self.create_publisher
         self.pub_imu = pub(Imu, "imu/data", reliable_qos(1000))
-        self.pub_att = pub(QuaternionStamped, "alignment/attitude", latched)
-        self.pub_mis = pub(Vector3Stamped, "alignment/misalignment", latched)
-        self.pub_dov = pub(Vector3Stamped, "alignment/dov", latched)
-        self.pub_gb = pub(Vector3Stamped, "alignment/gyro_bias", latched)
-        self.pub_ab = pub(Vector3Stamped, "alignment/accel_bias", latched)
+        self.pub_out = {t: pub(OUTPUT_TYPES[t], t, latched) for t in OUTPUT_TOPICS}
+        self.pub_dov = self.pub_out["alignment/dov"]
         self.pub_diag = pub(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(QuaternionStamped, "reference/attitude", self._on_reference, latched)
         self.create_subscription(NavSatFix, "fix", self._on_fix, latched)
@@ -104,6 +105,14 @@ class AlignmentNode(Node):
             f"alignment_node ready ({self.inputs.mode} input); timeline coarse {cfg.coarse_s:g} s, fine "
             f"{cfg.fine_s:g} s (reuse {cfg.reuse_s:g} s); stamps from {self.np['stamp_source']}")
 
+    def _check_remaps(self) -> None:
+        """Refuse a remapping of an input topic that the input companion node would not follow."""
+        if requested_mode() == "callbacks":  # the node's own subscriptions: every remapping applies
+            return
+        found = unfollowed_remaps(self, (IMU_TOPIC, JOINT_TOPIC), f"{self.get_name()}_input")
+        if found:
+            raise StartupError(unfollowed_remap_text(found, self.get_name()))
+
     # ------------------------------------------------------------------ state
     def _new_stream(self, cfg: AlignmentConfig) -> None:
         self.cfg = cfg
@@ -113,6 +122,7 @@ class AlignmentNode(Node):
         self._q_bn = None
         self._cov = UNKNOWN_COVARIANCE.copy()
         self._result = self.stream.result()
+        self._run_restarts = self.stream.pipeline.stats.restarts  # a change: the stream restarted itself
 
     def _apply_site(self) -> None:
         c = self.cfg
@@ -166,6 +176,8 @@ class AlignmentNode(Node):
         released = self.stream.process(flush, time.monotonic())
         if not released:
             return
+        if self.stream.pipeline.stats.restarts != self._run_restarts:  # a new epoch (loop, new publisher)
+            self._new_run(f"stream restarted: {self.stream.last_restart_reason or 'new epoch'}")
         keep, q_bn, cov = self._pending, self._q_bn, self._cov
         for rel in released:
             stamps = rel.stamp_ns.tolist()
@@ -224,8 +236,18 @@ class AlignmentNode(Node):
             if (cfg.turntable_timeout_s, cfg.max_gap_s) == (old.cfg.turntable_timeout_s, old.cfg.max_gap_s):
                 self.stream.ingest = old.ingest  # waiting samples and pairing go on
             self.stream.pipeline.stats.restarts = old.pipeline.stats.restarts + 1
-        self._q_bn, self._cov, self._finished = None, UNKNOWN_COVARIANCE.copy(), False
-        self.get_logger().info(f"alignment restarted ({reason})")
+        self._new_run(reason)
+
+    def _new_run(self, reason: str) -> None:
+        """Every alignment starts the same way, however it was restarted (service, parameters, a new
+        epoch of the input): NaN on every output, the end-of-data state reset."""
+        self._run_restarts = self.stream.pipeline.stats.restarts
+        self._q_bn, self._cov, self._finished, self._gone_checks = None, UNKNOWN_COVARIANCE.copy(), False, 0
+        self._result = self.stream.result()
+        stamp = self.get_clock().now().nanoseconds
+        for topic, msg in restart_messages(ENU_FRAME, self.facts.imu_frame or "imu_link", stamp).items():
+            self.pub_out[topic].publish(msg)
+        self.get_logger().info(f"alignment restarted ({reason}): NaN published on every output")
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         align, node = split_changes(params)
@@ -263,10 +285,10 @@ class AlignmentNode(Node):
                 self._cov = covariance_diag(res.attitude_sigma_rad) if fine and res.attitude_valid \
                     else UNKNOWN_COVARIANCE.copy()
             frame = self.facts.imu_frame or "imu_link"
-            for pub, msg in zip((self.pub_att, self.pub_mis, self.pub_dov, self.pub_gb, self.pub_ab),
-                                result_messages(res, ENU_FRAME, frame)):
-                if msg is not None:
-                    pub.publish(msg)
+            site = self.stream.site
+            g = None if site is None else site_gravity(self.cfg.gravity_model, site[0], site[2])
+            for topic, msg in output_messages(res, g, ENU_FRAME, frame).items():
+                self.pub_out[topic].publish(msg)
 
     def _on_diag(self) -> None:
         with self._lock:

@@ -1,29 +1,17 @@
 """The node's ``/diagnostics`` status: one ``DiagnosticStatus`` named after the node's fully qualified
 name (``/alignment_node``, ``/robot1/alignment_node``: unique per node), hardware_id the same.
 
-Level (:func:`dov_align_ros.core.health.status_level`): ERROR while the result from the fine alignment
-on is invalid (it stays ERROR as long as the latched result is invalid), WARN while waiting or coarse and
-when one estimator is spoiled (the message says which one is published), OK otherwise. In rclpy the
-level is bytes (``DiagnosticStatus.OK`` is ``b'\\x00'``); :func:`level_name` turns it into text.
-
-Keys (values are text, numbers with the unit in the key): ``phase``, ``valid`` (``true``/``false``),
-``attitude valid``, ``samples used``, ``samples rejected``, ``rejected <reason>``, ``samples lost``,
-``turntable held samples``, ``samples without encoder``, ``frame changes``, ``DOV eta (arcsec)``,
-``DOV xi (arcsec)`` and their ``1-sigma`` (n/a while invalid), the same per estimator with ``DOV <name>
-valid``, ``heading estimator`` (``kalman`` or ``lsq``), ``heading 1-sigma (arcsec)``,
-``level E/N 1-sigma (arcsec)``, ``misalignment E/N/U (arcsec)``,
-``heading/pitch/roll (deg)``, ``check <name>`` for every integrity check, ``site``, ``reference``.
+Level, message and keys come from :func:`dov_align_ros.core.status.status_report`, which
+``dov-align replay --out-bag`` uses too; ``docs/diagnostics.md`` is the contract (every key, its unit
+and values, the phases and what ``valid`` means in each). In rclpy the level is bytes
+(``DiagnosticStatus.OK`` is ``b'\\x00'``); :func:`level_name` turns it into text.
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-
-from ..core.health import WARN, status_level
 from ..core.ingest import IngestStats
 from ..core.result import AlignmentResult
-from ..core.units import ARCSEC
+from ..core.status import StatusFacts, status_report
 
 __all__ = [
     "LEVEL_NAMES", "STATUS_NAME", "NodeFacts", "build_status", "level_name", "level_value", "status_values",
@@ -45,91 +33,15 @@ def level_name(level) -> str:
     return LEVEL_NAMES.get(level_value(level), str(level))
 
 
-@dataclass
-class NodeFacts:
-    """What the node knows beyond the stream: its name, the site, the reference, the publishers."""
-
-    name: str = "/alignment_node"
-    imu_frame: str = ""
-    site: str = "none"
-    reference: str = "none"  # none | topic | parameter
-    reference_rejected: int = 0
-    imu_publishers: int = 0
-    dov_publishers: int = 0
-    input_mode: str = ""
-    imu_stalls: int = 0  # times the IMU stream stopped for STALL_S of wall time while aligning
-    imu_idle_s: float = 0.0  # wall seconds since the last IMU message while stalled, else 0
-
-
-def _fmt(v, digits: int = 4) -> str:
-    if v is None:
-        return "n/a"
-    if isinstance(v, float):
-        return "n/a" if not math.isfinite(v) else f"{v:.{digits}f}"
-    return str(v)
+NodeFacts = StatusFacts
+"""What the node knows beyond the stream (:class:`dov_align_ros.core.status.StatusFacts`)."""
 
 
 def build_status(result: AlignmentResult, ing: IngestStats, facts: NodeFacts):
-    """A ``diagnostic_msgs/DiagnosticStatus`` for the current result (level: :func:`status_level`)."""
+    """A ``diagnostic_msgs/DiagnosticStatus`` for the current result (:func:`status_report`)."""
     from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
-    stats = result.stats
-    kv: list[tuple[str, str]] = [("phase", result.phase), ("valid", "true" if result.valid else "false"),
-                                 ("attitude valid", "true" if result.attitude_valid else "false")]
-    kv += [("samples used", str(stats.used)), ("samples rejected", str(stats.rejected))]
-    for reason, n in sorted(stats.rejected_by_reason.items()):
-        kv.append((f"rejected {reason}", str(n)))
-    kv += [("samples skipped", str(stats.skipped)), ("gaps", str(stats.gaps)),
-           ("restarts", str(stats.restarts)), ("samples lost", str(ing.lost)),
-           ("imu messages", str(ing.imu_messages)), ("turntable messages", str(ing.joint_messages)),
-           ("turntable rejected", str(sum(ing.joint_rejected.values()))),
-           ("turntable held samples", str(ing.held)), ("samples without encoder", str(ing.no_encoder)),
-           ("stream epochs", str(ing.epochs)), ("frame changes", str(ing.frame_changes)),
-           ("zero stamps", str(ing.zero_stamps))]
-    prim = result.primary_dov if result.valid else None
-    kv += [("DOV estimator", str(result.dov_primary or "n/a")),
-           ("heading estimator", str(result.heading_estimator or "n/a")),
-           ("DOV eta (arcsec)", _fmt(prim.eta_rad / ARCSEC if prim else None, 3)),
-           ("DOV xi (arcsec)", _fmt(prim.xi_rad / ARCSEC if prim else None, 3)),
-           ("DOV eta 1-sigma (arcsec)", _fmt(prim.eta_sigma_rad / ARCSEC if prim else None, 3)),
-           ("DOV xi 1-sigma (arcsec)", _fmt(prim.xi_sigma_rad / ARCSEC if prim else None, 3))]
-    for name, est in sorted(result.dov.items()):
-        kv += [(f"DOV {name} eta (arcsec)", _fmt(est.eta_rad / ARCSEC, 3)),
-               (f"DOV {name} xi (arcsec)", _fmt(est.xi_rad / ARCSEC, 3)),
-               (f"DOV {name} eta 1-sigma (arcsec)", _fmt(est.eta_sigma_rad / ARCSEC, 3)),
-               (f"DOV {name} xi 1-sigma (arcsec)", _fmt(est.xi_sigma_rad / ARCSEC, 3)),
-               (f"DOV {name} valid", "false" if name in result.estimator_reasons else "true")]
-    sig = result.attitude_sigma_rad
-    kv += [("heading 1-sigma (arcsec)", _fmt(float(sig[2]) / ARCSEC, 2)),
-           ("level E 1-sigma (arcsec)", _fmt(float(sig[0]) / ARCSEC, 3)),
-           ("level N 1-sigma (arcsec)", _fmt(float(sig[1]) / ARCSEC, 3))]
-    if result.misalignment_rad is not None:
-        m = result.misalignment_rad / ARCSEC
-        kv += [("misalignment E (arcsec)", _fmt(float(m[0]), 3)),
-               ("misalignment N (arcsec)", _fmt(float(m[1]), 3)),
-               ("misalignment U (arcsec)", _fmt(float(m[2]), 3))]
-    kv += [("heading (deg)", _fmt(result.heading_deg, 6)), ("pitch (deg)", _fmt(result.pitch_deg, 6)),
-           ("roll (deg)", _fmt(result.roll_deg, 6)), ("coarse time (s)", _fmt(result.coarse_time_s, 1)),
-           ("fine time (s)", _fmt(result.fine_time_s, 1))]
-    for k, v in result.checks.items():
-        kv.append((f"check {k}", _fmt(v, 4)))
-    kv += [("imu frame", facts.imu_frame or "n/a"), ("site", facts.site), ("reference", facts.reference),
-           ("reference rejected", str(facts.reference_rejected)),
-           ("imu publishers", str(facts.imu_publishers)), ("input", facts.input_mode),
-           ("imu stream lost", str(facts.imu_stalls))]
-    level, msg = status_level(result)
-    if result.stamp_ns is None and facts.imu_publishers == 0:
-        msg += " (waiting for imu/data_raw)"
-    if facts.site.startswith("none"):
-        msg += " (no site)"
-    if facts.reference == "none":
-        msg += " (no reference attitude: misalignment and DOV not computed)"
-    if facts.imu_idle_s > 0.0:
-        level = max(level, WARN)
-        msg += f" (no IMU data for {facts.imu_idle_s:.1f} s)"
-    if facts.dov_publishers > 1:
-        level = max(level, WARN)
-        msg += f" ({facts.dov_publishers} publishers on alignment/dov: another alignment_node?)"
+    level, msg, kv = status_report(result, ing, facts)
     st = DiagnosticStatus(level=bytes([level]), name=facts.name, message=msg, hardware_id=facts.name)
     st.values = [KeyValue(key=k, value=v) for k, v in kv]
     return st

@@ -17,14 +17,14 @@ import numpy as np
 
 from ..core.config import PARAM_SPECS, AlignmentConfig
 from ..core.errors import StartupError
-from ..core.node_params import NODE_PARAM_NAMES, NODE_PARAMS, NodeParam
+from ..core.node_params import NODE_PARAM_NAMES, NODE_PARAMS, NodeParam, unknown_parameters_text
 from .conversions import unit_quaternion
 
 __all__ = [
     "ALIGNMENT_FIELD_TYPES", "ALIGNMENT_PARAM_NAMES", "NODE_PARAM_NAMES", "NODE_PARAMS",
     "alignment_descriptor", "changed_values", "check_node_param", "declare_parameters", "double_param_names",
     "node_descriptor", "NodeParam",
-    "reference_from_param", "split_changes", "validate_changes",
+    "reference_from_param", "split_changes", "unknown_overrides", "validate_changes",
 ]
 
 ALIGNMENT_PARAM_NAMES = tuple(f.name for f in fields(AlignmentConfig))
@@ -143,6 +143,15 @@ def changed_values(cfg: AlignmentConfig, align: dict[str, Any]) -> dict[str, Any
     return {k: v for k, v in align.items() if not same(getattr(cfg, k), v)}
 
 
+def unknown_overrides(node) -> list[str]:
+    """Names given to the node (parameters file sections ``/**`` and the node's own, ``-p``) that it does
+    not declare: rclpy keeps them silently; the node refuses them (rclpy's ``qos_overrides.*`` pass)."""
+    overrides = getattr(node, "_parameter_overrides", None)
+    if not isinstance(overrides, dict):
+        return []
+    return sorted(n for n in overrides if not n.startswith("qos_overrides.") and not node.has_parameter(n))
+
+
 def declare_parameters(node) -> tuple[AlignmentConfig, dict[str, Any]]:
     """Declare every parameter on ``node`` (descriptors, ranges) and read them back: the alignment
     configuration and the node-only values. A bad value raises ``StartupError`` naming it."""
@@ -158,6 +167,10 @@ def declare_parameters(node) -> tuple[AlignmentConfig, dict[str, Any]]:
         cfg = AlignmentConfig.from_params({n: node.get_parameter(n).value for n in ALIGNMENT_PARAM_NAMES})
     except Exception as exc:
         raise StartupError(param_error_text(exc)) from exc
+    unknown = unknown_overrides(node)
+    if unknown:
+        raise StartupError(unknown_parameters_text(unknown, ALIGNMENT_PARAM_NAMES + tuple(NODE_PARAM_NAMES),
+                                                   "parameters (--params-file / -p)"))
     values: dict[str, Any] = {}
     for p in NODE_PARAMS:
         value = node.get_parameter(p.name).value

@@ -27,6 +27,8 @@
   <exec_depend>python3-tqdm</exec_depend>       <!-- progress bars of dov-align -->
   <!-- rosbags (dov-align simulate / replay / play): rosdistro's rosdep/python.yaml has no key for it
        (checked); install it with pip: pip install -c constraints.txt 'rosbags>=0.11,<0.12' -->
+  <!-- optional, only for dov-align survey on a Dask cluster: dask[distributed] (setup.py extra "dask"),
+       pip install -c constraints.txt 'dask[distributed]' -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -9,11 +9,31 @@ Two install routes put the executables where ``ros2 run`` looks
   (small launchers in ``ros_lib/``) beside the console scripts in ``bin/``.
 """
 
+import subprocess
 from glob import glob
+from pathlib import Path
 
 from setuptools import find_packages, setup
+from setuptools.command.build_py import build_py
 
 PACKAGE = "dov_align_ros"
+
+
+class BuildPyWithCommit(build_py):
+    """Record the git commit of the source in the built ``core/build_info.py`` (the survey table's
+    ``software_commit`` of an installed package, which has no git beside it)."""
+
+    def run(self):
+        super().run()
+        try:
+            commit = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], capture_output=True, text=True,
+                                    cwd=Path(__file__).resolve().parent, timeout=10).stdout.strip() or None
+        except OSError:
+            commit = None
+        target = Path(self.build_lib) / PACKAGE / "core" / "build_info.py"
+        if commit and target.is_file():
+            text = target.read_text().replace("COMMIT: str | None = None", f"COMMIT: str | None = {commit!r}")
+            target.write_text(text)
 
 setup(
     name=PACKAGE,
@@ -43,8 +63,11 @@ setup(
             "ros-jazzy-rmw-fastrtps-cpp>=8.4,<9",
         ],
         "test": ["pytest>=8,<10", "ruff>=0.5", "colcon-core>=0.15", "colcon-ros>=0.4"],
+        # dov-align survey --scheduler ADDRESS: the survey on an existing Dask distributed cluster.
+        "dask": ["dask[distributed]>=2024.1"],
     },
     python_requires=">=3.10",
+    cmdclass={"build_py": BuildPyWithCommit},
     zip_safe=True,
     maintainer="dov_align_ros developers",
     maintainer_email="dev@dov-align.invalid",

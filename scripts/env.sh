@@ -19,7 +19,7 @@ if [ "${DOV_ALIGN_ENV_READY:-0}" != 1 ]; then
     echo "[env] installing dependencies into $VENV" >&2
     "$VENV/bin/python" -m pip install -q --disable-pip-version-check --upgrade pip setuptools wheel
     "$VENV/bin/python" -m pip install -q --disable-pip-version-check -c "$ROOT/constraints.txt" \
-      "$ROOT[ros,test]"
+      "$ROOT[ros,test,dask]"
     echo "$want" > "$stamp"
   fi
   # The ros2 CLI and launch (not on PyPI) from ../shared/ros2cli when it is beside the repository:

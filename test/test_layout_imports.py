@@ -275,7 +275,8 @@ def test_results_are_typed_end_to_end():
 # rosdep key of each Python distribution in setup.py's install_requires (None: no key, see package.xml)
 ROSDEP_KEYS = {"numpy": "python3-numpy", "scipy": "python3-scipy", "PyYAML": "python3-yaml",
                "matplotlib": "python3-matplotlib", "tqdm": "python3-tqdm", "rosbags": None}
-IMPORT_NAMES = {"PyYAML": "yaml"}
+IMPORT_NAMES = {"PyYAML": "yaml", "dask": "distributed"}  # dask[distributed]: its client is `distributed`
+TOOL_EXTRAS = ("ros", "test")  # extras_require that install tools, not imports of src/
 
 
 def _install_requires() -> list[str]:
@@ -286,6 +287,28 @@ def _install_requires() -> list[str]:
     raise AssertionError("setup.py has no install_requires")
 
 
+def _optional_requires() -> list[str]:
+    """Distributions of setup.py's extras_require that src/ imports (all but the tool extras)."""
+    tree = ast.parse((SRC.parent / "setup.py").read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.keyword) and node.arg == "extras_require":
+            extras = ast.literal_eval(node.value)
+            return [re.split(r"[<>=!~ ;\[]", s, maxsplit=1)[0] for name, reqs in extras.items()
+                    if name not in TOOL_EXTRAS for s in reqs]
+    return []
+
+
+def _module_level_imports(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text())
+    out = set()
+    for node in tree.body:
+        if isinstance(node, ast.Import):
+            out |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            out.add(node.module.split(".")[0])
+    return out
+
+
 def test_every_import_is_a_declared_dependency():
     """What src/ imports from outside the standard library is in setup.py or package.xml, and setup.py
     declares nothing src/ does not import."""
@@ -294,12 +317,17 @@ def test_every_import_is_a_declared_dependency():
     pkg = ET.parse(SRC.parent / "package.xml").getroot()
     exec_depends = {e.text for e in pkg.iter("exec_depend")}
     requires = _install_requires()
+    optional = {IMPORT_NAMES.get(d, d) for d in _optional_requires()}
     imported: set[str] = set()
     for path in SRC.rglob("*.py"):
         imported |= {r for t, _ in imports_of(path, SRC) if (r := _third_party(t))}
+        # an optional extra is imported where it is used, never at module level (the tool runs without it)
+        assert not (_module_level_imports(path) & optional), f"{path}: an optional extra at module level"
     python = {IMPORT_NAMES.get(d, d) for d in requires}
-    assert imported - python - ROS == set(), "imported but not declared"
-    assert python - imported == set(), "declared in setup.py but imported nowhere under src/"
+    assert imported - python - optional - ROS == set(), "imported but not declared"
+    assert (python | optional) - imported == set(), "declared in setup.py but imported nowhere under src/"
+    for dist in _optional_requires():  # optional: no exec_depend, but package.xml says how to get it
+        assert dist in (SRC.parent / "package.xml").read_text(), f"package.xml says nothing of {dist}"
     assert {r for r in imported & ROS if r not in exec_depends} == set(), "ROS package without exec_depend"
     for dist in requires:
         key = ROSDEP_KEYS[dist]

@@ -30,6 +30,7 @@ EXIT_INVALID = 3
 EXTENSIONS: tuple[tuple[str, str], ...] = (
     ("experiment", "dov_align_ros.offline.experiments.cli"),
     ("bench", "dov_align_ros.offline.bench"),
+    ("survey", "dov_align_ros.offline.survey"),
 )
 
 
@@ -86,7 +87,27 @@ def _add_simulate(sub: Any) -> None:
                    help="storage plugin (default: %(default)s)")
     p.add_argument("--seed", type=_seed, default=None, metavar="N",
                    help="noise seed (default: the config's seed)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
+                   help="override one config value by its dotted key (YAML value), repeatable: a survey "
+                        "station's site and DOV, e.g. --set site.latitude_deg=34.05 "
+                        "--set dov.eta_arcsec=-3.5")
     p.set_defaults(func=_run_simulate)
+
+
+def _overrides(items: list[str]) -> dict[str, Any]:
+    """``["a.b=1", ...]`` -> ``{"a.b": 1}`` (values parsed as YAML: numbers, booleans, lists)."""
+    import yaml
+
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip():
+            raise CliError(f"--set {item!r}: expected KEY=VALUE (e.g. dov.eta_arcsec=3.5)")
+        try:
+            out[key.strip()] = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise CliError(f"--set {item!r}: the value is not valid YAML") from exc
+    return out
 
 
 def _run_simulate(args: argparse.Namespace) -> int:
@@ -104,6 +125,8 @@ def _run_simulate(args: argparse.Namespace) -> int:
         raise CliError(f"output folder {out.parent} does not exist")
     try:
         cfg = load_sim_config(args.config)
+        if args.overrides:
+            cfg = cfg.replace(**_overrides(args.overrides))
         sim = Simulator(cfg, seed=args.seed)
     except (ConfigError, ValueError) as exc:
         raise CliError(f"config {args.config}: {exc}") from exc
@@ -138,7 +161,8 @@ def _add_replay(sub: Any) -> None:
     p.add_argument("bag", metavar="BAG", help="bag folder (or a single .db3/.mcap file)")
     p.add_argument("--params-file", metavar="FILE",
                    help="ROS 2 parameters YAML of alignment_node (/**: ros__parameters: ..., e.g. "
-                        "config/alignment.yaml); node-only parameters are ignored with a warning")
+                        "config/alignment.yaml); node-only parameters but turntable_joint mean nothing "
+                        "offline; an unknown key is refused (exit 2) naming it")
     p.add_argument("--latitude", type=_finite, metavar="DEG", help="geodetic latitude of the site, deg")
     p.add_argument("--longitude", type=_finite, metavar="DEG", help="longitude of the site, deg")
     p.add_argument("--height", type=_finite, metavar="M", help="ellipsoidal height of the site, m")

@@ -63,7 +63,7 @@ def test_json_has_the_spec_keys_and_is_replaced_atomically(bag, tmp_path):
     assert doc["samples"]["imu_messages"] == 4000 and doc["samples"]["nan"] == 0
     assert [p.name for p in tmp_path.iterdir() if p.name.endswith(".tmp")] == []
     # the human summary: degrees, arcseconds, deg/h, ug, counts
-    for text in ("pitch", "deg", "\"", "deg/h", "ug", "used 3001", "lsq", "kalman", "truth"):
+    for text in ("pitch", "deg", "\"", "deg/h", "ug", "used 3000", "lsq", "kalman", "truth"):
         assert text in proc.stdout, text
 
 

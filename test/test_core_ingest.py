@@ -161,7 +161,7 @@ def test_one_back_jumped_imu_stamp_is_rejected_and_harmless(clean, sim, samples)
 
 def test_one_accelerometer_spike_is_rejected_and_harmless(clean, sim, samples):
     def spike(k, t, w, f):
-        if k == 4000:
+        if k == 3990:  # inside the alignment (it ends with sample 3999, at 39.99 s)
             f = [f[0], f[1] + 22.5, f[2]]
         return t, w, f
     res = feed(sim, samples, imu=spike)
@@ -195,7 +195,7 @@ def test_ten_percent_random_loss_is_counted_and_right(sim, samples):
 
 def test_duplicates_and_out_of_order_are_counted(clean, sim, samples):
     order = interleave(len(samples), None, 0)
-    order = order[:8000] + [("i", 3990), ("i", 3995)] + order[8000:]  # a duplicate and a late one
+    order = order[:7900] + [("i", 3940), ("i", 3945)] + order[7900:]  # a duplicate and a late one
     res = feed(sim, samples, order)
     reasons = res.stats.rejected_by_reason
     assert reasons.get("duplicate", 0) + reasons.get("out_of_order", 0) == 2

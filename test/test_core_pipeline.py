@@ -110,18 +110,34 @@ def test_push_patterns_across_done_give_the_same_result(patterns_across_done):
 
 
 def test_push_patterns_across_done_counters(patterns_across_done):
-    # Done at 21.00 s after the first sample: samples 0..2100 used, the 899 after it skipped.
+    # Done at 20.99 s after the first sample, the timeline (6 + 15 = 21 s) covered to within a sample
+    # period: samples 0..2099 used, the 900 after it skipped.
     for res in patterns_across_done:
         assert res.phase == "done"
-        assert (res.stats.used, res.stats.skipped, res.stats.rejected) == (2101, 899, 0)
+        assert (res.stats.used, res.stats.skipped, res.stats.rejected) == (2100, 900, 0)
 
 
 def test_done_result_is_stamped_at_the_end_of_fine_alignment(patterns_across_done):
     sim, blk = simulate(SHORT_ROTATION)
     for res in patterns_across_done:
-        assert res.stamp_ns == sim.start_ns + 21 * NS
-        assert res.fine_time_s == pytest.approx(15.0, abs=1e-9)
-        assert res.theta_rad == pytest.approx(float(blk.theta[2100]), abs=1e-15)
+        assert res.stamp_ns == sim.start_ns + 21 * NS - NS // 100
+        assert res.fine_time_s == pytest.approx(14.99, abs=1e-9)
+        assert res.theta_rad == pytest.approx(float(blk.theta[2099]), abs=1e-15)
+
+
+def test_a_timeline_covered_to_within_a_sample_period_ends_without_more_data():
+    """Data that end one sample period short of the timeline (a 360 s run at 100 Hz ends at 359.99 s)
+    finish the alignment with their last sample, exactly as finish() at the end of a bag does: a node
+    on such a feed must not wait for a sample that never comes."""
+    sim, blk = simulate(SHORT_ROTATION)
+    cfg = align_cfg(sim, coarse_s=12.0, reuse_s=6.0, fine_s=15.0)
+    n = int(np.count_nonzero(blk.stamp_ns < sim.start_ns + 21 * NS))  # the last one at 20.99 s
+    for splits in ([0, n], list(range(n + 1))):  # no finish(): the data alone end the alignment
+        res, _ = run(sim, blk, cfg, splits, finish=False)
+        assert res.phase == "done" and res.stats.used == n == 2100 and res.stats.skipped == 0
+        assert res.stamp_ns == int(blk.stamp_ns[n - 1])
+    ended, _ = run(sim, blk, cfg, [0, n - 1], finish=False)  # two sample periods short: still running
+    assert ended.phase == "fine"
 
 
 def test_samples_after_done_do_not_change_the_result(patterns_across_done):
@@ -190,7 +206,8 @@ def test_static_without_rotation_matches_eq60(drift_dph):
 @pytest.fixture
 def phased_run():
     """40 s static, noisy; no site at first, set after 5 s; coarse 20 s, reuse 10 s, fine 15 s.
-    Expected: waiting until 5 s, coarse from 5 s, fine at 5 + 20 = 25 s, done at 5 + 10 + 15 = 30 s."""
+    Expected: waiting until 5 s, coarse from 5 s, fine at 5 + 20 = 25 s, done at 5 + 10 + 15 = 30 s less
+    one sample period (the timeline covered to within a sample period: 29.99 s)."""
     sim, blk = simulate({"time.duration_s": 40.0})
     cfg = AlignmentConfig(coarse_s=20.0, reuse_s=10.0, fine_s=15.0)
     p = AlignmentPipeline(cfg)
@@ -208,13 +225,13 @@ def phased_run():
 
 def test_phases_at_configured_times(phased_run):
     _, _, p, first = phased_run
-    assert first == pytest.approx({"waiting": 0.0, "coarse": 5.0, "fine": 25.0, "done": 30.0}, abs=1e-9)
+    assert first == pytest.approx({"waiting": 0.0, "coarse": 5.0, "fine": 25.0, "done": 29.99}, abs=1e-9)
     res = p.result()
     assert res.phase == "done"
     assert res.coarse_time_s == pytest.approx(20.0, abs=1e-9)
-    assert res.fine_time_s == pytest.approx(15.0, abs=1e-9)
-    # Used: 5.00 .. 30.00 s (2501 samples); skipped: 500 waiting + 999 after done.
-    assert (res.stats.used, res.stats.skipped, res.stats.rejected) == (2501, 1499, 0)
+    assert res.fine_time_s == pytest.approx(14.99, abs=1e-9)
+    # Used: 5.00 .. 29.99 s (2500 samples); skipped: 500 waiting + 1000 after done.
+    assert (res.stats.used, res.stats.skipped, res.stats.rejected) == (2500, 1500, 0)
     assert all(np.isfinite(res.misalignment_rad)) and np.isfinite(res.heading_deg)
 
 
@@ -228,7 +245,7 @@ def test_result_frozen_after_done_and_restart_resets(phased_run):
     after = p.result()
     np.testing.assert_array_equal(after.q_bn_xyzw, q)
     assert after.stats.skipped == before.stats.skipped
-    assert p.stats.skipped == 1499 + 100
+    assert p.stats.skipped == 1500 + 100
     p.restart()
     assert p.phase == "waiting" and p.stats.restarts == 1
     assert (p.stats.used, p.stats.skipped, p.stats.rejected) == (0, 0, 0)

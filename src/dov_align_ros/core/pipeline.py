@@ -149,18 +149,38 @@ class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
             start = self._start_ns + int(self.cfg.wait_s * 1e9)
             return min(n, int(np.searchsorted(stamp_ns, start)) + 1)
         if self.cfg.target_dov_sigma_arcsec > 0.0:
-            k = 0  # any filter step may reach the target and end the alignment: one step at a time
-        else:
-            end_s = self.cfg.coarse_s if self.phase == "coarse" else self._fine_t0 + self.cfg.fine_s
-            t = (stamp_ns - self._t0_ns) * 1e-9
-            k = int(np.searchsorted(t >= end_s - 1e-9, True))  # first sample at or past the phase end
-            if k >= n:
-                return n
+            # any filter step may reach the target and end the alignment: one step at a time
+            return min(self._step_cut(stamp_ns, 0), self._phase_cut(stamp_ns))
+        return self._phase_cut(stamp_ns)
+
+    def _step_cut(self, stamp_ns: np.ndarray, k: int) -> int:
+        """The samples up to the end of sample k's filter step, plus the one that completes that step."""
+        n = len(stamp_ns)
         step = -((self._t0_ns - int(stamp_ns[k])) // self._interval_ns)
         grid_end = self._t0_ns + step * self._interval_ns
         m = int(np.searchsorted(stamp_ns, grid_end, side="right"))
         # A sample exactly at the step's end completes it; else the first sample after it does.
         return m if m and int(stamp_ns[m - 1]) == grid_end else min(n, m + 1)
+
+    def _phase_cut(self, stamp_ns: np.ndarray) -> int:
+        """How many of these sorted stamps the current phase takes: in the coarse alignment those up to the
+        step that ends it (plus the sample completing that step); in the fine alignment those up to the
+        sample that covers its timeline to within a sample period (:meth:`_fine_end_s`); all when the
+        end is not among them."""
+        n = len(stamp_ns)
+        t = (stamp_ns - self._t0_ns) * 1e-9
+        if self.phase == "fine":
+            return min(n, int(np.searchsorted(t >= self._fine_end_s() - 1e-9, True)) + 1)
+        k = int(np.searchsorted(t >= self.cfg.coarse_s - 1e-9, True))  # first sample at or past the end
+        return n if k >= n else self._step_cut(stamp_ns, k)
+
+    def _fine_end_s(self) -> float:
+        """Where the fine alignment (the alignment) ends, s from the coarse start: ``fine_s`` after its
+        start, less one sample period. A timeline covered to within a sample period is complete: a 100 Hz
+        run of 360 s ends with its sample at 359.99 s and must not wait for one at 360 s that never comes
+        (replay would finish it there at the end of the bag; a node would wait forever)."""
+        dt = self.nominal_dt or 0.0
+        return self._fine_t0 + self.cfg.fine_s - dt * (1.0 + 1e-3)
 
     def push(self, stamp_ns, omega_p, f_p, theta=None) -> None:
         """One sample (int stamp, 3-vectors, float angle) or a block (arrays); ``theta`` None: static."""
@@ -210,24 +230,30 @@ class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
 
     def _cut_chunks(self, final: bool) -> None:
         """Process every complete grid step in the buffer (all at once: the per-sample work is
-        vectorised over the whole block, only the filter steps loop)."""
-        if not self._pending or self.phase == "done":
-            return
-        if len(self._pending) > 1:
-            stamps, w, f, th = (np.concatenate(a) for a in zip(*self._pending))
-        else:
-            stamps, w, f, th = self._pending[0]
-        # Step m holds the samples with t0 + (m-1) I < stamp <= t0 + m I; it is complete once a
-        # sample at or after its end exists.
-        step = -((self._t0_ns - stamps) // self._interval_ns)
-        last_end = self._t0_ns + int(step[-1]) * self._interval_ns
-        complete = step < step[-1] if stamps[-1] < last_end else np.ones(len(step), dtype=bool)
-        if final:
-            complete[:] = True
-        n = int(np.count_nonzero(complete))
-        self._pending = [(stamps[n:], w[n:], f[n:], th[n:])] if n < len(stamps) else []
-        if n:
-            self._process(stamps[:n], w[:n], f[:n], th[:n], step[:n])
+        vectorised over the whole block, only the filter steps loop), one phase at a time
+        (:meth:`_phase_cut`: where the fine alignment ends is known once the coarse one has)."""
+        while self._pending and self.phase in ("coarse", "fine"):
+            phase = self.phase
+            if len(self._pending) > 1:
+                stamps, w, f, th = (np.concatenate(a) for a in zip(*self._pending))
+            else:
+                stamps, w, f, th = self._pending[0]
+            lim = self._phase_cut(stamps)
+            # Step m holds the samples with t0 + (m-1) I < stamp <= t0 + m I; it is complete once a
+            # sample at or after its end exists, or (the last one) once the fine timeline is covered.
+            step = -((self._t0_ns - stamps[:lim]) // self._interval_ns)
+            last_end = self._t0_ns + int(step[-1]) * self._interval_ns
+            t_last = (int(stamps[lim - 1]) - self._t0_ns) * 1e-9
+            covered = phase == "fine" and t_last >= self._fine_end_s() - 1e-9
+            if final or covered or stamps[lim - 1] >= last_end:
+                n = lim
+            else:
+                n = int(np.count_nonzero(step < step[-1]))
+            self._pending = [(stamps[n:], w[n:], f[n:], th[n:])] if n < len(stamps) else []
+            if n:
+                self._process(stamps[:n], w[:n], f[:n], th[:n], step[:n])
+            if not n or self.phase == phase:
+                break
         if self.phase == "done" and self._pending:
             left = len(self._pending[0][0])
             self.stats.skipped += left
@@ -362,7 +388,7 @@ class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
         self._A = C_n_in0 @ rotvec_to_dcm(phi) @ C_n_in0.T @ self._A
         C_b_n = C_n_in0.T @ self._A @ ch.C_last @ rot_z(ch.theta_end).T
         self._revolution.add(ch.theta_end, C_b_n)
-        if ch.t_end >= self._fine_t0 + self.cfg.fine_s - 1e-9:
+        if ch.t_end >= self._fine_end_s() - 1e-9:
             self._freeze()
 
     def _freeze(self) -> None:

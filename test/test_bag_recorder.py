@@ -108,11 +108,11 @@ def test_cli_replays_a_v4_bag_with_a_node_params_file(bags):
     params = bags["tmp"] / "node_params.yaml"
     params.write_text(yaml.safe_dump({"robot1": {"alignment_node": {"ros__parameters": {
         "coarse_s": 20.0, "fine_s": 20.0, "reuse_s": 10.0, "turntable_joint": "turntable",
-        "publish_period_s": 0.5, "use_sim_time": True}}}}))
+        "publish_rate_hz": 2.0, "use_sim_time": True}}}}))
     js = bags["tmp"] / "v4.json"
     proc = run_cli("replay", bags["v4_sqlite3"], "--params-file", params, "--json", js)
     assert proc.returncode == 0, proc.stderr
-    assert "publish_period_s" in proc.stderr and "use_sim_time" not in proc.stderr
+    assert "publish_rate_hz" not in proc.stderr and "use_sim_time" not in proc.stderr  # node-only: silent
     doc = json.loads(js.read_text())
     assert doc["bag"]["metadata_version"] == 4
     assert doc["topics"]["imu"] == "/robot1/imu/data_raw"

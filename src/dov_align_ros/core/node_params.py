@@ -49,6 +49,9 @@ NODE_PARAMS: tuple[NodeParam, ...] = (
               "fallback end of data: after this long (wall clock) without IMU samples a running alignment "
               "is finished as replay does at the end of a bag; 0: off (end of data is the IMU publishers "
               "leaving, so a CPU stall never ends an alignment)", 0.0, 3600.0),
+    NodeParam("survey_log", "",
+              "folder of a survey (as dov-align survey --out): each final result is appended as a run and "
+              "survey.csv, survey.geojson, stations.csv are rebuilt; empty: off"),
     NodeParam("imu_qos_depth", 2000,
               "history depth of the imu/data_raw and turntable/joint_states subscriptions "
               "(2000: 2 s at 1 kHz); start-up only", 10, 100000,

@@ -32,8 +32,8 @@ from .survey_stats import RunPoint, StationResult, combine, group_stations
 from .units import ARCSEC
 
 __all__ = [
-    "DEFAULT_ALPHA", "DEFAULT_RADIUS_M", "STATION_COLUMNS", "SurveyTables", "TABLE_COLUMNS", "build_tables",
-    "rebuild", "survey_lock",
+    "DEFAULT_ALPHA", "DEFAULT_RADIUS_M", "STATION_COLUMNS", "SurveyTables", "TABLE_COLUMNS", "append_run",
+    "build_tables", "rebuild", "survey_lock",
 ]
 
 DEFAULT_ALPHA = 0.01
@@ -208,3 +208,9 @@ def rebuild(directory: str | Path, radius_m: float = DEFAULT_RADIUS_M, alpha: fl
         write_text_atomic(directory / "survey.geojson", _geojson(tables.runs))
         write_text_atomic(directory / "stations.csv", _csv(tables.stations, STATION_COLUMNS))
     return tables
+
+
+def append_run(directory: str | Path, record: dict, detail: dict | None = None) -> SurveyTables:
+    """Store one run (the node's ``survey_log``: a final result) and rebuild the tables."""
+    RunStore(directory).put(record, detail)
+    return rebuild(directory)

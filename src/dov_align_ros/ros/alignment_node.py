@@ -51,6 +51,7 @@ from .params import (
 )
 from .remap_check import unfollowed_remap_text, unfollowed_remaps
 from .runtime import StartupError, latched_qos, reliable_qos, run_node
+from .survey_log import log_final_result
 
 NODE_NAME = "alignment_node"
 ENU_FRAME = "enu"
@@ -331,6 +332,11 @@ class AlignmentNode(Node):
         res = self._result = self.stream.result()
         self._on_publish()
         self.get_logger().info("done: " + final_summary(res))
+        if self.np["survey_log"]:  # the final result as a run of a survey (the table of dov-align survey)
+            fix = self.facts.site.endswith("(fix)")
+            src = f"fix ({self.resolve_topic_name('fix')})" if fix else "parameters"
+            log_final_result(self.np["survey_log"], res, self.get_fully_qualified_name(), self.stream.site,
+                             src, self.cfg, str(self.np["turntable_joint"]), self.get_logger())
 
     def destroy_node(self):
         self.inputs.stop()

@@ -7,6 +7,6 @@ export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(( ($$ % 100) + 100 ))}
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 cd "$ROOT"
 echo "[test] ruff" >&2
-"$VENV/bin/ruff" check src test bench
+"$VENV/bin/ruff" check src test bench examples
 echo "[test] pytest (ROS_DOMAIN_ID=$ROS_DOMAIN_ID, discovery $ROS_AUTOMATIC_DISCOVERY_RANGE)" >&2
 exec "$VENV/bin/python" -m pytest "$@"

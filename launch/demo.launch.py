@@ -7,7 +7,9 @@ The simulator runs ``config`` (default: the installed ``config/sim_table1.yaml``
 times real time; its timeline starts once the alignment node listens, and it exits when every sample
 is out. The alignment node logs each phase change and, at ``done``, attitude and DOV with their
 1-sigma; ``monitor:=true`` (the default) adds the demo monitor, which prints the result beside the
-simulated truth. Ctrl-C (SIGINT) stops every process cleanly.
+simulated truth; once it has and the simulator has exited, the launch shuts down (every process exits,
+status 0), so the command finishes by itself. With ``monitor:=false`` the aligner keeps re-publishing
+the final values until Ctrl-C (SIGINT), which stops every process cleanly.
 """
 
 import sys
@@ -15,8 +17,10 @@ from pathlib import Path
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, ExecuteProcess
+from launch.actions import DeclareLaunchArgument, EmitEvent, ExecuteProcess, RegisterEventHandler
 from launch.conditions import IfCondition
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
@@ -49,4 +53,16 @@ def generate_launch_description() -> LaunchDescription:
     monitor = ExecuteProcess(  # the venv's (or the system's) interpreter that runs the launch
         cmd=[sys.executable, "-m", "dov_align_ros.ros.monitor", "--sim-config", config],
         name="monitor", output="screen", condition=IfCondition(LaunchConfiguration("monitor")))
-    return LaunchDescription(args + [monitor, aligner, simulator])
+    over: set[str] = set()  # the demo is over once the simulator has exited and the monitor has printed
+
+    def exited(name: str):
+        def on_exit(event, context):
+            over.add(name)
+            if over == {"monitor", "simulator"}:
+                return [EmitEvent(event=Shutdown(reason="the monitor printed the result"))]
+            return []
+        return on_exit
+    done = [RegisterEventHandler(OnProcessExit(target_action=action, on_exit=exited(name)),
+                                 condition=IfCondition(LaunchConfiguration("monitor")))
+            for name, action in (("monitor", monitor), ("simulator", simulator))]
+    return LaunchDescription(args + [monitor, aligner, simulator, *done])

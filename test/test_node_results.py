@@ -312,3 +312,34 @@ def test_run4_invalid_result_ends_the_consumer_with_3(node):
     with node.session.lock:
         dg = node.out["alignment/gravity_disturbance"][-1]
     assert math.isnan(dg.accel.accel.linear.x) and dg.accel.covariance[0] == -1.0
+
+
+# ------------------------------------------------------------------------------------------------
+# start-up refusals (no fixture: each node refuses to start)
+@pytest.mark.parametrize("args, says", [
+    (["-r", "alignment_node:imu/data_raw:=/robot9/imu"],
+     "node-specific remapping not followed by the input node alignment_node_input: imu/data_raw -> "
+     "/robot9/imu (the input would stay on /imu/data_raw); remap globally instead: --ros-args "
+     "-r imu/data_raw:=/robot9/imu"),
+    (["-p", "coarse_sec:=20.0"], "unknown parameter 'coarse_sec' (did you mean 'coarse_s'?)"),
+])
+def test_node_refuses_what_it_cannot_follow(tmp_path, args, says):
+    proc = NodeProcess(module_command("dov_align_ros.ros.alignment_node:main", args), ros_env(DOMAIN),
+                       tmp_path / "refused.log", "alignment_node")
+    rc = proc.wait(60.0)
+    if rc is None:
+        proc.stop()
+    out = proc.output()
+    assert rc == 2 and says in out, out
+    assert len([ln for ln in out.splitlines() if "error" in ln]) == 1 and "Traceback" not in out, out
+
+
+def test_node_refuses_an_unknown_key_of_its_parameters_file(tmp_path):
+    params = tmp_path / "p.yaml"
+    params.write_text(yaml.safe_dump({"/**": {"ros__parameters": {**PARAMS, "publish_period_s": 0.5}}}))
+    cmd = module_command("dov_align_ros.ros.alignment_node:main", ["--params-file", str(params)])
+    proc = NodeProcess(cmd, ros_env(DOMAIN), tmp_path / "refused.log", "alignment_node")
+    rc = proc.wait(60.0)
+    if rc is None:
+        proc.stop()
+    assert rc == 2 and "unknown parameter 'publish_period_s'" in proc.output(), proc.output()

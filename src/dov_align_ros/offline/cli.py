@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import math
 import os
 import sys
 from collections.abc import Sequence
@@ -21,6 +20,7 @@ from types import ModuleType
 from typing import Any
 
 from ..core.errors import BagError, CliError, DovAlignError
+from .argtypes import finite, non_negative_int, positive
 
 PROG = "dov-align"
 EXIT_INVALID = 3
@@ -43,33 +43,6 @@ def _warn(text: str) -> None:
     print(f"{PROG}: warning: {text}", file=sys.stderr)
 
 
-def _finite(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from exc
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
-    return value
-
-
-def _positive(text: str) -> float:
-    value = _finite(text)
-    if value <= 0.0:
-        raise argparse.ArgumentTypeError(f"must be > 0: {text!r}")
-    return value
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from exc
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0: {text!r}")
-    return value
-
-
 # ------------------------------------------------------------------------------------------------
 # simulate
 def _add_simulate(sub: Any) -> None:
@@ -85,7 +58,7 @@ def _add_simulate(sub: Any) -> None:
     p.add_argument("--out", required=True, metavar="BAG", help="bag folder to create (must not exist)")
     p.add_argument("--storage", choices=("sqlite3", "mcap"), default="sqlite3",
                    help="storage plugin (default: %(default)s)")
-    p.add_argument("--seed", type=_seed, default=None, metavar="N",
+    p.add_argument("--seed", type=non_negative_int, default=None, metavar="N",
                    help="noise seed (default: the config's seed)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
                    help="override one config value by its dotted key (YAML value), repeatable: a survey "
@@ -163,9 +136,9 @@ def _add_replay(sub: Any) -> None:
                    help="ROS 2 parameters YAML of alignment_node (/**: ros__parameters: ..., e.g. "
                         "config/alignment.yaml); node-only parameters but turntable_joint mean nothing "
                         "offline; an unknown key is refused (exit 2) naming it")
-    p.add_argument("--latitude", type=_finite, metavar="DEG", help="geodetic latitude of the site, deg")
-    p.add_argument("--longitude", type=_finite, metavar="DEG", help="longitude of the site, deg")
-    p.add_argument("--height", type=_finite, metavar="M", help="ellipsoidal height of the site, m")
+    p.add_argument("--latitude", type=finite, metavar="DEG", help="geodetic latitude of the site, deg")
+    p.add_argument("--longitude", type=finite, metavar="DEG", help="longitude of the site, deg")
+    p.add_argument("--height", type=finite, metavar="M", help="ellipsoidal height of the site, m")
     p.add_argument("--imu-topic", metavar="T", help="sensor_msgs/Imu topic (default: imu/data_raw)")
     p.add_argument("--turntable-topic", metavar="T",
                    help="sensor_msgs/JointState topic of the turntable (default: turntable/joint_states)")
@@ -188,8 +161,8 @@ def _add_replay(sub: Any) -> None:
     p.add_argument("--truth", metavar="FILE",
                    help="truth json (eta_arcsec, xi_arcsec) to compare with (default: BAG.truth.json "
                         "if present)")
-    p.add_argument("--eta", type=_finite, metavar="ARCSEC", help="true eta (east-west DOV), arcsec")
-    p.add_argument("--xi", type=_finite, metavar="ARCSEC", help="true xi (north-south DOV), arcsec")
+    p.add_argument("--eta", type=finite, metavar="ARCSEC", help="true eta (east-west DOV), arcsec")
+    p.add_argument("--xi", type=finite, metavar="ARCSEC", help="true xi (north-south DOV), arcsec")
     p.add_argument("--quiet", action="store_true", help="no summary on stdout")
     p.set_defaults(func=_run_replay)
 
@@ -262,14 +235,14 @@ def _add_play(sub: Any) -> None:
                     "with the recorded timing scaled by 1/RATE and each topic's recorded reliability and "
                     "durability. Ctrl-C stops cleanly (exit 0).")
     p.add_argument("bag", metavar="BAG", help="bag folder (or a single .db3/.mcap file)")
-    p.add_argument("--rate", type=_positive, default=1.0, metavar="R",
+    p.add_argument("--rate", type=positive, default=1.0, metavar="R",
                    help="playback speed factor (default: %(default)s)")
     p.add_argument("--loop", action="store_true", help="start again at the end, until Ctrl-C")
     p.add_argument("--clock", action="store_true", help="publish the bag time on /clock")
     p.add_argument("--topics", nargs="+", metavar="T", help="play only these topics")
-    p.add_argument("--delay", type=_finite, default=0.0, metavar="S",
+    p.add_argument("--delay", type=finite, default=0.0, metavar="S",
                    help="seconds to wait after creating the publishers (default: %(default)s)")
-    p.add_argument("--wait-for-subscribers", type=_finite, default=0.0, metavar="S",
+    p.add_argument("--wait-for-subscribers", type=finite, default=0.0, metavar="S",
                    help="wait up to S seconds until every topic has a subscriber (default: no wait)")
     p.set_defaults(func=_run_play)
 

@@ -34,6 +34,7 @@ from ..core.errors import CliError, DovAlignError
 from ..core.provenance import params_hash, software_commit
 from ..core.survey_record import RunStore, failed_record, record_from_result, record_key
 from ..core.survey_table import DEFAULT_ALPHA, DEFAULT_RADIUS_M, SurveyTables, rebuild
+from .argtypes import fraction, non_negative, positive_int
 
 __all__ = [
     "BagJob", "DESCRIPTION", "HELP", "SurveySummary", "add_arguments", "bag_fingerprint", "expand_bags",
@@ -260,49 +261,19 @@ def _workers(workers: int | None) -> int:
 
 # ------------------------------------------------------------------------------------------------
 # command line
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from exc
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1: {text!r}")
-    return v
-
-
-def _fraction(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from exc
-    if not 0.0 < v < 1.0:
-        raise argparse.ArgumentTypeError(f"must be in (0, 1): {text!r}")
-    return v
-
-
-def _metres(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from exc
-    if not v >= 0.0:
-        raise argparse.ArgumentTypeError(f"must be >= 0: {text!r}")
-    return v
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("bags", nargs="*", metavar="BAG",
                    help="bag folders or files, or folders of bags (BAG.truth.json sidecars are skipped)")
     p.add_argument("--out", required=True, metavar="DIR", help="survey folder (created; reused to resume)")
     p.add_argument("--params-file", metavar="FILE", help="ROS 2 parameters YAML, as for dov-align replay")
-    p.add_argument("--workers", type=_positive_int, metavar="N",
+    p.add_argument("--workers", type=positive_int, metavar="N",
                    help="local worker processes (default: one per CPU; 1: in this process)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="run on an existing Dask distributed scheduler (e.g. tcp://host:8786) instead of "
                         "local processes; needs the extra 'dask' here and this package on the workers")
-    p.add_argument("--station-radius", type=_metres, default=DEFAULT_RADIUS_M, metavar="M",
+    p.add_argument("--station-radius", type=non_negative, default=DEFAULT_RADIUS_M, metavar="M",
                    help="runs within this horizontal distance are one station (default: %(default)s m)")
-    p.add_argument("--alpha", type=_fraction, default=DEFAULT_ALPHA, metavar="P",
+    p.add_argument("--alpha", type=fraction, default=DEFAULT_ALPHA, metavar="P",
                    help="significance of the chi-square consistency test of repeated stations "
                         "(default: %(default)s)")
     p.add_argument("--no-map", action="store_true", help="do not draw survey.png")

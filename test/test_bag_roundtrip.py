@@ -5,7 +5,6 @@ truth. Every CLI call runs in a subprocess (LOCALHOST discovery, private ROS dom
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +13,7 @@ import yaml
 
 from dov_align_ros.core.config import AlignmentConfig
 from dov_align_ros.core.pipeline import AlignmentPipeline
+from dov_align_ros.core.units import ARCSEC
 from dov_align_ros.offline import messages as m
 from dov_align_ros.offline.jsonio import to_jsonable
 from dov_align_ros.offline.reader import BagReader
@@ -22,7 +22,6 @@ from imu_sim_ros.config import load_sim_config
 from imu_sim_ros.simulator import Simulator
 from support import ROOT, run_cli, short_sim_dict, stream_result
 
-ARCSEC = math.pi / 180.0 / 3600.0
 SHORT_ALIGN = {"coarse_s": 20.0, "fine_s": 20.0, "reuse_s": 10.0}
 TRUTH_KEYS = {"eta_arcsec", "xi_arcsec", "q_bn_xyzw", "lat_deg", "lon_deg", "h_m", "dg_mgal"}
 

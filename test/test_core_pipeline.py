@@ -35,7 +35,9 @@ def simulate(overrides=None):
 
 
 def align_cfg(sim, **kw) -> AlignmentConfig:
+    """The paper's pipeline (no gyro/encoder calibration: eq. 60's heading keeps its eps terms)."""
     tr = sim.truth
+    kw.setdefault("encoder_calibration", False)
     return AlignmentConfig(latitude_deg=tr.lat_deg, longitude_deg=tr.lon_deg, height_m=tr.h_m, **kw)
 
 
@@ -298,6 +300,7 @@ def compensation_runs():
     return sim, plain, comp
 
 
+@pytest.mark.slow
 def test_dov_compensation(compensation_runs):
     sim, plain, comp = compensation_runs
     eta, xi, lat = sim.truth.eta_rad, sim.truth.xi_rad, math.radians(sim.truth.lat_deg)
@@ -312,6 +315,7 @@ def test_dov_compensation(compensation_runs):
     assert d_up == pytest.approx(-predicted, abs=0.3)
 
 
+@pytest.mark.slow
 def test_dov_compensation_kalman_heading_follows_eq60():
     sim, blk = simulate()
     cfg = dict(heading_estimator="kalman")

@@ -41,7 +41,7 @@ from harness import (  # noqa: E402
 )
 
 pytestmark = pytest.mark.ros
-DOMAIN = pick_domain(61)
+DOMAIN = pick_domain("test_node_results")
 ARCSEC = math.pi / 180.0 / 3600.0
 SPEED = 8.0
 SEED = 4
@@ -235,13 +235,13 @@ def test_diagnostics_keys_are_the_documented_ones(node):
 
 
 def test_survey_log_gives_the_table_of_replaying_the_bag(node, replayed):
-    from support import run_cli
+    from support import run_cli_process
 
     rows = list(csv.DictReader(open(node.survey / "survey.csv", newline="")))
     assert len(rows) == 1 and rows[0]["kind"] == "node" and rows[0]["source"] == "/alignment_node"
     bag, _ = replayed
-    proc = run_cli("survey", bag, "--out", node.survey, "--params-file", node.params, "--workers", "1",
-                   "--no-progress")
+    proc = run_cli_process("survey", bag, "--out", node.survey, "--params-file", node.params,
+                           "--workers", "1", "--no-progress")
     assert proc.returncode == 0, proc.stderr
     rows = list(csv.DictReader(open(node.survey / "survey.csv", newline="")))
     assert sorted(r["kind"] for r in rows) == ["bag", "node"]

@@ -113,7 +113,7 @@ def watch():
 
 def test_block_the_nodes(ros2_cli, tmp_path, watch):
     block = next(b for b in RUN if b.lstrip().startswith("alignment_node "))
-    domain = pick_domain(72)
+    domain = pick_domain("test_readme_blocks")
     session, diags = watch(domain)
     rc, out = _run_block(block, REPO_DIR, domain, tmp_path / "nodes.log")
     assert rc == 0 and "Traceback" not in out, out[-4000:]
@@ -125,7 +125,7 @@ def test_block_the_nodes(ros2_cli, tmp_path, watch):
 
 def test_block_demo_launch(ros2_cli, tmp_path):
     block = next(b for b in RUN if b.lstrip().startswith("ros2 launch dov_align_ros demo.launch.py"))
-    rc, out = _run_block(block, REPO_DIR, pick_domain(73), tmp_path / "demo.log")
+    rc, out = _run_block(block, REPO_DIR, pick_domain("test_readme_blocks"), tmp_path / "demo.log")
     assert rc == 0 and "Traceback" not in out and "process has died" not in out, out[-4000:]
     row = re.search(r"eta\s+lsq \(published\)\s+(-?[0-9.]+)\s+([0-9.]+)\s+5\.0000", out)
     assert row, out[-4000:]
@@ -135,7 +135,7 @@ def test_block_demo_launch(ros2_cli, tmp_path):
 
 def test_block_aligner_alone_in_a_namespace(ros2_cli, tmp_path):
     block = next(b for b in RUN if b.lstrip().startswith("ros2 launch dov_align_ros alignment.launch.py"))
-    rc, out = _run_block(block, REPO_DIR, pick_domain(74), tmp_path / "namespace.log")
+    rc, out = _run_block(block, REPO_DIR, pick_domain("test_readme_blocks"), tmp_path / "namespace.log")
     assert rc == 0 and "Traceback" not in out, out[-4000:]
     _right_dov(*_consumer_dov(out))
     assert "Double value is: 180.0" in out, out[-4000:]  # ros2 param get
@@ -152,7 +152,7 @@ def test_block_real_install_loses_no_sample(ros2_cli, tmp_path, watch):
     ws = tmp_path / "ws"
     (ws / "src").mkdir(parents=True)
     (ws / "src" / "dov_align_ros").symlink_to(REPO_DIR)
-    domain = pick_domain(75)
+    domain = pick_domain("test_readme_blocks")
     session, diags = watch(domain)
     rc, out = _run_block(block, ws, domain, tmp_path / "install.log", timeout=900.0)
     assert rc == 0 and "Traceback" not in out and "process has died" not in out, out[-4000:]

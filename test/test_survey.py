@@ -22,7 +22,7 @@ import pytest
 from campaign import make_campaign, write_params
 from dov_align_ros.core.survey_stats import RunPoint, chi2_survival, combine, distance_m, group_stations
 from dov_align_ros.core.units import ARCSEC
-from support import cli_env, run_cli
+from support import cli_env, run_cli, run_cli_process
 
 N_STATIONS = 48
 
@@ -79,7 +79,7 @@ def campaign(tmp_path_factory):
     params = write_params(tmp / "params.yaml")
     out = tmp / "out"
     t0 = time.monotonic()
-    proc = run_cli("survey", tmp / "bags", "--out", out, "--params-file", params, "--workers", "2",
+    proc = run_cli_process("survey", tmp / "bags", "--out", out, "--params-file", params, "--workers", "2",
                    "--no-progress", timeout=1200)
     wall = time.monotonic() - t0
     return {"tmp": tmp, "runs": runs, "broken": broken, "params": params, "out": out, "proc": proc,
@@ -172,8 +172,8 @@ def test_second_survey_replays_only_the_failed_bag(campaign):
     out = campaign["out"]
     before = {p.name: p.stat().st_mtime_ns for p in (out / "runs").glob("*.json")}
     table = (out / "survey.csv").read_bytes()
-    proc = run_cli("survey", campaign["tmp"] / "bags", "--out", out, "--params-file", campaign["params"],
-                   "--workers", "2", "--no-progress", "--no-map")
+    proc = run_cli_process("survey", campaign["tmp"] / "bags", "--out", out, "--params-file",
+                           campaign["params"], "--workers", "2", "--no-progress", "--no-map")
     assert proc.returncode == 3, proc.stderr
     assert f"1 replayed now, {len(campaign['runs'])} resumed" in proc.stdout, proc.stdout
     after = {p.name: p.stat().st_mtime_ns for p in (out / "runs").glob("*.json")}
@@ -187,8 +187,9 @@ def test_dask_cluster_gives_the_identical_table(campaign, tmp_path, monkeypatch)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
                                   host="127.0.0.1") as cluster:
         out = tmp_path / "dask"
-        proc = run_cli("survey", campaign["tmp"] / "bags", "--out", out, "--params-file", campaign["params"],
-                       "--scheduler", cluster.scheduler_address, "--no-progress", timeout=1200)
+        proc = run_cli_process("survey", campaign["tmp"] / "bags", "--out", out, "--params-file",
+                               campaign["params"], "--scheduler", cluster.scheduler_address, "--no-progress",
+                               timeout=1200)
     assert proc.returncode == 3, proc.stderr
     assert "Dask scheduler" in proc.stderr
     for name in ("survey.csv", "stations.csv", "survey.geojson"):
@@ -216,8 +217,8 @@ def test_interrupted_survey_resumes_without_redoing(campaign, tmp_path):
     assert 3 <= len(done) < 8, done
     partial = _rows(out / "survey.csv")  # the tables hold what was done when it stopped
     assert len(partial) == len(done)
-    again = run_cli("survey", *bags, "--out", out, "--params-file", campaign["params"], "--workers", "2",
-                    "--no-progress", "--no-map")
+    again = run_cli_process("survey", *bags, "--out", out, "--params-file", campaign["params"],
+                            "--workers", "2", "--no-progress", "--no-map")
     assert again.returncode == 0, again.stderr
     assert f"{8 - len(done)} replayed now, {len(done)} resumed" in again.stdout, again.stdout
     assert all((out / "runs" / n).stat().st_mtime_ns == t for n, t in done.items())  # not redone

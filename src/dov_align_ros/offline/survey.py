@@ -283,14 +283,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     bar.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
 
 
-def _interrupt_on_term() -> None:
-    """SIGTERM ends the survey like Ctrl-C: the finished runs stay stored and in the tables."""
+def _interrupt_on_term():
+    """SIGTERM ends the survey like Ctrl-C: the finished runs stay stored and in the tables. Returns the
+    handler it replaced (None where no handler can be set: not the main thread)."""
     def handler(signum, frame):
         raise KeyboardInterrupt
     try:
-        signal.signal(signal.SIGTERM, handler)
+        return signal.signal(signal.SIGTERM, handler)
     except ValueError:  # not the main thread
-        pass
+        return None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -303,11 +304,14 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"parameters file {args.params_file} does not exist")
     if args.scheduler and args.workers:
         raise CliError("--workers and --scheduler exclude each other (the cluster has its own workers)")
-    _interrupt_on_term()
-    bags = expand_bags(args.bags)
-    summary = run_survey(bags, out, args.params_file, args.workers, args.scheduler, args.station_radius,
-                         args.alpha, args.progress, not args.no_map,
-                         log=lambda text: print(text, file=sys.stderr))
+    previous = _interrupt_on_term()
+    try:
+        summary = run_survey(expand_bags(args.bags), out, args.params_file, args.workers, args.scheduler,
+                             args.station_radius, args.alpha, args.progress, not args.no_map,
+                             log=lambda text: print(text, file=sys.stderr))
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     print(f"survey    {out}: {summary.runs} run(s) ({summary.replayed} replayed now, {summary.resumed} "
           f"resumed), {summary.failed} failed, {summary.invalid} invalid; {summary.stations} station(s), "
           f"{summary.flagged} run(s) flagged inconsistent")

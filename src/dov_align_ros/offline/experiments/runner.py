@@ -19,6 +19,9 @@ from ...core.rotations import dcm_to_euler, quat_to_dcm
 from ...core.units import ARCSEC
 
 BLOCK = 6000
+PAPER_SETTINGS = {"encoder_calibration": False}
+"""What the paper's own experiments (Tables 2-6) set beyond the shipped defaults: its IMU has no encoder
+offset to calibrate."""
 FULL_MODEL_DG_UGAL = 10000.0
 """Prior of the gravity-disturbance states when an experiment runs the full 15-state model of eq. 75
 (10 mGal, about 2" of DOV). With them the filter's heading responds to a DOV as eq. 60 says (eta tan L);
@@ -70,7 +73,9 @@ class Run:
 
     def attitude_errors_arcsec(self) -> np.ndarray:
         """(pitch, roll, heading) computed minus true, arcsec."""
-        return attitude_errors_arcsec(quat_to_dcm(self.result.q_bn_xyzw), self.sim.truth.C_b_n)
+        q = self.result.q_bn_xyzw
+        assert q is not None, "the alignment gave no attitude"
+        return attitude_errors_arcsec(quat_to_dcm(q), self.sim.truth.C_b_n)
 
 
 def attitude_errors_arcsec(C_computed: np.ndarray, C_true: np.ndarray) -> np.ndarray:
@@ -85,7 +90,7 @@ def alignment_config_for(sim: Simulator, **changes: Any) -> AlignmentConfig:
     """The pipeline configured for the simulated site and sensors (filter noise = the sensor's)."""
     tr = sim.truth
     imu = sim.cfg.imu
-    base = dict(
+    base: dict[str, Any] = dict(
         latitude_deg=tr.lat_deg, longitude_deg=tr.lon_deg, height_m=tr.h_m,
         gravity_model=sim.cfg.gravity.model,
         gyro_arw_dpsh=max(float(np.mean(imu.gyro_arw_dpsh)), 1e-6),

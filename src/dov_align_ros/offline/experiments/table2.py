@@ -17,10 +17,10 @@ import numpy as np
 from ...core import theory
 from ...core.result import ESTIMATOR_NAMES
 from ...core.units import ARCSEC, DPSH, UG
-from .runner import load_scenario, rms, run_alignment
+from .runner import PAPER_SETTINGS, load_scenario, rms, run_alignment
 
 SCENARIO = "sim_table1.yaml"
-PAPER = {
+PAPER: dict[str, Any] = {
     "runs": [[4.73, 18.03], [5.14, 18.07], [5.53, 16.62], [5.85, 17.91], [5.01, 17.99], [5.03, 18.26],
              [4.85, 17.31], [4.74, 17.67], [5.18, 17.55], [5.05, 17.91]],
     "mean_eta_arcsec": 5.111, "mean_xi_arcsec": 17.732,
@@ -47,7 +47,7 @@ def run_case(nabla_z_ug: float, runs: int, seed: int, progress) -> dict[str, Any
     per: dict[str, list[dict[str, Any]]] = {name: [] for name in ESTIMATOR_NAMES}
     truth = (sc.dov.eta_arcsec, sc.dov.xi_arcsec)
     for k in range(runs):
-        run = run_alignment(sc, seed + k)
+        run = run_alignment(sc, seed + k, **PAPER_SETTINGS)
         for name in ESTIMATOR_NAMES:
             if name in run.result.dov:
                 e, x = run.dov_arcsec(name)

@@ -26,6 +26,8 @@
   <exec_depend>python3-matplotlib</exec_depend> <!-- the figures of dov-align replay -->
   <exec_depend>python3-tqdm</exec_depend>       <!-- progress bars of dov-align -->
   <exec_depend>python3-rosbags-pip</exec_depend> <!-- bags (dov-align); rosdep installs it with pip -->
+  <!-- optional, only for dov-align survey on a Dask cluster: dask[distributed] (setup.py extra "dask"),
+       pip install -c constraints.txt 'dask[distributed]' -->
 
   <test_depend>python3-pytest</test_depend>
 

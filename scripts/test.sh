@@ -16,7 +16,7 @@ fi
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 cd "$ROOT"
 echo "[test] ruff" >&2
-"$VENV/bin/ruff" check src test bench
+"$VENV/bin/ruff" check src test bench examples
 echo "[test] mypy (the modules listed in pyproject.toml [tool.mypy])" >&2
 "$VENV/bin/mypy"
 echo "[test] pytest (discovery $ROS_AUTOMATIC_DISCOVERY_RANGE${QUICK:+, --quick})" >&2

@@ -57,6 +57,8 @@ DOMAIN_SLOTS = (
     "test_ament_layout",
     "bench.node_latency",
     "bench.cdr_cost",
+    "test_node_results",
+    "test_readme_blocks",  # its blocks run one after the other, each ending every process it started
 )
 DOMAIN_BLOCK = len(DOMAIN_SLOTS)
 TEST_DOMAIN_MAX = 95

@@ -15,7 +15,7 @@ import numpy as np
 
 from .base_motion import base_model
 from .base_reference import MotionFigures
-from .dov_lsq import dov_from_base_force, lf_ratio, systematic_dov_sigma
+from .dov_lsq import dov_and_covariance, lf_ratio, systematic_dov_covariance
 from .heading_lsq import heading_correction
 from .kalman import DG, EPS, NABLA, PHI, PSI, FilterNoise
 from .result import AlignmentResult, DovEstimate
@@ -147,15 +147,19 @@ class ResultAssembly:
         shift, _ = self._level_shift()
         return rotvec_to_dcm(-shift) @ C_b_n  # C' = (I - [shift x]) C
 
-    def _level_sigma(self, mean_over_s: float | None = None) -> np.ndarray:
-        """1-sigma of the levelled attitude: of the last frame, or (``mean_over_s``) of the mean over that
-        long, from the filter's ``psi``."""
+    def _level_covariance(self, mean_over_s: float | None = None) -> np.ndarray:
+        """3x3 covariance (rad^2) of the levelled attitude's E, N, U angles: of the last frame, or
+        (``mean_over_s``) of the mean over that long, from the filter's ``psi``."""
         _, J = self._level_shift()
         if mean_over_s is not None and mean_over_s > 0.0:
             J = J.copy()
             J[:, PHI] = 0.0
             J[:, PSI] = np.eye(3) / mean_over_s
-        return np.sqrt(np.diag(J @ self._kf.P @ J.T))
+        return J @ self._kf.P @ J.T
+
+    def _level_sigma(self, mean_over_s: float | None = None) -> np.ndarray:
+        """1-sigma of the levelled attitude (:meth:`_level_covariance`)."""
+        return np.sqrt(np.diag(self._level_covariance(mean_over_s)))
 
     def _mean_kalman_attitude(self, A: np.ndarray, t_last: float) -> np.ndarray:
         """The filter's estimate of the base's mean attitude over the data (:mod:`.mean_attitude`)."""
@@ -163,23 +167,48 @@ class ResultAssembly:
         delta = self._kf.x[PSI] / max(t_last, 1e-9) - self._frames.mean_feedback(A)
         return rotvec_to_dcm(delta) @ A @ P
 
+    def _systematic_covariance(self) -> np.ndarray:
+        """2x2 covariance (rad^2) of the declared accelerometer errors no rotation separates
+        (:func:`~.dov_lsq.systematic_dov_covariance`; zero without a reference attitude)."""
+        if self._C_b_n_ref is None:
+            return np.zeros((2, 2))
+        cfg = self.cfg
+        return systematic_dov_covariance(self._C_b_n_ref, float(self._f_n_model[2]),
+                                         cfg.accel_scale_diff_sigma_ppm * 1e-6,
+                                         cfg.accel_z_rotation_sigma_arcsec * ARCSEC)
+
     def _with_systematic(self, s_eta: float, s_xi: float) -> tuple[float, float]:
         """DOV 1-sigmas (rad) widened in quadrature by the declared accelerometer errors no rotation
-        separates (:func:`~.dov_lsq.systematic_dov_sigma`; none without a reference attitude)."""
+        separates (:meth:`_systematic_covariance`; none without a reference attitude)."""
         if self._C_b_n_ref is None:
             return s_eta, s_xi
-        cfg = self.cfg
-        sys_eta, sys_xi = systematic_dov_sigma(self._C_b_n_ref, float(self._f_n_model[2]),
-                                               cfg.accel_scale_diff_sigma_ppm * 1e-6,
-                                               cfg.accel_z_rotation_sigma_arcsec * ARCSEC)
-        return math.hypot(s_eta, sys_eta), math.hypot(s_xi, sys_xi)
+        sys_cov = self._systematic_covariance()
+        return math.hypot(s_eta, math.sqrt(sys_cov[0, 0])), math.hypot(s_xi, math.sqrt(sys_cov[1, 1]))
+
+    def _dov_correlation(self, noise_cov_eta_xi: float, s_eta: float, s_xi: float) -> float:
+        """Correlation of eta and xi: the estimator's covariance term plus the systematic one, over the
+        widened 1-sigmas (0 where they are not finite and positive)."""
+        off = noise_cov_eta_xi + float(self._systematic_covariance()[0, 1])
+        den = s_eta * s_xi
+        if not (math.isfinite(off) and math.isfinite(den) and den > 0.0):
+            return 0.0
+        return max(-1.0, min(1.0, off / den))
+
+    def _kalman_level_covariance(self) -> np.ndarray:
+        """The level covariance behind eq. 60's DOV: of the last frame; on a moving base of the mean
+        attitude."""
+        moving = self._motion(self._current_A())[0] == "moving"
+        return self._level_covariance(mean_over_s=self._last[0] if moving else None)
 
     def _kalman_dov_sigma(self) -> tuple[float, float]:
         """(sigma_eta, sigma_xi) of eq. 60's DOV: the plumb-line level 1-sigma (N, E), widened; on a
         moving base that of the mean attitude."""
-        moving = self._motion(self._current_A())[0] == "moving"
-        level = self._level_sigma(mean_over_s=self._last[0] if moving else None)
+        level = np.sqrt(np.diag(self._kalman_level_covariance()))
         return self._with_systematic(float(level[1]), float(level[0]))
+
+    def _kalman_dov_correlation(self, s_eta: float, s_xi: float) -> float:
+        """eta = phi_N, xi = -phi_E (eq. 60): cov(eta, xi) = -cov(phi_N, phi_E)."""
+        return self._dov_correlation(-float(self._kalman_level_covariance()[0, 1]), s_eta, s_xi)
 
     def _encoder_offset_s(self) -> float:
         """The encoder offset to compensate (s late), from the gyro/encoder pair; 0 without one."""
@@ -230,9 +259,11 @@ class ResultAssembly:
         # their variance: vibration leaves it alone, a drift or model error widens it (or spoils it).
         excess = rho if math.isfinite(rho) else chi2
         inflate = math.sqrt(max(1.0, excess))
-        eta, xi, s_eta, s_xi = dov_from_base_force(f_b, cov, C)
-        est = DovEstimate(eta, xi, *self._with_systematic(s_eta * inflate, s_xi * inflate))
-        return est, chi2, rho
+        eta, xi, cov_dov = dov_and_covariance(f_b, cov, C)
+        s_eta, s_xi = float(np.sqrt(cov_dov[0, 0])), float(np.sqrt(cov_dov[1, 1]))
+        w_eta, w_xi = self._with_systematic(s_eta * inflate, s_xi * inflate)
+        corr = self._dov_correlation(float(cov_dov[0, 1]) * inflate * inflate, w_eta, w_xi)
+        return DovEstimate(eta, xi, w_eta, w_xi, corr), chi2, rho
 
     def _add_dov_estimates(self, res: AlignmentResult, phi: np.ndarray, with_kalman: bool) -> None:
         cfg = self.cfg
@@ -241,7 +272,9 @@ class ResultAssembly:
         if with_kalman:
             # Eq. 60 with the horizontal biases modulated out: eta = phi_N, xi = -phi_E.
             eta, xi = dov_from_misalignment(phi)
-            res.dov["kalman"] = DovEstimate(eta + eta_c, xi + xi_c, *self._kalman_dov_sigma())
+            s_eta, s_xi = self._kalman_dov_sigma()
+            res.dov["kalman"] = DovEstimate(eta + eta_c, xi + xi_c, s_eta, s_xi,
+                                            self._kalman_dov_correlation(s_eta, s_xi))
         lsq = self._lsq_dov()
         if lsq is not None:
             res.dov["lsq"], res.lsq_chi2_dof, res.lsq_lf_ratio = lsq

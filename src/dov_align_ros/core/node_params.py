@@ -52,10 +52,10 @@ NODE_PARAMS: tuple[NodeParam, ...] = (
     NodeParam("survey_log", "",
               "folder of a survey (as dov-align survey --out): each final result is appended as a run and "
               "survey.csv, survey.geojson, stations.csv are rebuilt; empty: off"),
-    NodeParam("imu_qos_depth", 2000,
+    NodeParam("imu_qos_depth", 10000,
               "history depth of the imu/data_raw and turntable/joint_states subscriptions "
-              "(2000: 2 s at 1 kHz); start-up only", 10, 100000,
-              read_only=True),
+              "(10000: 10 s at 1 kHz, what a stalled or loaded node may fall behind); start-up only",
+              10, 100000, read_only=True),
 )
 NODE_PARAM_NAMES = frozenset(p.name for p in NODE_PARAMS)
 ROS_PARAM_NAMES = frozenset({"use_sim_time", "start_type_description_service"})

@@ -59,11 +59,11 @@ def run(tmp_path_factory):
              for t in OUTPUTS}
     r.diag = s.collect(DiagnosticArray, "/diagnostics", default)
     r.imu = s.collect(Imu, "imu/data", QoSProfile(depth=20000))
-    # 20 s of input history at this feed's 2,000 messages/s per topic: a node loaded or slower than the
+    # 50 s of input history at this feed's 2,000 messages/s per topic: a node loaded or slower than the
     # feed falls behind instead of losing samples (it lost some at the default on a loaded machine, and
-    # its DOV then differed from the direct pipeline's by 0.02")
+    # its DOV then differed from the direct pipeline's by 0.02"; under two busy loops it fell 12 s behind)
     r.node = NodeProcess(module_command("dov_align_ros.ros.alignment_node:main",
-                                        ["--params-file", str(PARAMS_FILE), "-p", "imu_qos_depth:=40000"]),
+                                        ["--params-file", str(PARAMS_FILE), "-p", "imu_qos_depth:=100000"]),
                          ros_env(DOMAIN), tmp / "alignment_node.log", "alignment_node")
     r.sim = None
     try:
@@ -74,7 +74,8 @@ def run(tmp_path_factory):
             ros_env(DOMAIN), tmp / "imu_sim_node.log", "imu_sim_node")
         rc = r.sim.wait(timeout=360.0 / SPEED + 40.0)
         assert rc == 0, f"imu_sim_node exit {rc}\n{r.sim.output()}"
-        done = wait_until(lambda: (alignment_status(r.diag) or (0, "", {}))[2].get("phase") == "done", 20.0)
+        # a node behind its input finishes once it has worked through it (12 s late under two busy loops)
+        done = wait_until(lambda: (alignment_status(r.diag) or (0, "", {}))[2].get("phase") == "done", 90.0)
         assert done, f"no done phase: {alignment_status(r.diag)}\n{r.node.output()}"
         time.sleep(0.5)
         yield r

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .rotations import dcm_to_rotvec, orthonormalize, skew
+from .rotations import dcm_to_rotvec, dcm_to_rotvec_many, orthonormalize, orthonormalize_many, skew
 
 __all__ = ["BUMP_MIN_RAD", "BUMP_SIGMAS", "GAP_S", "WINDOW_S", "BaseReference", "Bump", "MotionFigures"]
 
@@ -43,6 +43,11 @@ BUMP_MIN_RAD = math.radians(2.0 / 3600.0)
 BUMP_SIGMAS = 10.0
 RAMP_MARGIN = 2
 """0.1-s means added on each side of a located ramp."""
+OFFSET_QUANTUM_S = 1e-5
+"""The encoder offset the bump detector compensates, rounded to this (s): the estimate moves by
+microseconds as data come in, which turns the tracked trace by well under 1" where the table rate
+changes (10 us at 12 deg/s: 0.4"), far below any bump threshold; rounded, the trace and the detector's
+fits are kept from second to second instead of found again over the whole run."""
 
 
 @dataclass(frozen=True)
@@ -120,6 +125,8 @@ class BaseReference:
         self._bumps: list[Bump] = []
         self._bumps_at: tuple[int, float] | None = None  # (seconds, offset) the bump list was found from
         self._rv_cache: tuple[float, int, list[np.ndarray]] | None = None  # (offset, seconds, rotvecs)
+        # second -> _step_at, once its windows are complete (for _rv_cache's offset)
+        self._steps: dict[int, tuple] = {}
 
     # ------------------------------------------------------------------ input
     def add(self, t_s: np.ndarray, Q: np.ndarray, w3: np.ndarray, theta_dot: np.ndarray) -> None:
@@ -206,6 +213,7 @@ class BaseReference:
         c = self._rv_cache
         if c is None or c[0] != offset_s:
             c = (offset_s, 0, [])
+            self._steps = {}
         rv = c[2]
         for i in range(c[1], len(self._sec)):
             rv.append(dcm_to_rotvec(self._mean_Q(self._sec[i], self._sec_n[i], offset_s) @ self._P0.T))
@@ -216,9 +224,10 @@ class BaseReference:
         """The bumps in the data so far (found again whenever a second has been added), with the encoder
         ``offset_s`` late compensated first: a late encoder turns the tracked base wherever the table
         rate changes, which is no bump."""
-        key = (len(self._sec), float(offset_s))
+        offset_s = round(float(offset_s) / OFFSET_QUANTUM_S) * OFFSET_QUANTUM_S
+        key = (len(self._sec), offset_s)
         if self._bumps_at != key:
-            self._bumps = self._find_bumps(float(offset_s))
+            self._bumps = self._find_bumps(offset_s)
             self._bumps_at = key
         return self._bumps
 
@@ -231,7 +240,12 @@ class BaseReference:
         white = np.full(m, np.inf)
         lines: dict[int, tuple[float, np.ndarray, np.ndarray]] = {}
         for c in range(GAP_S + 1, m - GAP_S):
-            steps[c], white[c], lines[c] = self._step_at(c, rv)
+            got = self._steps.get(c)
+            if got is None:
+                got = self._step_at(c, rv)
+                if c + GAP_S + WINDOW_S <= m:  # both windows complete: this fit stays as it is
+                    self._steps[c] = got
+            steps[c], white[c], lines[c] = got
         size = np.linalg.norm(steps, axis=1)
         scored = size[GAP_S + 1:m - GAP_S]
         robust = float(np.median(scored)) if len(scored) else 0.0
@@ -336,23 +350,21 @@ class BaseReference:
         Om = skew(np.asarray(omega_ip0, dtype=float))
         Ls = self.carried(Om, offset_s)
         bumps = self.bumps(offset_s)
-        rv_all, w_all, seg_id, spread = [], [], [], []
+        m = len(self._sec)
+        S = np.array(self._sec)  # (m, 6, 3, 3)
+        Om2 = Om @ Om
+        E = S[:, 0] - Om @ S[:, 1] + Om2 @ S[:, 2] - offset_s * (S[:, 3] - Om @ S[:, 4] + Om2 @ S[:, 5]) @ _Z
+        seg = np.zeros(m, dtype=np.int64)
         for j, (lo, hi) in enumerate(self._segments(bumps)):
-            for i in range(lo, hi):
-                n = self._sec_n[i]
-                S = self._sec[i]
-                mean = Ls[j].T @ _expand(S, Om, offset_s) / n
-                Pm = orthonormalize(mean)
-                spread.append(max(0.0, 3.0 - float(np.trace(Pm.T @ mean))))
-                rv_all.append(dcm_to_rotvec(Pm @ P.T))
-                w_all.append(n)
-                seg_id.append(j)
-        rv = np.array(rv_all)
-        w = np.array(w_all, dtype=float)
-        sp = np.array(spread)
+            seg[lo:hi] = j
+        LT = np.array([L.T for L in Ls])[seg]  # each second's carry-back
+        w = np.array(self._sec_n, dtype=float)
+        mean = LT @ E / w[:, None, None]
+        Pm = orthonormalize_many(mean)
+        sp = np.maximum(0.0, 3.0 - np.einsum("kij,kij->k", Pm, mean))  # trace(Pm^T mean)
+        rv = dcm_to_rotvec_many(Pm @ P.T)
         fig.vibration_rms_rad = math.sqrt(float(np.average(sp, weights=w)))
         resid = np.zeros_like(rv)
-        seg = np.array(seg_id)
         tt = np.array(self._sec_t[:len(rv)])
         for j in np.unique(seg):
             sel = seg == j

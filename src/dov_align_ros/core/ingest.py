@@ -36,7 +36,7 @@ import numpy as np
 
 __all__ = [
     "BACKJUMP_S", "CONFIRM_SAMPLES", "Ingest", "IngestStats", "LOST_FACTOR", "NOMINAL_FROM_INTERVALS",
-    "Released", "StampSequence", "pick_joint"
+    "Released", "StampSequence", "WAIT_MAX_S", "pick_joint"
 ]
 
 BACKJUMP_S = 0.5
@@ -45,6 +45,9 @@ CONFIRM_SAMPLES = 20
 """Consecutive consistent jumped stamps that make a new epoch (a loop or a restarted stream)."""
 NOMINAL_FROM_INTERVALS = 20
 LOST_FACTOR = 1.5
+WAIT_MAX_S = 60.0
+"""Live: IMU stamp time after which a sample is decided even while the turntable stream still delivers
+(one lagging more and more behind must not hold the IMU stream back without bound)."""
 """A step longer than this many nominal periods has lost ``round(step / nominal) - 1`` samples."""
 
 
@@ -207,11 +210,11 @@ class Ingest:
         self._buf_w: list[tuple[float, float, float]] = []
         self._buf_f: list[tuple[float, float, float]] = []
         self._buf_frame: list[bool] = []
-        self._buf_wall: list[float] = []
         self._buf_rej: list[tuple[str, ...]] = []
         self._rej_pending: list[str] = []
         self._last_released: int | None = None
         self._now_wall: float | None = None
+        self._joint_heard: float | None = None  # wall time the turntable stream last gave an angle (live)
         self._out: list[Released] = []
         self._frame: str | None = None
         self._intervals: list[int] = []
@@ -220,9 +223,8 @@ class Ingest:
 
     # ------------------------------------------------------------------ input
     def add_imu(self, stamp_ns: int, omega_p: Sequence[float], f_p: Sequence[float], frame_id: str = "",
-                recv_ns: int = 0, wall_s: float = 0.0) -> None:
-        """One IMU message: stamp (0: use ``recv_ns``), rate and specific force in p; ``wall_s`` its
-        arrival on a monotonic clock (used only with ``hold_wall_s``)."""
+                recv_ns: int = 0) -> None:
+        """One IMU message: stamp (0: use ``recv_ns``), rate and specific force in p."""
         st = self.stats
         st.imu_messages += 1
         t = self._stamp(stamp_ns, recv_ns)
@@ -245,13 +247,13 @@ class Ingest:
             self._buf_w.append(w)
             self._buf_f.append(f)
             self._buf_frame.append(changed)
-            self._buf_wall.append(wall_s)
             self._buf_rej.append(tuple(self._rej_pending))
             self._rej_pending = []
 
     def add_joint(self, stamp_ns: int, names: Sequence[str], positions: Sequence[float],
-                  recv_ns: int = 0) -> None:
-        """One JointState message; the turntable angle is picked by name (see :func:`pick_joint`)."""
+                  recv_ns: int = 0, wall_s: float | None = None) -> None:
+        """One JointState message; the turntable angle is picked by name (see :func:`pick_joint`).
+        ``wall_s``: when it arrived (monotonic clock; live only, see :meth:`release`)."""
         st = self.stats
         st.joint_messages += 1
         theta, why = pick_joint(names, positions, self.joint)
@@ -268,6 +270,8 @@ class Ingest:
         track = self._tracks[self._joint_epoch]
         for ti, th in items:
             track.add(ti, th)
+        if wall_s is not None:  # the turntable stream is alive
+            self._joint_heard = wall_s if self._joint_heard is None else max(self._joint_heard, wall_s)
 
     def _stamp(self, stamp_ns: int, recv_ns: int) -> int:
         if stamp_ns == 0:
@@ -306,9 +310,12 @@ class Ingest:
     def release(self, flush: bool = False, now_wall_s: float | None = None) -> list[Released]:
         """Everything whose angle is decided now, in order (``flush``: end of data, decide all).
 
-        Live (``hold_wall_s`` > 0, ``now_wall_s`` given), a sample is also held back until it has waited
-        ``hold_wall_s`` of wall time: a stream accelerated 20x has only 0.1 s of wall time in a 2 s
-        stamp timeout, less than a loaded machine may take to deliver the other stream."""
+        Live (``hold_wall_s`` > 0, ``now_wall_s`` given), a sample no turntable sample covers is decided
+        without one only once the turntable stream has given no angle for ``hold_wall_s`` of wall time
+        (it stopped, or never started), or once the IMU stream has run :data:`WAIT_MAX_S` past it: a
+        stream accelerated 20x has only 0.1 s of wall time in a 2 s stamp timeout, and the turntable
+        messages of a loaded machine, or of a driver that lags, may come seconds after the IMU's; while
+        they keep coming the samples wait for them, so the pairing is the replay's."""
         self._now_wall = now_wall_s
         self._pair(flush)
         out, self._out = self._out, []
@@ -340,7 +347,10 @@ class Ingest:
         else:
             waited = bisect.bisect_right(t, t[-1] - self.timeout_ns, 0, seg)
         if self.hold_wall_s > 0.0 and self._now_wall is not None:
-            waited = min(waited, bisect.bisect_right(self._buf_wall, self._now_wall - self.hold_wall_s))
+            if self._joint_heard is None:  # silent since the first look: the hold runs from now
+                self._joint_heard = self._now_wall
+            if self._now_wall - self._joint_heard < self.hold_wall_s:  # the turntable stream is alive
+                waited = min(waited, bisect.bisect_right(t, t[-1] - int(WAIT_MAX_S * 1e9), 0, seg))
         return max(covered, waited), seg
 
     def _emit(self, n: int) -> None:
@@ -374,7 +384,7 @@ class Ingest:
                        np.array(self._buf_f[:n], dtype=float).reshape(n, 3), theta, held, no_enc, lost,
                        np.array(self._buf_frame[:n], dtype=bool), self._buf_rej[:n], restart)
         del self._buf_t[:n], self._buf_w[:n], self._buf_f[:n], self._buf_frame[:n], self._buf_rej[:n]
-        del self._buf_wall[:n], self._buf_ep[:n]
+        del self._buf_ep[:n]
         self.stats.released += n
         self._out.append(rel)
 

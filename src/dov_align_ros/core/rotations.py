@@ -23,10 +23,12 @@ from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
 
 __all__ = [
-    "dcm_to_euler", "dcm_to_quat", "dcm_to_rotvec", "euler_to_dcm", "misalignment", "orthonormalize",
-    "quat_to_dcm", "rot_x", "rot_y", "rot_z", "rot_z_many", "rotvec_to_dcm", "skew", "triad",
+    "dcm_to_euler", "dcm_to_quat", "dcm_to_rotvec", "dcm_to_rotvec_many", "euler_to_dcm", "misalignment",
+    "orthonormalize", "orthonormalize_many", "quat_to_dcm", "rot_x", "rot_y", "rot_z", "rot_z_many",
+    "rotvec_to_dcm", "skew", "triad",
 ]
 
 
@@ -125,6 +127,17 @@ def orthonormalize(C: np.ndarray) -> NDArray[np.float64]:
     return R
 
 
+def orthonormalize_many(C: np.ndarray) -> NDArray[np.float64]:
+    """:func:`orthonormalize` of a stack (N, 3, 3)."""
+    u, _, vt = np.linalg.svd(C)
+    R: NDArray[np.float64] = u @ vt
+    neg = np.linalg.det(R) < 0
+    if neg.any():
+        u[neg, :, -1] *= -1
+        R[neg] = u[neg] @ vt[neg]
+    return R
+
+
 def misalignment(C_b_n_computed: np.ndarray, C_b_n_reference: np.ndarray) -> NDArray[np.float64]:
     """``phi`` with ``C_b^n' = (I - [phi x]) C_b^n`` (exact rotation vector of ``C_n^n'``, sign flipped).
 
@@ -143,6 +156,12 @@ def dcm_to_rotvec(C: np.ndarray) -> NDArray[np.float64]:
         return 2.0 * v
     angle = 2.0 * math.atan2(s, q[3])
     return v / s * angle
+
+
+def dcm_to_rotvec_many(C: np.ndarray) -> NDArray[np.float64]:
+    """:func:`dcm_to_rotvec` of a stack of rotation matrices (N, 3, 3) -> (N, 3)."""
+    out: NDArray[np.float64] = Rotation.from_matrix(np.asarray(C, dtype=float)).as_rotvec()
+    return out.reshape(-1, 3)
 
 
 def triad(v1_a: np.ndarray, v2_a: np.ndarray, v1_b: np.ndarray, v2_b: np.ndarray) -> NDArray[np.float64]:

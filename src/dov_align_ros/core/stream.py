@@ -70,12 +70,12 @@ class AlignmentStream:
 
     # ---------------------------------------------------------------- input
     def add_imu(self, stamp_ns: int, omega_p: Sequence[float], f_p: Sequence[float], frame_id: str = "",
-                recv_ns: int = 0, wall_s: float = 0.0) -> None:
-        self.ingest.add_imu(stamp_ns, omega_p, f_p, frame_id, recv_ns, wall_s)
+                recv_ns: int = 0) -> None:
+        self.ingest.add_imu(stamp_ns, omega_p, f_p, frame_id, recv_ns)
 
     def add_joint(self, stamp_ns: int, names: Sequence[str], positions: Sequence[float],
-                  recv_ns: int = 0) -> None:
-        self.ingest.add_joint(stamp_ns, names, positions, recv_ns)
+                  recv_ns: int = 0, wall_s: float | None = None) -> None:
+        self.ingest.add_joint(stamp_ns, names, positions, recv_ns, wall_s)
 
     def process(self, flush: bool = False, now_wall_s: float | None = None) -> list[Released]:
         """Pair what can be paired now, screen it and run it through the pipeline; returns the

@@ -57,10 +57,17 @@ NODE_NAME = "alignment_node"
 ENU_FRAME = "enu"
 PUBLISHERS_GONE_CHECKS = 2  # diagnostics periods without IMU publishers before end of data
 STALL_S = 1.0  # wall seconds without IMU data, while aligning, that /diagnostics reports as a stall
+PROCESS_PERIOD_S = 0.05
+"""Input batches closer together than this (wall clock) are only queued: the alignment runs on what
+arrived at most this often (and at every output tick), so its per-call cost is spread over many samples
+and a node fed thousands of messages a second keeps up (the result does not depend on how the samples are
+split: core.stream)."""
 PRE_SITE_MAX_SAMPLES = 200_000  # samples held while no site is known (then processed: skipped, counted)
-HOLD_WALL_S = 1.0
-"""Wall time a sample waits, beside turntable_timeout_s of stamp time, before its angle is held: the
-streams of one run may arrive that far apart on a loaded machine (core.ingest.Ingest.release)."""
+HOLD_WALL_S = 5.0
+"""A sample no turntable sample covers is decided without one (its angle held, beside turntable_timeout_s
+of stamp time) only once the turntable stream has given no angle for this long (core.ingest.Ingest.release):
+while its messages keep coming, however far behind the IMU's on a loaded machine, the samples wait for them
+and pair as in replay."""
 
 
 class AlignmentNode(Node):
@@ -76,6 +83,7 @@ class AlignmentNode(Node):
         self._new_stream(cfg)
         self._gone_checks = 0
         self._last_imu_wall: float | None = None
+        self._processed_wall = -math.inf  # when the input thread last ran the alignment (monotonic)
         self._finished = False
         self._warned: set[str] = set()
         self._pending: dict[int, object] = {}  # IMU messages by stamp, waiting for release (imu/data)
@@ -155,13 +163,13 @@ class AlignmentNode(Node):
     def _on_input(self, imus, joints) -> None:
         now = self.get_clock().now().nanoseconds
         receive = self.np["stamp_source"] == "receive"
-        for s, names, pos in joints:
-            self.stream.add_joint(0 if receive else s, names, pos, recv_ns=now)
-        keep = self._pending
         wall = time.monotonic()
+        for s, names, pos in joints:
+            self.stream.add_joint(0 if receive else s, names, pos, recv_ns=now, wall_s=wall)
+        keep = self._pending
         for s, frame, w, f, raw in imus:
             t = now if receive or s == 0 else s
-            self.stream.add_imu(t, w, f, frame, recv_ns=now, wall_s=wall)
+            self.stream.add_imu(t, w, f, frame, recv_ns=now)
             keep[t] = raw
         if imus:
             self._last_imu_wall = time.monotonic()
@@ -171,10 +179,16 @@ class AlignmentNode(Node):
                             "(the result is marked invalid; counted on /diagnostics)")
         if self.stream.site is None and self.stream.ingest.waiting < PRE_SITE_MAX_SAMPLES:
             return  # hold the samples until the site is known (fix, transient-local)
+        if wall - self._processed_wall < PROCESS_PERIOD_S:
+            return  # queued: run with the next batch or the next output tick
+        self._processed_wall = wall
         self._process(flush=False)  # (without a site, beyond the limit: skipped and counted)
 
     def _process(self, flush: bool) -> None:
-        released = self.stream.process(flush, time.monotonic())
+        # The wall clock of the turntable hold (HOLD_WALL_S) is the input thread's: when it last found the
+        # queues empty. A node stalled for seconds (CPU starvation, a long step) or behind its input does
+        # not see the turntable stream as silent, since it has not taken its messages meanwhile.
+        released = self.stream.process(flush, self.inputs.drained_wall())
         if not released:
             return
         if self.stream.pipeline.stats.restarts != self._run_restarts:  # a new epoch (loop, new publisher)

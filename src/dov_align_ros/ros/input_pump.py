@@ -153,6 +153,7 @@ class InputPump:
         self._wake = self.node.create_guard_condition(lambda: None)
         self._thread = threading.Thread(target=self._run, name="alignment_input", daemon=True)
         self.wakeups = 0
+        self.drained_wall = time.monotonic()  # before the last take that emptied both queues (monotonic)
         self.qos_changes = 0
         self.error: BaseException | None = None
 
@@ -254,8 +255,12 @@ class InputPump:
             if self.stopping:
                 return
             self.wakeups += 1
+            t_take = time.monotonic()
             joints = self.joint.take()
-            self._deliver(self.imu.take(), joints)
+            imus = self.imu.take()
+            if len(joints) < TAKE_LIMIT and len(imus) < TAKE_LIMIT:
+                self.drained_wall = t_take  # everything received before t_take has been taken
+            self._deliver(imus, joints)
 
     def _run_executor(self) -> None:
         from rclpy.executors import SingleThreadedExecutor
@@ -273,8 +278,12 @@ class InputPump:
                 until = time.monotonic() + self.batch_period_s
                 for _ in range(TAKE_LIMIT):
                     n = len(self.imu.pending) + len(self.joint.pending)
+                    t_spin = time.monotonic()
                     executor.spin_once(timeout_sec=0.0)
-                    if len(self.imu.pending) + len(self.joint.pending) == n or time.monotonic() > until:
+                    if len(self.imu.pending) + len(self.joint.pending) == n:
+                        self.drained_wall = t_spin  # nothing was waiting
+                        break
+                    if time.monotonic() > until:
                         break
                 if self.stopping:
                     return

@@ -9,6 +9,7 @@ not whole CDR is counted in :attr:`InputStreams.malformed` and dropped.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 
 from rclpy.serialization import deserialize_message, serialize_message
@@ -82,6 +83,11 @@ class InputStreams:
         if self._pump is not None:
             return self._pump.publishers(IMU_TOPIC)
         return self._node.count_publishers(self._sub_imu.topic_name)
+
+    def drained_wall(self) -> float:
+        """Monotonic time before the input thread last found both queues empty (callbacks: now): every
+        message received before it has been handed to the node."""
+        return time.monotonic() if self._pump is None else self._pump.drained_wall
 
     def idle(self) -> bool:
         """True when nothing arrived since the last call (the queues are drained)."""

@@ -12,9 +12,11 @@ Publishes (relative names; stamps = simulated sample time, ``Simulator.start_ns`
 
 All publishers are RELIABLE (REP-2003: the subscriber picks sensor-data QoS if it wants best effort).
 ``imu/data_raw`` and ``turntable/joint_states`` keep :data:`HISTORY_S` seconds of messages at the start-up
-``rate_hz * speed_factor`` (at least 1000): a reliable keep-last writer drops what a subscriber has not
-acknowledged once its history is full, and an accelerated feed fills 1000 in 0.5 s (measured: a node
-loaded for that long lost samples and its result differed from the replay's).
+``rate_hz * speed_factor`` (at least 1000, at most :data:`MAX_HISTORY`), and at exit (``exit_when_done``)
+wait up to :data:`ACK_WAIT_S` for every subscriber to acknowledge them: a reliable keep-last writer drops
+what a subscriber has not acknowledged once its history is full or the writer is gone, and an accelerated
+feed fills 1000 in 0.5 s (measured: a node loaded for that long lost samples and its result differed from
+the replay's; under two busy loops an alignment node fed at x20 fell 12 s behind).
 Samples are published in timer-driven batches (``batch_period_s``, wall clock): at each tick every sample
 whose simulated time is due is sent, so 1 kHz at ``speed_factor`` 10 is 100 messages per 10 ms tick and no
 stamp is skipped when a tick comes late.
@@ -46,8 +48,9 @@ from .runtime import (
 
 NODE_NAME = "imu_sim_node"
 DEFAULT_CONFIG = "sim_table1.yaml"
-ACK_WAIT_S = 5.0  # longest wait at exit for the subscribers to acknowledge the last samples
-HISTORY_S = 10.0  # wall seconds of messages the sensor publishers keep for subscribers that fall behind
+HISTORY_S = 30.0  # wall seconds of messages the sensor publishers keep for subscribers that fall behind
+MAX_HISTORY = 200_000  # messages per publisher at most (at 1 kHz x 10: 20 s)
+ACK_WAIT_S = HISTORY_S + 10.0  # longest wait at exit for the subscribers to acknowledge the last samples
 INT32_MAX = 2**31 - 1
 
 
@@ -176,7 +179,8 @@ def _make_node_class():
             if values["wall_clock_stamps"]:
                 self.stamp_offset_ns = time.time_ns() - self.sim.start_ns
 
-            reliable = reliable_qos(max(1000, int(HISTORY_S * self.sim.rate_hz * max(1.0, self.speed))))
+            depth = int(HISTORY_S * self.sim.rate_hz * max(1.0, self.speed))
+            reliable = reliable_qos(min(MAX_HISTORY, max(1000, depth)))
             latched = latched_qos()
             self.pub_imu = self.create_publisher(Imu, "imu/data_raw", reliable)
             self.pub_joint = self.create_publisher(JointState, "turntable/joint_states", reliable)

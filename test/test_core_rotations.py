@@ -239,3 +239,18 @@ def test_core_and_simulator_twins_agree():
         np.testing.assert_allclose(S.dcm_from_quat(q), R.quat_to_dcm(q), atol=1e-14)
     theta = rng.uniform(-10.0, 10.0, 100)
     np.testing.assert_allclose(S.rot_z_batch(theta), R.rot_z_many(theta), atol=0)
+
+
+def test_stacked_rotvec_and_orthonormalize_match_one_at_a_time():
+    """dcm_to_rotvec_many and orthonormalize_many (the motion figures' batched forms) give the
+    one-matrix results, from microradians to near 180 deg, and a perturbed stack comes back to the
+    nearest rotations."""
+    rng = np.random.default_rng(5)
+    for size in (1e-6, 1e-3, 0.3, 2.0, 3.13):
+        v = rng.normal(size=(40, 3))
+        v *= (size * rng.uniform(0.5, 1.0, 40) / np.linalg.norm(v, axis=1))[:, None]
+        C = np.array([R.rotvec_to_dcm(x) for x in v])
+        np.testing.assert_allclose(R.dcm_to_rotvec_many(C), v, atol=1e-12, rtol=0)
+        np.testing.assert_allclose(R.dcm_to_rotvec_many(C), [R.dcm_to_rotvec(c) for c in C], atol=1e-12)
+        M = C + rng.normal(scale=1e-4, size=C.shape)
+        np.testing.assert_allclose(R.orthonormalize_many(M), [R.orthonormalize(m) for m in M], atol=1e-14)

@@ -23,7 +23,6 @@ from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
 
 __all__ = [
     "dcm_to_euler", "dcm_to_quat", "dcm_to_rotvec", "dcm_to_rotvec_many", "euler_to_dcm", "misalignment",
@@ -159,9 +158,18 @@ def dcm_to_rotvec(C: np.ndarray) -> NDArray[np.float64]:
 
 
 def dcm_to_rotvec_many(C: np.ndarray) -> NDArray[np.float64]:
-    """:func:`dcm_to_rotvec` of a stack of rotation matrices (N, 3, 3) -> (N, 3)."""
-    out: NDArray[np.float64] = Rotation.from_matrix(np.asarray(C, dtype=float)).as_rotvec()
-    return out.reshape(-1, 3)
+    """:func:`dcm_to_rotvec` of a stack of rotation matrices (N, 3, 3) -> (N, 3): the angle from
+    ``atan2(|v|, (tr - 1) / 2)`` with ``v`` the skew part, exact away from 180 deg (there, and beyond
+    3 rad, the one-matrix Shepperd route)."""
+    C = np.asarray(C, dtype=float).reshape(-1, 3, 3)
+    v = 0.5 * np.stack([C[:, 2, 1] - C[:, 1, 2], C[:, 0, 2] - C[:, 2, 0], C[:, 1, 0] - C[:, 0, 1]], axis=1)
+    s = np.linalg.norm(v, axis=1)
+    angle = np.arctan2(s, 0.5 * (np.trace(C, axis1=1, axis2=2) - 1.0))
+    scale = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 1.0)
+    out: NDArray[np.float64] = v * scale[:, None]
+    for k in np.flatnonzero(angle > 3.0):
+        out[k] = dcm_to_rotvec(C[k])
+    return out
 
 
 def triad(v1_a: np.ndarray, v2_a: np.ndarray, v1_b: np.ndarray, v2_b: np.ndarray) -> NDArray[np.float64]:

@@ -48,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
                                                         history=history, progress=False))
                     best = min(best, time.perf_counter() - t0)
                 rows.append({"storage": storage, "history": history, "data_s": info.duration_s,
-                             "imu_samples": out.imu_messages, "messages": out.message_count,
+                             "imu_samples": out.result.stats.imu_messages, "messages": out.message_count,
                              "write_s": t_write, "replay_s": best,
                              "speedup_vs_real_time": info.duration_s / best,
                              "messages_per_s": out.message_count / best})

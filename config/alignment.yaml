@@ -43,7 +43,8 @@
     accel_saturation_mps2: 160.0
     gap_factor: 1.5
     max_gap_s: 5.0
-    turntable_timeout_s: 2.0          # IMU stamp time a sample waits for a covering turntable sample
+    turntable_timeout_s: 12.0         # a longer turntable pause leaves its IMU samples without angle (dropped,
+                                      #   counted); IMU stamp time a sample waits for a covering turntable sample
     # --- node: alignment_node only (dov-align replay uses turntable_joint and ignores the rest)
     reference_from_topic: true        # reference attitude b->n from reference/attitude (transient-local)
     reference_q_xyzw: [0.0, 0.0, 0.0, 0.0]  # or a fixed reference (x, y, z, w); all zeros: none

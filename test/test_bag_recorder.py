@@ -68,7 +68,8 @@ def test_recorder_layout_replays_like_the_simulator_bag(bags, plain_result, stor
     assert out.topics == {"imu": "/robot1/imu/data_raw", "turntable": "/robot1/turntable/joint_states",
                           "reference": "/robot1/reference/attitude", "fix": "/robot1/fix"}
     assert out.turntable_joint == "turntable"
-    assert out.imu_messages == 4000 and out.joint_messages == 800  # 100 Hz IMU, 20 Hz turntable
+    c = out.result.stats
+    assert c.imu_messages == 4000 and c.joint_messages == 800  # 100 Hz IMU, 20 Hz turntable
     assert out.site_source.startswith("fix")
     res = out.result
     assert res.phase == "done" and res.stats.used == plain_result.stats.used
@@ -163,11 +164,13 @@ def test_find_topic_rules():
                       required=False, exclude=("alignment/attitude",)) is None
 
 
-def test_fast_decoders_agree_with_rosbags():
-    """The CDR fast paths of the high-rate messages give what rosbags' deserializer gives, for every
-    frame_id length (alignment), several joint names, and refuse big-endian data."""
+def test_decoders_agree_with_rosbags():
+    """The node's and replay's one decoder (core.cdr) gives what rosbags' deserializer gives, for every
+    frame_id length (alignment), several joint names, and either byte order; it refuses what is not a
+    whole message."""
     import numpy as np
 
+    from dov_align_ros.core import cdr
     from dov_align_ros.offline import messages as m
 
     rng = np.random.default_rng(3)
@@ -175,19 +178,21 @@ def test_fast_decoders_agree_with_rosbags():
         frame = "f" * n
         stamp = 1_700_000_000_123_456_789 + n
         w, f = rng.normal(size=3), rng.normal(size=3) * 9.8
-        raw = m.serialize(m.imu_msg(stamp, w, f, frame))
-        fast = m.fast_imu(raw)
-        ref = m.imu_sample(m.deserialize(raw, m.IMU))
-        assert fast is not None and fast[0] == ref[0] == stamp
-        assert list(fast[1]) == ref[1].tolist() and list(fast[2]) == ref[2].tolist()
         names = ["j" * (k + 1) for k in range(n % 4)] + ["turntable"]
         pos = rng.normal(size=len(names))
-        raw = m.serialize(m.joint_state_msg(stamp, names, pos, pos * 0.1, frame))
-        js = m.fast_joint_state(raw)
-        assert js == (stamp, names, tuple(pos.tolist()))
+        for le in (True, False):
+            raw = bytes(m.TYPESTORE.serialize_cdr(m.imu_msg(stamp, w, f, frame), m.IMU, little_endian=le))
+            got = cdr.decode_imu(raw)
+            ref = m.imu_sample(m.deserialize(raw, m.IMU))
+            assert got[0] == ref[0] == stamp and got[1] == frame
+            assert list(got[2]) == ref[1].tolist() and list(got[3]) == ref[2].tolist()
+            raw = bytes(m.TYPESTORE.serialize_cdr(m.joint_state_msg(stamp, names, pos, pos * 0.1, frame),
+                                                  m.JOINT_STATE, little_endian=le))
+            assert cdr.decode_joint_state(raw)[:3] == (stamp, names, tuple(pos.tolist()))
     empty = m.serialize(m.joint_state_msg(5, [], []))
-    assert m.fast_joint_state(empty) == (5, [], ())
-    big_endian = bytearray(m.serialize(m.imu_msg(1, [0, 0, 0], [0, 0, 9.8])))
-    big_endian[1] = 0
-    assert m.fast_imu(bytes(big_endian)) is None
-    assert m.fast_imu(b"\x00\x01\x00\x00" + b"\x00" * 20) is None
+    assert cdr.decode_joint_state(empty)[:3] == (5, [], ())
+    other = bytearray(m.serialize(m.imu_msg(1, [0, 0, 0], [0, 0, 9.8])))
+    other[1] = 7  # not plain CDR
+    for bad in (bytes(other), b"\x00\x01\x00\x00" + b"\x00" * 20, b"\x00\x01"):
+        with pytest.raises(cdr.CdrError):
+            cdr.decode_imu(bad)

@@ -59,7 +59,8 @@ def test_json_has_the_spec_keys_and_is_replaced_atomically(bag, tmp_path):
     for key, sub in SPEC_KEYS.items():
         assert sub <= set(doc[key]), key
     assert len(doc["attitude"]["quaternion_xyzw"]) == 4
-    assert doc["samples"]["imu_messages"] == 4000 and doc["samples"]["nan"] == 0
+    assert doc["samples"]["imu_messages"] == 4000 and doc["samples"]["rejected_by_reason"] == {}
+    assert doc["samples"]["lost"] == 0 and doc["samples"]["uncovered"] == 0
     assert [p.name for p in tmp_path.iterdir() if p.name.endswith(".tmp")] == []
     # the human summary: degrees, arcseconds, deg/h, ug, counts
     for text in ("pitch", "deg", "\"", "deg/h", "ug", "used 3001", "lsq", "kalman", "truth"):
@@ -141,9 +142,9 @@ def test_nan_samples_are_warned_and_counted(tmp_path):
     js = tmp_path / "nan.json"
     proc = run_cli("replay", tmp_path / "nan", "--params-file", params_file(tmp_path), "--json", js)
     assert proc.returncode == 0, proc.stderr
-    assert "3 IMU sample(s) with NaN/Inf" in proc.stderr
+    assert "3 IMU message(s) or sample(s) rejected (nonfinite 3)" in proc.stderr
     doc = json.loads(js.read_text())
-    assert doc["samples"]["nan"] == 3
+    assert doc["samples"]["rejected_by_reason"] == {"nonfinite": 3}
     assert doc["samples"]["rejected"] == 3
     assert doc["dov"]["eta_arcsec"] is not None and math.isfinite(doc["dov"]["eta_arcsec"])
 

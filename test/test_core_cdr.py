@@ -1,7 +1,7 @@
 """core/cdr.py against two independent serializers: rosbags' (what bags hold) and rclpy's (what a live
 subscription with ``raw=True`` gives): every frame_id length (alignment padding), empty and multi-joint
-JointStates, NaN values; big-endian data is left to the general decoder (None); truncated data raises
-CdrError, never a value read from the wrong bytes."""
+JointStates, NaN values, both byte orders; truncated data or another encapsulation raises CdrError, never a
+value read from the wrong bytes."""
 
 from __future__ import annotations
 
@@ -106,31 +106,31 @@ def test_agrees_with_rclpy_serialization():
         assert got[0] == 7_000_000_099 and got[1] == names and _same(got[2], pos) and _same(got[3], vel)
 
 
-def test_big_endian_left_to_the_general_decoder():
-    raw = bytes(m.TYPESTORE.serialize_cdr(m.imu_msg(5, [1, 2, 3], [4, 5, 6], "imu"), m.IMU,
-                                          little_endian=False))
-    assert raw[1] == 0  # big-endian encapsulation
-    assert cdr.decode_imu(raw) is None
-    js = bytes(m.TYPESTORE.serialize_cdr(m.joint_state_msg(5, ["a"], [1.0]), m.JOINT_STATE,
-                                         little_endian=False))
-    assert cdr.decode_joint_state(js) is None
-    with pytest.raises(cdr.CdrError):
-        cdr.imu_with_orientation(raw, [0, 0, 0, 1], [0] * 9)
-    assert m.fast_imu(raw) is None and m.fast_joint_state(js) is None
+def test_big_endian_decodes_and_is_rewritten_in_its_byte_order():
+    for frame, stamp, w, f in _imu_cases():
+        raw = bytes(m.TYPESTORE.serialize_cdr(m.imu_msg(stamp, w, f, frame), m.IMU, little_endian=False))
+        assert raw[1] == 0  # big-endian encapsulation
+        got = cdr.decode_imu(raw)
+        assert got[0] == stamp and got[1] == frame and _same(got[2], w) and _same(got[3], f)
+        q, cov = RNG.normal(size=4), RNG.normal(size=9)
+        out = m.deserialize(cdr.imu_with_orientation(raw, q, cov), m.IMU)
+        assert [out.orientation.x, out.orientation.y, out.orientation.z, out.orientation.w] == q.tolist()
+        assert out.orientation_covariance.tolist() == cov.tolist() and out.header.frame_id == frame
+    for frame, names, pos, vel in _joint_cases():
+        raw = bytes(m.TYPESTORE.serialize_cdr(m.joint_state_msg(99, names, pos, vel, frame), m.JOINT_STATE,
+                                              little_endian=False))
+        got = cdr.decode_joint_state(raw)
+        assert got[0] == 99 and got[1] == names and _same(got[2], pos) and _same(got[3], vel)
 
 
 def test_truncated_or_malformed_raises():
     imu = m.serialize(m.imu_msg(5, [1, 2, 3], [4, 5, 6], "imu_link"))
     for cut in range(0, len(imu)):
         short = imu[:cut]
-        if cut < 4:
-            assert cdr.decode_imu(short) is None
-            continue
         with pytest.raises(cdr.CdrError):
             cdr.decode_imu(short)
         with pytest.raises(cdr.CdrError):
             cdr.imu_with_orientation(short, [0, 0, 0, 1], [0] * 9)
-        assert m.fast_imu(short) is None
     js = m.serialize(m.joint_state_msg(5, ["a", "turntable"], [1.0, 2.0], [0.1, 0.2]))
     for cut in range(4, len(js)):
         with pytest.raises(cdr.CdrError):
@@ -143,3 +143,10 @@ def test_truncated_or_malformed_raises():
     no_nul[16 + 8] = ord("x")  # the NUL of frame_id "imu_link" (its 8 characters start at byte 16)
     with pytest.raises(cdr.CdrError):
         cdr.decode_imu(bytes(no_nul))
+    not_utf8 = imu.replace(b"imu_link", b"imu_l\xffnk")
+    with pytest.raises(cdr.CdrError, match="UTF-8"):
+        cdr.decode_imu(not_utf8)
+    other = bytearray(imu)
+    other[1] = 2  # a parameter-list encapsulation: not plain CDR
+    with pytest.raises(cdr.CdrError, match="not plain CDR"):
+        cdr.decode_imu(bytes(other))

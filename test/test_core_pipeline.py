@@ -237,38 +237,24 @@ def test_result_frozen_after_done_and_restart_resets(phased_run):
     assert p.phase == "coarse" and p.stats.used == 100
 
 
-def test_backward_stamp_jump_restarts_by_itself():
+def test_unclean_pushes_are_refused():
+    """The pipeline takes clean samples only; the stamp policy lives in the front end (core.ingest and
+    core.stream, test_core_ingest.py): a push out of order, or with a non-finite value, is a bug."""
     sim, blk = simulate({"time.duration_s": 12.0})
     p = AlignmentPipeline(align_cfg(sim, coarse_s=10.0, reuse_s=5.0, fine_s=5.0))
     p.push(blk.stamp_ns[:800], blk.omega_p[:800], blk.f_p[:800])
     assert p.phase == "coarse" and p.stats.used == 800
-    p.push(blk.stamp_ns[:300], blk.omega_p[:300], blk.f_p[:300])  # 8 s back: a new alignment
-    assert p.stats.restarts == 1 and p.phase == "coarse"
-    assert (p.stats.used, p.stats.rejected) == (300, 0)
-    p.push(blk.stamp_ns[299:301], blk.omega_p[299:301], blk.f_p[299:301])  # 10 ms back: rejected
-    assert p.stats.restarts == 1
-    assert p.stats.rejected_by_reason == {"duplicate": 1}  # 299 again (300 is new)
-    assert p.stats.used == 301
-
-
-def test_nan_samples_rejected_and_estimate_stays_finite():
-    sim, blk = simulate(SHORT_ROTATION)
-    w, f, th = blk.omega_p.copy(), blk.f_p.copy(), blk.theta.copy()
-    bad_w, bad_f, bad_th = [50, 700, 1500, 2000], [900, 1200], [1800]
-    w[bad_w, 1] = np.nan
-    f[bad_f, 2] = np.inf
-    th[bad_th] = np.nan
-    p = AlignmentPipeline(align_cfg(sim, coarse_s=12.0, reuse_s=6.0, fine_s=100.0))
-    p.set_reference(sim.truth.q_bn_xyzw)
-    for a, b in [(0, 1000), (1000, 1001), (1001, len(blk))]:
-        p.push(blk.stamp_ns[a:b], w[a:b], f[a:b], th[a:b])
-    res = p.finish()
-    assert res.stats.rejected == 7 and res.stats.rejected_by_reason == {"nonfinite": 7}
-    assert res.stats.used == len(blk) - 7
-    assert np.all(np.isfinite(res.q_bn_xyzw)) and np.all(np.isfinite(res.misalignment_rad))
-    for d in res.dov.values():
-        assert all(map(math.isfinite, (d.eta_rad, d.xi_rad, d.eta_sigma_rad, d.xi_sigma_rad)))
-    assert np.all(np.isfinite(res.covariance))
+    for a, b in ((0, 300), (799, 801), (900, 899)):  # back, a repeated stamp, decreasing
+        sl = slice(a, b) if b > a else [a, b]
+        with pytest.raises(ValueError, match="clean samples"):
+            p.push(blk.stamp_ns[sl], blk.omega_p[sl], blk.f_p[sl])
+    w = blk.omega_p[800:900].copy()
+    w[5, 1] = np.nan
+    with pytest.raises(ValueError, match="clean samples"):
+        p.push(blk.stamp_ns[800:900], w, blk.f_p[800:900])
+    assert p.stats.used == 800 and p.stats.restarts == 0
+    p.push(blk.stamp_ns[800:], blk.omega_p[800:], blk.f_p[800:])  # the clean continuation is taken
+    assert p.stats.used + p.stats.skipped == len(blk) and p.stats.rejected == 0
 
 
 # ------------------------------------------------------------------------------------------ DOV compensation

@@ -221,13 +221,14 @@ def test_single_sample_faults_right_and_equal_to_replay(session, tmp_path, sim, 
     assert int(values["restarts"]) == 0
 
 
-def test_turntable_stream_stopping_spoils_lsq_only(session, tmp_path, sim, blk):
+def test_turntable_stream_stopping_leaves_the_rest_without_angle(session, tmp_path, sim, blk):
+    # the samples after the last turntable sample have no angle: never used with a held one, counted
     ev = [e for e in clean_events(blk) if not (e[0] == "j" and e[1] > blk.stamp_ns[2500])]
     want = replay_of(ev, sim)
-    assert "lsq" in want.estimator_reasons
+    assert "lsq" not in want.estimator_reasons and want.stats.uncovered == len(blk) - 2501
     vec, level, message, values, log = run_node_on(session, tmp_path, "stop", ev, sim)
     check_same_as_replay(vec, level, values, want, sim, message)
-    assert values["DOV lsq valid"] == "false" and int(values["turntable held samples"]) > 0
+    assert int(values["samples without turntable angle"]) == want.stats.uncovered
 
 
 def test_turning_table_without_encoder_is_invalid(session, tmp_path, sim, blk):

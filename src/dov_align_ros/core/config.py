@@ -80,7 +80,7 @@ class AlignmentConfig:
     accel_saturation_mps2: float = 160.0
     gap_factor: float = 1.5
     max_gap_s: float = 5.0
-    turntable_timeout_s: float = 2.0
+    turntable_timeout_s: float = 12.0
 
     # ----------------------------------------------------------------------------------------------
     @classmethod
@@ -223,8 +223,9 @@ PARAM_SPECS: dict[str, ParamSpec] = {
     "gap_factor": ParamSpec("a step longer than gap_factor nominal periods counts as a gap", 1.01, 100.0),
     "max_gap_s": ParamSpec("a gap longer than this restarts the alignment, s", 0.01, 3600.0),
     "turntable_timeout_s": ParamSpec(
-        "IMU stamp time an IMU sample waits for a turntable sample covering its stamp before the last "
-        "angle is held (or, with none yet, the base is taken as static), s", 0.01, 60.0),
+        "a turntable pause longer than this (stamp time) leaves the IMU samples in it without an angle "
+        "(not used, counted); also how far the IMU stream runs past a sample before it is decided without "
+        "a covering turntable sample (none in its epoch yet: the base is taken as static), s", 0.01, 60.0),
 }
 
 assert set(PARAM_SPECS) == {f.name for f in fields(AlignmentConfig)}, "PARAM_SPECS out of date"

@@ -5,7 +5,8 @@ A number the project reports is right within its 1-sigma or marked invalid. The 
 ========================  ==========================================================  =====================
 check                     fails when                                                  spoils
 ========================  ==========================================================  =====================
-coverage: lost            IMU samples missing from the stamp period > 50 %            everything
+coverage: lost            IMU samples missing from the stamp period or without a      everything
+                          turntable angle > 50 %
 coverage: rejected        rejected samples (outliers, non-finite, ...) > 5 %         everything
 IMU frame                 ``frame_id`` changed during the alignment (two sensors?)    everything
 gyro vs encoder           a turning window fails :mod:`.checks` (held, stale, absent  lsq (any window);
@@ -33,6 +34,7 @@ import math
 from dataclasses import dataclass, field
 
 from .checks import GyroEncoderSummary
+from .ingest import Counts
 from .result import AlignmentResult
 
 __all__ = [
@@ -51,14 +53,12 @@ PREFERENCE = {"best": ("lsq", "kalman"), "kalman": ("kalman", "lsq"), "lsq": ("l
 
 @dataclass
 class Evidence:
-    """What the checks saw, beside the result itself."""
+    """What the checks saw, beside the result itself: the counts of the alignment and the gyro/encoder
+    windows."""
 
-    lost: int
+    counts: Counts
     gyro_encoder: GyroEncoderSummary
-    used: int
-    rejected: int
     window_end_s: float  # end of the last gyro/encoder window, s
-    frame_changes: int = 0
     global_extra: list[str] = field(default_factory=list)
 
 
@@ -66,14 +66,17 @@ def assess(res: AlignmentResult, ev: Evidence, dov_estimator: str = "best") -> N
     """Fill ``res.valid``, ``res.attitude_valid``, ``res.invalid_reasons``, ``res.estimator_reasons``
     and choose ``res.dov_primary`` among the sound estimators."""
     glob: list[str] = list(ev.global_extra)
-    total = ev.used + ev.lost
-    if total and ev.lost / total > LOST_LIMIT:
-        glob.append(f"{ev.lost} of {total} samples lost (limit {LOST_LIMIT:.0%})")
-    seen = ev.used + ev.rejected
-    if seen and ev.rejected / seen > REJECTED_LIMIT:
-        glob.append(f"{ev.rejected} of {seen} samples rejected (limit {REJECTED_LIMIT:.0%})")
-    if ev.frame_changes:
-        glob.append(f"IMU frame_id changed {ev.frame_changes} time(s): samples of more than one sensor?")
+    c = ev.counts
+    missing = c.lost + c.uncovered
+    total = c.used + missing
+    if total and missing / total > LOST_LIMIT:
+        what = f"{c.lost} lost" + (f", {c.uncovered} without a turntable angle" if c.uncovered else "")
+        glob.append(f"{missing} of {total} samples missing ({what}; limit {LOST_LIMIT:.0%})")
+    seen = c.used + c.rejected
+    if seen and c.rejected / seen > REJECTED_LIMIT:
+        glob.append(f"{c.rejected} of {seen} samples rejected (limit {REJECTED_LIMIT:.0%})")
+    if c.frame_changes:
+        glob.append(f"IMU frame_id changed {c.frame_changes} time(s): samples of more than one sensor?")
 
     spoiled: dict[str, list[str]] = {}
 

@@ -29,7 +29,7 @@ from .dov_lsq import EncoderLsq
 from .earth import EarthFrameRotation, normal_gravity, omega_ie_n, specific_force_n
 from .encoder_calib import EncoderCompensation
 from .heading_lsq import GyroLsq
-from .input_guard import InputGuard, InputStats
+from .ingest import Counts, StampPeriod
 from .kalman import FineAlignmentFilter
 from .pipeline_output import DG_CORRELATION_TIME_S, MIN_COARSE_S, ResultAssembly
 from .pipeline_stages import StoppingAndCalibration
@@ -69,15 +69,17 @@ class _Chunk:
 class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
     """Feed with :meth:`push`; read with :meth:`result`; close with :meth:`finish`."""
 
-    def __init__(self, cfg: AlignmentConfig | None = None):
+    def __init__(self, cfg: AlignmentConfig | None = None, counts: Counts | None = None):
+        """``counts``: the front end's (:class:`~.ingest.Counts`: ``used``, ``skipped`` and ``restarts``
+        are filled here)."""
         self.cfg = cfg or AlignmentConfig()
         self.cfg.validate()
         self._site = (self.cfg.latitude_deg, self.cfg.longitude_deg, self.cfg.height_m) \
             if self.cfg.has_site else None
         self._C_b_n_ref: np.ndarray | None = None
-        self.stats = InputStats()
-        self._guard = InputGuard(self.cfg.gyro_saturation_rps, self.cfg.accel_saturation_mps2,
-                                 self.cfg.gap_factor, self.cfg.max_gap_s)
+        self.stats = counts if counts is not None else Counts()
+        self._period = StampPeriod()  # nominal_dt of the noise model, from this alignment's first steps
+        self._last_ns: int | None = None
         self._interval_ns = int(round(self.cfg.kf_interval_s * 1e9))
         self._reset()
 
@@ -97,7 +99,7 @@ class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
     @property
     def nominal_dt(self) -> float | None:
         """Nominal sample period (s) learnt from the first intervals, or None before."""
-        return self._guard.nominal_dt
+        return self._period.dt
 
     @property
     def has_reference(self) -> bool:
@@ -105,9 +107,9 @@ class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
 
     def restart(self) -> None:
         """Start a new alignment: state and counters reset (``restarts`` keeps counting)."""
-        restarts = self.stats.restarts + 1
-        self.stats = InputStats(restarts=restarts)
-        self._guard.reset()
+        self.stats.new_alignment()
+        self._period.reset()
+        self._last_ns = None
         self._reset()
 
     def _reset(self) -> None:
@@ -172,17 +174,18 @@ class AlignmentPipeline(StoppingAndCalibration, ResultAssembly):
         self._push_checked(stamps, w, f, th)
 
     def _push_checked(self, stamps, w, f, th) -> None:
-        verdict = self._guard.check(stamps, w, f, th, self.stats)
-        end = len(stamps) if verdict.restart_at is None else verdict.restart_at
-        keep = np.flatnonzero(verdict.accept[:end])
-        if len(keep) == len(stamps):
-            self._accept(stamps, w, f, th)
-        elif len(keep):
-            self._accept(stamps[keep], w[keep], f[keep], None if th is None else th[keep])
-        if verdict.restart_at is not None:
-            k = verdict.restart_at
-            self.restart()
-            self._push_checked(stamps[k:], w[k:], f[k:], None if th is None else th[k:])
+        """Clean samples only (the front end, :mod:`.ingest` and :mod:`.stream`, makes them so):
+        increasing stamps, finite values; anything else is a caller's bug (ValueError)."""
+        if not len(stamps):
+            return
+        first_ok = self._last_ns is None or int(stamps[0]) > self._last_ns
+        if not (first_ok and (np.diff(stamps) > 0).all() and np.isfinite(w).all() and np.isfinite(f).all()
+                and (th is None or np.isfinite(th).all())):
+            raise ValueError("AlignmentPipeline.push takes clean samples (increasing stamps, finite values); "
+                             "feed raw data through core.stream.AlignmentStream")
+        self._period.add(stamps)
+        self._last_ns = int(stamps[-1])
+        self._accept(stamps, w, f, th)
 
     def _accept(self, stamps, w, f, th) -> None:
         n = len(stamps)

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .input_guard import InputStats
+from .ingest import Counts
 from .units import ARCSEC, DPH, UG
 
 __all__ = ["ESTIMATOR_NAMES", "AlignmentResult", "DovEstimate"]
@@ -51,7 +51,7 @@ class AlignmentResult:
     accel_bias_mps2: np.ndarray = field(default_factory=lambda: np.zeros(3))
     accel_bias_sigma_mps2: np.ndarray = field(default_factory=lambda: np.full(3, math.nan))
     covariance: np.ndarray | None = None
-    stats: InputStats = field(default_factory=InputStats)
+    stats: Counts = field(default_factory=Counts)  # core.ingest: every count, one name each
     theta_rad: float = 0.0
     fine_time_s: float = 0.0
     coarse_time_s: float = 0.0
@@ -91,7 +91,6 @@ class AlignmentResult:
                                                                  self.attitude_sigma_rad)},
             "imu_quaternion_xyzw": None if self.q_pn_xyzw is None else [float(v) for v in self.q_pn_xyzw],
         }
-        s = self.stats
         return {
             "valid": bool(self.valid),
             "attitude_valid": bool(self.attitude_valid),
@@ -99,8 +98,7 @@ class AlignmentResult:
             "dov": dov,
             "misalignment_arcsec": mis,
             "attitude": att,
-            "samples": {"used": s.used, "rejected": s.rejected, "gaps": s.gaps, "restarts": s.restarts,
-                        "skipped": s.skipped, "rejected_by_reason": dict(s.rejected_by_reason)},
+            "samples": self.stats.as_dict(),
             "estimators": {name: {**_clean(est.arcsec_dict()), "valid": name not in self.estimator_reasons,
                                   "invalid_reasons": list(self.estimator_reasons.get(name, []))}
                            for name, est in self.dov.items()},

@@ -13,13 +13,13 @@ from typing import Any
 import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
-from ..core import cdr, units
+from ..core import units
 from ..core.units import sec_nanosec
 
 __all__ = [
-    "IMU", "JOINT_STATE", "NAVSATFIX", "QUATERNION_STAMPED", "TYPESTORE", "deserialize", "fast_imu",
-    "fast_joint_state", "header", "imu_msg", "imu_sample", "joint_position", "joint_state_msg",
-    "navsatfix_msg", "pick_joint", "quaternion_stamped_msg", "quaternion_xyzw", "serialize", "time_msg",
+    "IMU", "JOINT_STATE", "NAVSATFIX", "QUATERNION_STAMPED", "TYPESTORE", "deserialize", "header",
+    "imu_msg", "imu_sample", "joint_state_msg", "navsatfix_msg", "quaternion_stamped_msg", "quaternion_xyzw",
+    "serialize", "time_msg",
 ]
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -128,45 +128,3 @@ def quaternion_xyzw(msg: Any) -> np.ndarray:
     """(x, y, z, w) of a QuaternionStamped message."""
     q = msg.quaternion
     return np.array([q.x, q.y, q.z, q.w], dtype=np.float64)
-
-
-def joint_position(msg: Any, joint: str) -> float | None:
-    """Position of ``joint`` in a JointState; the only joint when there is one; None when absent."""
-    return pick_joint(list(msg.name), msg.position, joint)
-
-
-def pick_joint(names: list[str], position: Any, joint: str) -> float | None:
-    """``position[names.index(joint)]``, or the only position when there is one joint; else None."""
-    if joint in names:
-        idx = names.index(joint)
-    elif len(names) <= 1 and len(position) == 1:
-        idx = 0
-    else:
-        return None
-    if idx >= len(position):
-        return None
-    return float(position[idx])
-
-
-# ------------------------------------------------------------------------------------------------
-# fast paths: the two high-rate messages decoded straight from little-endian CDR (core/cdr.py)
-Vec3 = cdr.Vec3
-
-
-def fast_imu(data: bytes | memoryview) -> tuple[int, Vec3, Vec3] | None:
-    """(stamp_ns, omega, f) of a CDR ``sensor_msgs/msg/Imu``; None when not little-endian CDR or not a
-    whole message (the general decoder then decides)."""
-    try:
-        got = cdr.decode_imu(data)
-    except cdr.CdrError:
-        return None
-    return None if got is None else (got[0], got[2], got[3])
-
-
-def fast_joint_state(data: bytes | memoryview) -> tuple[int, list[str], tuple[float, ...]] | None:
-    """(stamp_ns, names, positions) of a CDR ``sensor_msgs/msg/JointState``; None when not handled."""
-    try:
-        got = cdr.decode_joint_state(data)
-    except cdr.CdrError:
-        return None
-    return None if got is None else got[:3]

@@ -23,7 +23,7 @@ from ..core.config import AlignmentConfig
 from ..core.errors import BagError, UsageError
 from ..core.result import AlignmentResult
 from ..core.stream import AlignmentStream
-from ..core.units import NS_PER_S, stamp_ns
+from ..core.units import NS_PER_S
 from . import messages as m
 from .params_file import REPLAY_NODE_PARAMS, SILENT_NODE_PARAMS, ParamsFile, load_params_file
 from .reader import BagReader, TopicInfo, find_topic
@@ -88,12 +88,7 @@ class ReplayOutcome:
     site_source: str
     reference_q_xyzw: np.ndarray | None
     config: AlignmentConfig
-    result: AlignmentResult
-    imu_messages: int = 0
-    joint_messages: int = 0
-    nan_samples: int = 0
-    zero_stamps: int = 0
-    held: int = 0
+    result: AlignmentResult  # its ``stats``: every count (core.ingest.Counts)
     first_stamp_ns: int | None = None
     history: list[HistoryPoint] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
@@ -237,28 +232,16 @@ def replay_bag(path: str | Path, opts: ReplayOptions | None = None,
         try:
             streams = [imu] + ([table] if table is not None else [])
             for topic, t_bag, data in bag.messages(streams):
+                # the node's decode path (core.cdr via core.stream): a message that does not decode is
+                # counted (malformed) and dropped, as the node does; a zero stamp takes the bag time
                 if topic is imu:
-                    fast = m.fast_imu(data)
-                    if fast is None:  # big-endian or unusual: the general decoder
-                        msg = _decode(topic, t_bag, data)
-                        _, w_arr, f_arr = m.imu_sample(msg)
-                        fast = stamp_ns(msg.header.stamp), tuple(w_arr.tolist()), tuple(f_arr.tolist())
-                    wv, fv = fast[1], fast[2]
-                    if not all(map(math.isfinite, wv + fv)):
-                        out.nan_samples += 1
-                    stream.add_imu(fast[0], wv, fv, recv_ns=t_bag)
-                    out.imu_messages += 1
+                    stream.add_imu_cdr(data, recv_ns=t_bag)
                     pending_bar += 1
                     if pending_bar >= 2000:
                         bar.update(pending_bar)
                         pending_bar = 0
                 else:
-                    fast = m.fast_joint_state(data)
-                    if fast is None:
-                        msg = _decode(topic, t_bag, data)
-                        fast = stamp_ns(msg.header.stamp), list(msg.name), msg.position
-                    stream.add_joint(fast[0], fast[1], fast[2], recv_ns=t_bag)
-                    out.joint_messages += 1
+                    stream.add_joint_cdr(data, recv_ns=t_bag)
                 since_release += 1
                 if since_release >= RELEASE_EVERY:  # releasing is deterministic: how often is speed only
                     since_release = 0
@@ -269,35 +252,27 @@ def replay_bag(path: str | Path, opts: ReplayOptions | None = None,
             bar.close()
         out.result = stream.finish()
         feeder.snapshot(out.result)
-        ing = stream.ingest.stats
-        out.zero_stamps, out.held = ing.zero_stamps, ing.held
 
-    if out.zero_stamps:
-        _warn(f"{out.zero_stamps} message(s) with a zero header stamp: used the bag time instead")
-    if out.nan_samples:
-        _warn(f"{out.nan_samples} IMU sample(s) with NaN/Inf values (rejected by the pipeline)")
-    if out.held:
-        _warn(f"{out.held} IMU sample(s) without a turntable sample covering their stamp: the nearest "
-              "angle was held")
-    rej = stream.ingest.stats.imu_rejected
-    if rej:
-        _warn(f"{sum(rej.values())} IMU message(s) rejected by their stamps ("
-              + ", ".join(f"{k} {v}" for k, v in sorted(rej.items())) + ")")
-    bad_joints = stream.ingest.stats.joint_rejected
+    c = out.result.stats
+    if c.zero_stamps:
+        _warn(f"{c.zero_stamps} message(s) of a stream without header stamps: used the bag time instead")
+    if c.rejected:
+        _warn(f"{c.rejected} IMU message(s) or sample(s) rejected ("
+              + ", ".join(f"{k} {v}" for k, v in sorted(c.rejected_by_reason.items())) + ")"
+              + (f"; last malformed: {stream.ingest.last_malformed}" if stream.ingest.last_malformed else ""))
+    if c.uncovered:
+        _warn(f"{c.uncovered} IMU sample(s) without a turntable angle (the turntable stream paused, "
+              "stopped or started late): not used")
+    bad_joints = c.joint_rejected_by_reason
+    if bad_joints:
+        _warn(f"{c.joint_rejected} turntable message(s) rejected ("
+              + ", ".join(f"{k} {v}" for k, v in sorted(bad_joints.items())) + ")")
     if bad_joints.get("joint_name") and table is not None:
         _warn(f"{bad_joints['joint_name']} JointState message(s) without joint {joint!r} "
               "(set turntable_joint in --params-file or --turntable-joint)")
     if not out.result.valid:
         _warn("result INVALID: " + "; ".join(out.result.invalid_reasons))
     return out
-
-
-def _decode(topic: TopicInfo, t_bag: int, data: bytes) -> Any:
-    try:
-        return m.deserialize(data, topic.msgtype)
-    except Exception as exc:
-        raise BagError(f"cannot decode a {topic.msgtype} message on {topic.name} "
-                       f"at bag time {t_bag} ns: {exc}") from exc
 
 
 class _Feeder:

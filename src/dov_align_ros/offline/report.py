@@ -93,10 +93,10 @@ def summary_text(out: ReplayOutcome, truth: Truth | None = None) -> str:
     table = out.topics["turntable"]
     if table:
         joint = f", joint {out.turntable_joint!r}" if out.turntable_joint else ""
-        table_txt = f"{table} ({out.joint_messages}{joint})"
+        table_txt = f"{table} ({r.stats.joint_messages}{joint})"
     else:
         table_txt = "none (static)"
-    lines.append(f"topics    imu {out.topics['imu']} ({out.imu_messages}), turntable {table_txt}, "
+    lines.append(f"topics    imu {out.topics['imu']} ({r.stats.imu_messages}), turntable {table_txt}, "
                  f"reference {out.topics['reference'] or 'none'}")
     lat, lon, h = out.site
     lines.append(f"site      lat {lat:.6f} deg, lon {lon:.6f} deg, h {h:.1f} m  (from {out.site_source})")
@@ -145,8 +145,8 @@ def summary_text(out: ReplayOutcome, truth: Truth | None = None) -> str:
     st = r.stats
     reasons = st.rejected_by_reason
     why = f" ({', '.join(f'{k}: {v}' for k, v in reasons.items())})" if reasons else ""
-    lines.append(f"samples   used {st.used}, rejected {st.rejected}{why}, gaps {st.gaps}, "
-                 f"restarts {st.restarts}")
+    lines.append(f"samples   used {st.used}, rejected {st.rejected}{why}, gaps {st.gaps}, lost {st.lost}, "
+                 f"without turntable angle {st.uncovered}, restarts {st.restarts}")
     if r.valid:
         lines.append("valid     yes (every integrity check passed)")
     else:
@@ -160,10 +160,6 @@ def json_document(out: ReplayOutcome, truth: Truth | None = None) -> dict[str, A
     """The result's spec keys (``to_json_dict``) plus bag, topics, site, config, truth and warnings."""
     r = out.result
     doc: dict[str, Any] = dict(r.to_json_dict())
-    samples = dict(doc.get("samples") or {})
-    samples.update({"imu_messages": out.imu_messages, "joint_messages": out.joint_messages,
-                    "nan": out.nan_samples, "held_angle": out.held})
-    doc["samples"] = samples
     doc["bag"] = {"path": str(out.bag), "storage": out.storage, "metadata_version": out.version,
                   "message_count": out.message_count, "duration_s": out.duration_s}
     doc["topics"] = dict(out.topics, turntable_joint=out.turntable_joint)

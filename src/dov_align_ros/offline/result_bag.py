@@ -21,18 +21,18 @@ on the time axis of the recording. The input bag is read a second time (the repl
 from __future__ import annotations
 
 import math
-import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ..core import cdr
 from ..core.health import status_level
 from ..core.ingest import Ingest
 from ..core.result import AlignmentResult, covariance_diag
 from ..core.rotations import quat_times_rz
-from ..core.units import ARCSEC, stamp_ns
+from ..core.units import ARCSEC
 from . import messages as m
 from .reader import BagReader
 from .writer import LATCHED, RELIABLE, BagWriter
@@ -55,7 +55,6 @@ _Vector3Stamped = _T[VECTOR3_STAMPED]
 _DiagnosticArray = _T[DIAGNOSTIC_ARRAY]
 _DiagnosticStatus = _T["diagnostic_msgs/msg/DiagnosticStatus"]
 _KeyValue = _T["diagnostic_msgs/msg/KeyValue"]
-_ORIENTATION = struct.Struct("<13d")  # quaternion (4) + its covariance (9), little-endian CDR
 
 
 @dataclass
@@ -140,22 +139,6 @@ def diagnostics_msg(result: AlignmentResult, status_name: str, hardware_id: str)
 
 
 # ------------------------------------------------------------------------------------------------
-def _with_orientation(data: bytes, topic: Any, q_xyzw: Any, cov: np.ndarray) -> bytes:
-    """The CDR ``Imu`` ``data`` with orientation and its covariance replaced (the rest untouched)."""
-    if len(data) >= 16 and data[1] == 1:  # little-endian CDR: patch the 13 doubles in place
-        (n,) = struct.unpack_from("<I", data, 12)
-        base = 4 + ((12 + n + 7) & ~7)  # after the header, aligned for float64 (as messages.fast_imu)
-        if len(data) >= base + _ORIENTATION.size:
-            buf = bytearray(data)
-            _ORIENTATION.pack_into(buf, base, *(float(v) for v in q_xyzw), *(float(v) for v in cov))
-            return bytes(buf)
-    msg = m.deserialize(data, topic.msgtype)
-    o = msg.orientation
-    o.x, o.y, o.z, o.w = (float(v) for v in q_xyzw)
-    msg.orientation_covariance = np.asarray(cov, dtype=np.float64).copy()
-    return m.serialize(msg)
-
-
 class _ResultStream:
     """The result snapshots in stamp order; :meth:`advance` writes those up to a stamp."""
 
@@ -213,40 +196,34 @@ def write_result_bag(outcome: Any, out: str | Path, storage: str = "mcap",
         bag.add_topic("/diagnostics", DIAGNOSTIC_ARRAY, RELIABLE)
         stream = _ResultStream(bag, results, ns, status_name, info.counts)
         cfg = outcome.config
-        ingest = Ingest(outcome.turntable_joint or "turntable", cfg.turntable_timeout_s, cfg.max_gap_s)
-        pending: dict[int, bytes] = {}  # input bytes by stamp until the ingest releases the sample
+        ingest = Ingest(None, outcome.turntable_joint or "turntable", cfg.turntable_timeout_s, cfg.max_gap_s)
 
         def release(flush: bool = False) -> None:
             for rel in ingest.release(flush):
                 ok = (np.isfinite(rel.omega_p).all(axis=1) & np.isfinite(rel.f_p).all(axis=1)).tolist()
-                for k, (stamp, theta) in enumerate(zip(rel.stamp_ns.tolist(), rel.theta.tolist())):
-                    data = pending.pop(stamp, None)
-                    if data is None or not ok[k]:
+                for k, (stamp, theta, data) in enumerate(zip(rel.stamp_ns.tolist(), rel.theta.tolist(),
+                                                            rel.payload)):
+                    if not ok[k]:
                         continue
                     stream.advance(stamp)
-                    q = (0.0, 0.0, 0.0, 1.0) if stream.q_bn is None else quat_times_rz(stream.q_bn, theta)
-                    bag.write_raw(ns + "imu/data", stamp, _with_orientation(data, imu, q, stream.cov))
+                    if rel.uncovered[k]:  # no turntable angle: the input orientation, covariance unknown
+                        out_data = cdr.imu_with_orientation(data, None, UNKNOWN_COVARIANCE)
+                    else:
+                        q = (0.0, 0.0, 0.0, 1.0) if stream.q_bn is None else quat_times_rz(stream.q_bn, theta)
+                        out_data = cdr.imu_with_orientation(data, q, stream.cov)
+                    bag.write_raw(ns + "imu/data", stamp, out_data)
                     info.counts[ns + "imu/data"] = info.counts.get(ns + "imu/data", 0) + 1
 
         first = True
         streams = [imu] + ([table] if table is not None else [])
         for n_msg, (topic, t_bag, data) in enumerate(src.messages(streams)):
-            if topic is imu:
-                if first:  # the frame of the bias vectors, as the node takes it from the input
-                    stream.imu_frame = m.deserialize(data, topic.msgtype).header.frame_id or "imu_link"
+            if topic is imu:  # the node's decode path (core.ingest / core.cdr), the input bytes kept
+                ingest.add_imu_cdr(data, recv_ns=t_bag, payload=bytes(data))
+                if first and ingest.frame is not None:  # the frame of the bias vectors, as the node's
+                    stream.imu_frame = ingest.frame or "imu_link"
                     first = False
-                fast = m.fast_imu(data)
-                if fast is None:
-                    stamp, w, f = m.imu_sample(m.deserialize(data, topic.msgtype))
-                    fast = (stamp, tuple(w.tolist()), tuple(f.tolist()))
-                ingest.add_imu(fast[0], fast[1], fast[2], recv_ns=t_bag)
-                pending[fast[0] or t_bag] = bytes(data)
             else:
-                fast = m.fast_joint_state(data)
-                if fast is None:
-                    msg = m.deserialize(data, topic.msgtype)
-                    fast = (stamp_ns(msg.header.stamp), list(msg.name), msg.position)
-                ingest.add_joint(fast[0], fast[1], fast[2], recv_ns=t_bag)
+                ingest.add_joint_cdr(data, recv_ns=t_bag)
             if n_msg % 500 == 499:
                 release()
         release(flush=True)

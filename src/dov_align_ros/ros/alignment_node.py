@@ -54,9 +54,10 @@ ENU_FRAME = "enu"
 PUBLISHERS_GONE_CHECKS = 2  # diagnostics periods without IMU publishers before end of data
 STALL_S = 1.0  # wall seconds without IMU data, while aligning, that /diagnostics reports as a stall
 PRE_SITE_MAX_SAMPLES = 200_000  # samples held while no site is known (then processed: skipped, counted)
-HOLD_WALL_S = 1.0
-"""Wall time a sample waits, beside turntable_timeout_s of stamp time, before its angle is held: the
-streams of one run may arrive that far apart on a loaded machine (core.ingest.Ingest.release)."""
+HOLD_WALL_S = 12.0
+"""Wall time a sample no turntable sample covers waits, beside turntable_timeout_s of stamp time, before
+it is decided without one (core.ingest.Ingest.release): two drivers of one run may start, or a loaded
+machine deliver their streams, that far apart, at any play rate."""
 
 
 class AlignmentNode(Node):
@@ -73,7 +74,6 @@ class AlignmentNode(Node):
         self._last_imu_wall: float | None = None
         self._finished = False
         self._warned: set[str] = set()
-        self._pending: dict[int, object] = {}  # IMU messages by stamp, waiting for release (imu/data)
 
         latched = latched_qos()
         pub = self.create_publisher
@@ -105,9 +105,9 @@ class AlignmentNode(Node):
             f"{cfg.fine_s:g} s (reuse {cfg.reuse_s:g} s); stamps from {self.np['stamp_source']}")
 
     # ------------------------------------------------------------------ state
-    def _new_stream(self, cfg: AlignmentConfig) -> None:
+    def _new_stream(self, cfg: AlignmentConfig, counts=None) -> None:
         self.cfg = cfg
-        self.stream = AlignmentStream(cfg, str(self.np["turntable_joint"]), HOLD_WALL_S)
+        self.stream = AlignmentStream(cfg, str(self.np["turntable_joint"]), HOLD_WALL_S, counts)
         self._apply_site()
         self._apply_reference()
         self._q_bn = None
@@ -141,24 +141,25 @@ class AlignmentNode(Node):
             self.get_logger().warning(text)
 
     # ------------------------------------------------------------------ input (input thread, under the lock)
-    def _on_input(self, imus, joints) -> None:
+    def _on_input(self, imu_raws, joint_raws) -> None:
+        """Serialized messages into the stream's decode path, the one replay uses: stamps (a zero one
+        included), malformed messages and pairing are decided there; the IMU bytes travel with their
+        sample for imu/data."""
         now = self.get_clock().now().nanoseconds
         receive = self.np["stamp_source"] == "receive"
-        for s, names, pos in joints:
-            self.stream.add_joint(0 if receive else s, names, pos, recv_ns=now)
-        keep = self._pending
+        st = self.stream
+        for raw in joint_raws:
+            st.add_joint_cdr(raw, now, receive)
         wall = time.monotonic()
-        for s, frame, w, f, raw in imus:
-            t = now if receive or s == 0 else s
-            self.stream.add_imu(t, w, f, frame, recv_ns=now, wall_s=wall)
-            keep[t] = raw
-        if imus:
+        for raw in imu_raws:
+            st.add_imu_cdr(raw, now, wall, raw, receive)
+        if imu_raws:
             self._last_imu_wall = time.monotonic()
-            self.facts.imu_frame = imus[-1][1]
-        if self.stream.ingest.stats.frame_changes:
-            self._warn_once("frame", "IMU frame_id changes between messages: two sensors on one topic? "
-                            "(the result is marked invalid; counted on /diagnostics)")
-        if self.stream.site is None and self.stream.ingest.waiting < PRE_SITE_MAX_SAMPLES:
+            self.facts.imu_frame = st.ingest.frame or ""
+        if st.ingest.last_malformed:
+            self._warn_once("malformed", f"malformed message dropped ({st.ingest.last_malformed}); counted "
+                            "on /diagnostics (rejected malformed, turntable rejected malformed)")
+        if st.site is None and st.ingest.waiting < PRE_SITE_MAX_SAMPLES:
             return  # hold the samples until the site is known (fix, transient-local)
         self._process(flush=False)  # (without a site, beyond the limit: skipped and counted)
 
@@ -166,17 +167,20 @@ class AlignmentNode(Node):
         released = self.stream.process(flush, time.monotonic())
         if not released:
             return
-        keep, q_bn, cov = self._pending, self._q_bn, self._cov
+        q_bn, cov = self._q_bn, self._cov
         for rel in released:
-            stamps = rel.stamp_ns.tolist()
             q = None if q_bn is None else quat_times_rz(q_bn, rel.theta).tolist()
-            for k, t in enumerate(stamps):
-                raw = keep.pop(t, None)
-                if raw is not None:
+            uncovered = rel.uncovered.tolist()
+            for k, raw in enumerate(rel.payload):
+                if raw is None:
+                    continue
+                if uncovered[k]:  # no turntable angle: the input orientation, covariance unknown
+                    self.inputs.publish_imu(self.pub_imu, raw, None, UNKNOWN_COVARIANCE)
+                else:
                     self.inputs.publish_imu(self.pub_imu, raw, q[k] if q is not None else None, cov)
-        if len(keep) > 100_000:  # stamps the ingest rejected (duplicates, outliers): never released
-            for t in sorted(keep)[: len(keep) - 50_000]:
-                del keep[t]
+        if self.stream.counts.frame_changes:
+            self._warn_once("frame", "IMU frame_id changes between messages: two sensors on one topic? "
+                            "(the result is marked invalid; counted on /diagnostics)")
         if self.stream.phase == "done" and not self._finished:
             self._finish_log()
 
@@ -212,18 +216,16 @@ class AlignmentNode(Node):
         with self._lock:
             self._restart("restart service")
             response.success = True
-            response.message = f"alignment restarted (restart {self.stream.pipeline.stats.restarts})"
+            response.message = f"alignment restarted (restart {self.stream.counts.restarts})"
         return response
 
     def _restart(self, reason: str, cfg: AlignmentConfig | None = None) -> None:
-        if cfg is None:
-            self.stream.restart(reason)
-        else:
+        if cfg is not None:
             old = self.stream
-            self._new_stream(cfg)
+            self._new_stream(cfg, old.counts)  # the run's counts go on
             if (cfg.turntable_timeout_s, cfg.max_gap_s) == (old.cfg.turntable_timeout_s, old.cfg.max_gap_s):
                 self.stream.ingest = old.ingest  # waiting samples and pairing go on
-            self.stream.pipeline.stats.restarts = old.pipeline.stats.restarts + 1
+        self.stream.restart(reason)
         self._q_bn, self._cov, self._finished = None, UNKNOWN_COVARIANCE.copy(), False
         self.get_logger().info(f"alignment restarted ({reason})")
 
@@ -285,7 +287,7 @@ class AlignmentNode(Node):
             res = self._result if self._result is not None else self.stream.result()
             arr = DiagnosticArray()
             arr.header.stamp = self.get_clock().now().to_msg()
-            arr.status = [build_status(res, self.stream.ingest.stats, facts)]
+            arr.status = [build_status(res, facts)]
             self.pub_diag.publish(arr)
 
     def _end_of_data(self) -> None:
@@ -300,8 +302,8 @@ class AlignmentNode(Node):
         if self._gone_checks >= PUBLISHERS_GONE_CHECKS or stalled:
             self.get_logger().info("end of data (IMU publishers gone): finishing the alignment"
                                    if not stalled else f"no IMU data for {tmo:g} s: finishing the alignment")
+            self._process(flush=True)  # the last samples, with their imu/data
             self.stream.finish()
-            self._process(flush=True)
             self._finish_log()
 
     def _finish_log(self) -> None:

@@ -7,8 +7,12 @@ when one estimator is spoiled (the message says which one is published), OK othe
 level is bytes (``DiagnosticStatus.OK`` is ``b'\\x00'``); :func:`level_name` turns it into text.
 
 Keys (values are text, numbers with the unit in the key): ``phase``, ``valid`` (``true``/``false``),
-``attitude valid``, ``samples used``, ``samples rejected``, ``rejected <reason>``, ``samples lost``,
-``turntable held samples``, ``samples without encoder``, ``frame changes``, ``DOV eta (arcsec)``,
+``attitude valid``, every count of :class:`~dov_align_ros.core.ingest.Counts` under its label
+(:data:`~dov_align_ros.core.ingest.COUNT_LABELS`: ``samples used``, ``samples rejected``, ``gaps``,
+``samples lost``, ``samples without turntable angle``, ``samples without encoder``, ``frame changes``,
+``samples skipped``, ``restarts``, ``stream epochs``, ``imu messages``, ``turntable messages``,
+``turntable rejected``, ``zero stamps``) with ``rejected <reason>`` and ``turntable rejected <reason>``
+(``malformed`` among them), ``DOV eta (arcsec)``,
 ``DOV xi (arcsec)`` and their ``1-sigma`` (n/a while invalid), the same per estimator with ``DOV <name>
 valid``, ``heading estimator`` (``kalman`` or ``lsq``), ``heading 1-sigma (arcsec)``,
 ``level E/N 1-sigma (arcsec)``, ``misalignment E/N/U (arcsec)``,
@@ -21,12 +25,13 @@ import math
 from dataclasses import dataclass
 
 from ..core.health import WARN, status_level
-from ..core.ingest import IngestStats
+from ..core.ingest import COUNT_LABELS
 from ..core.result import AlignmentResult
 from ..core.units import ARCSEC
 
 __all__ = [
-    "LEVEL_NAMES", "STATUS_NAME", "NodeFacts", "build_status", "level_name", "level_value", "status_values",
+    "LEVEL_NAMES", "STATUS_NAME", "NodeFacts", "build_status", "count_values", "level_name", "level_value",
+    "status_values",
 ]
 
 LEVEL_NAMES = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
@@ -69,23 +74,22 @@ def _fmt(v, digits: int = 4) -> str:
     return str(v)
 
 
-def build_status(result: AlignmentResult, ing: IngestStats, facts: NodeFacts):
+def count_values(counts) -> list[tuple[str, str]]:
+    """Every count under its /diagnostics key (:data:`~dov_align_ros.core.ingest.COUNT_LABELS`)."""
+    kv = [(label, str(getattr(counts, name))) for name, label in COUNT_LABELS.items()]
+    kv += [(f"rejected {reason}", str(n)) for reason, n in sorted(counts.rejected_by_reason.items())]
+    kv += [(f"turntable rejected {reason}", str(n))
+           for reason, n in sorted(counts.joint_rejected_by_reason.items())]
+    return kv
+
+
+def build_status(result: AlignmentResult, facts: NodeFacts):
     """A ``diagnostic_msgs/DiagnosticStatus`` for the current result (level: :func:`status_level`)."""
     from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
-    stats = result.stats
     kv: list[tuple[str, str]] = [("phase", result.phase), ("valid", "true" if result.valid else "false"),
                                  ("attitude valid", "true" if result.attitude_valid else "false")]
-    kv += [("samples used", str(stats.used)), ("samples rejected", str(stats.rejected))]
-    for reason, n in sorted(stats.rejected_by_reason.items()):
-        kv.append((f"rejected {reason}", str(n)))
-    kv += [("samples skipped", str(stats.skipped)), ("gaps", str(stats.gaps)),
-           ("restarts", str(stats.restarts)), ("samples lost", str(ing.lost)),
-           ("imu messages", str(ing.imu_messages)), ("turntable messages", str(ing.joint_messages)),
-           ("turntable rejected", str(sum(ing.joint_rejected.values()))),
-           ("turntable held samples", str(ing.held)), ("samples without encoder", str(ing.no_encoder)),
-           ("stream epochs", str(ing.epochs)), ("frame changes", str(ing.frame_changes)),
-           ("zero stamps", str(ing.zero_stamps))]
+    kv += count_values(result.stats)
     prim = result.primary_dov if result.valid else None
     kv += [("DOV estimator", str(result.dov_primary or "n/a")),
            ("heading estimator", str(result.heading_estimator or "n/a")),

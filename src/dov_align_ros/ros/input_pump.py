@@ -254,8 +254,11 @@ class InputPump:
             if self.stopping:
                 return
             self.wakeups += 1
-            joints = self.joint.take()
-            self._deliver(self.imu.take(), joints)
+            # The IMU queue first: every turntable message that arrived before the last IMU message
+            # taken is in this delivery (pairing decides on stamps, but a turntable message left for the
+            # next delivery could let an IMU sample look uncovered to a loaded node).
+            imus = self.imu.take()
+            self._deliver(imus, self.joint.take())
 
     def _run_executor(self) -> None:
         from rclpy.executors import SingleThreadedExecutor
@@ -278,9 +281,9 @@ class InputPump:
                         break
                 if self.stopping:
                     return
-                joints = self.joint.collected()
+                imus = self.imu.collected()
                 # No pause here: each spin takes one message, so waiting would only slow the reading.
-                self._deliver(self.imu.collected(), joints, pause=False)
+                self._deliver(imus, self.joint.collected(), pause=False)
         finally:
             executor.remove_node(self.node)
             executor.shutdown(timeout_sec=0.0)

@@ -54,4 +54,4 @@
     stamp_source: header              # header | receive
     finish_timeout_s: 0.0             # fallback: wall s without IMU data = end of data (0: off; the
                                       # end of data is the IMU publishers leaving)
-    imu_qos_depth: 2000               # input subscription depth, 2 s at 1 kHz (start-up only)
+    imu_qos_depth: 10000              # input subscription depth, 10 s at 1 kHz (start-up only)

@@ -60,8 +60,11 @@ def run(tmp_path_factory):
              for t in OUTPUTS}
     r.diag = s.collect(DiagnosticArray, "/diagnostics", default)
     r.imu = s.collect(Imu, "imu/data", QoSProfile(depth=20000))
+    # 20 s of input history at this feed's 2,000 messages/s per topic: a node loaded or slower than the
+    # feed falls behind instead of losing samples (it lost some at the default on a loaded machine, and
+    # its DOV then differed from the direct pipeline's by 0.02")
     r.node = NodeProcess(module_command("dov_align_ros.ros.alignment_node:main",
-                                        ["--params-file", str(PARAMS_FILE)]),
+                                        ["--params-file", str(PARAMS_FILE), "-p", "imu_qos_depth:=40000"]),
                          ros_env(DOMAIN), tmp / "alignment_node.log", "alignment_node")
     r.sim = None
     try:
@@ -116,8 +119,15 @@ def test_dov_within_1_arcsec_of_truth(run, direct):
 
 
 def test_same_numbers_as_direct_pipeline(run, direct):
+    from dov_align_ros.ros.diagnostics import count_values
+
     _, res, blk = direct
     lock = run.session.lock
+    # First every count (a lost message would show here, not as a number 0.02" off): the same as the
+    # direct run's, which used every sample.
+    _, _, values = alignment_status(run.diag)
+    assert {k: values.get(k) for k, _ in count_values(res.stats)} == dict(count_values(res.stats))
+    assert res.stats.used == res.stats.imu_messages == len(blk.stamp_ns)
     dov = _last(run.out["alignment/dov"], lock)
     prim = res.primary_dov
     assert abs(dov.vector.x - prim.eta_rad) < 1e-6 * ARCSEC
@@ -130,11 +140,6 @@ def test_same_numbers_as_direct_pipeline(run, direct):
     assert np.allclose(q, res.q_bn_xyzw, rtol=0, atol=1e-12)
     gb = _last(run.out["alignment/gyro_bias"], lock)
     assert np.allclose([gb.vector.x, gb.vector.y, gb.vector.z], res.gyro_bias_rps, rtol=0, atol=1e-15)
-    # No sample dropped: the node used exactly what was published and what the direct run used.
-    _, _, values = alignment_status(run.diag)
-    assert int(values["samples used"]) == res.stats.used == len(blk.stamp_ns)
-    assert int(values["imu messages"]) == len(blk.stamp_ns)
-    assert int(values["samples rejected"]) == 0 and int(values["gaps"]) == 0
     for name, est in res.dov.items():
         assert abs(float(values[f"DOV {name} eta (arcsec)"]) - est.eta_rad / ARCSEC) < 1e-3
 

@@ -46,9 +46,9 @@ NODE_PARAMS: tuple[NodeParam, ...] = (
               "fallback end of data: after this long (wall clock) without IMU samples a running alignment "
               "is finished as replay does at the end of a bag; 0: off (end of data is the IMU publishers "
               "leaving, so a CPU stall never ends an alignment)", 0.0, 3600.0),
-    NodeParam("imu_qos_depth", 2000,
+    NodeParam("imu_qos_depth", 10000,
               "history depth of the imu/data_raw and turntable/joint_states subscriptions "
-              "(2000: 2 s at 1 kHz); start-up only", 10, 100000,
-              read_only=True),
+              "(10000: 10 s at 1 kHz, what a stalled or loaded node may fall behind); start-up only",
+              10, 100000, read_only=True),
 )
 NODE_PARAM_NAMES = frozenset(p.name for p in NODE_PARAMS)

@@ -9,7 +9,8 @@ publishers' offer changes (:meth:`QosMatcher.check`, called about once a second 
 
 History depth: :data:`DEPTH_S` seconds at the highest supported rate, :data:`MAX_RATE_HZ` (the
 ``imu_qos_depth`` parameter overrides it): the reader keeps that much when the node falls behind
-(a CPU stall, a burst) before the oldest samples are overwritten.
+(a CPU stall, a burst) before the oldest samples are overwritten: 10 s, so a node stalled for 5 s at
+1 kHz loses nothing (with a publisher that keeps as much; ``imu_sim_node`` keeps 10 s of its rate).
 """
 
 from __future__ import annotations
@@ -21,8 +22,8 @@ __all__ = [
 ]
 
 MAX_RATE_HZ = 1000.0
-DEPTH_S = 2.0
-DEFAULT_DEPTH = int(MAX_RATE_HZ * DEPTH_S)  # 2000
+DEPTH_S = 10.0
+DEFAULT_DEPTH = int(MAX_RATE_HZ * DEPTH_S)  # 10000 (core.node_params: imu_qos_depth)
 RELIABLE, BEST_EFFORT = "reliable", "best_effort"
 
 

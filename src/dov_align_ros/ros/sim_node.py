@@ -11,6 +11,10 @@ Publishes (relative names; stamps = simulated sample time, ``Simulator.start_ns`
 * ``/clock`` (rosgraph_msgs/Clock, simulated time) when ``speed_factor != 1`` or ``publish_clock``.
 
 All publishers are RELIABLE (REP-2003: the subscriber picks sensor-data QoS if it wants best effort).
+``imu/data_raw`` and ``turntable/joint_states`` keep :data:`HISTORY_S` seconds of messages at the start-up
+``rate_hz * speed_factor`` (at least 1000): a reliable keep-last writer drops what a subscriber has not
+acknowledged once its history is full, and an accelerated feed fills 1000 in 0.5 s (measured: a node
+loaded for that long lost samples and its result differed from the replay's).
 Samples are published in timer-driven batches (``batch_period_s``, wall clock): at each tick every sample
 whose simulated time is due is sent, so 1 kHz at ``speed_factor`` 10 is 100 messages per 10 ms tick and no
 stamp is skipped when a tick comes late.
@@ -43,6 +47,7 @@ from .runtime import (
 NODE_NAME = "imu_sim_node"
 DEFAULT_CONFIG = "sim_table1.yaml"
 ACK_WAIT_S = 5.0  # longest wait at exit for the subscribers to acknowledge the last samples
+HISTORY_S = 10.0  # wall seconds of messages the sensor publishers keep for subscribers that fall behind
 INT32_MAX = 2**31 - 1
 
 
@@ -171,7 +176,7 @@ def _make_node_class():
             if values["wall_clock_stamps"]:
                 self.stamp_offset_ns = time.time_ns() - self.sim.start_ns
 
-            reliable = reliable_qos(1000)
+            reliable = reliable_qos(max(1000, int(HISTORY_S * self.sim.rate_hz * max(1.0, self.speed))))
             latched = latched_qos()
             self.pub_imu = self.create_publisher(Imu, "imu/data_raw", reliable)
             self.pub_joint = self.create_publisher(JointState, "turntable/joint_states", reliable)

@@ -259,7 +259,9 @@ class FastStampCollector:
     costs ~10 us each this way (deserialising and one callback per message would not keep up).
     """
 
-    def __init__(self, session: RosSession, msg_type, topic: str, qos=None, poll_s: float = 0.001):
+    def __init__(self, session: RosSession, msg_type, topic: str, qos=None, poll_s: float = 0.001,
+                 keep_data: bool = False):
+        """``keep_data``: also keep every message's bytes (:attr:`data`)."""
         import rclpy
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -269,6 +271,7 @@ class FastStampCollector:
         self.msg_type = msg_type
         self.stamps: list[int] = []
         self.recv_ns: list[int] = []
+        self.data: list[bytes] | None = [] if keep_data else None
         self._poll = poll_s
         self._stop = False
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -291,6 +294,8 @@ class FastStampCollector:
                             break
                         stamps.append(raw_stamp_ns(r[0]))
                         recv.append(clock())
+                        if self.data is not None:
+                            self.data.append(bytes(r[0]))
                         got += 1
             except Exception:
                 if self._stop:

@@ -32,7 +32,15 @@ from pathlib import Path
 
 import numpy as np
 
-from harness import NodeProcess, RosSession, alignment_status, module_command, ros_env, wait_until
+from harness import (
+    FastStampCollector,
+    NodeProcess,
+    RosSession,
+    alignment_status,
+    module_command,
+    ros_env,
+    wait_until,
+)
 
 IMU, JOINT = "i", "j"
 ALIGN = {"coarse_s": 20.0, "fine_s": 30.0, "reuse_s": 10.0}
@@ -132,12 +140,12 @@ class Feed:
     def describe(self) -> str:
         parts = [f"{self.rate:g}/s"]
         if self.imu_delay_s:
-            parts.append(f"IMU +{self.imu_delay_s:g} s")
+            parts.append(f"IMU +{self.imu_delay_s:.3g} s")
         if self.joint_delay_s:
-            parts.append(f"turntable +{self.joint_delay_s:g} s")
-        parts += [f"pause {s:g} s at {f:.0%}" for f, s in self.pauses]
+            parts.append(f"turntable +{self.joint_delay_s:.3g} s")
+        parts += [f"pause {s:.2g} s at {f:.0%}" for f, s in self.pauses]
         if self.node_stall:
-            parts.append(f"node stopped {self.node_stall[1]:g} s at {self.node_stall[0]:.0%}")
+            parts.append(f"node stopped {self.node_stall[1]:.2g} s at {self.node_stall[0]:.0%}")
         if self.busy:
             parts.append(f"{self.busy} busy loops")
         return ", ".join(parts)
@@ -170,50 +178,6 @@ class NodeOutcome:
     seconds: float = 0.0
 
 
-class _RawCollector:
-    """Every message of a topic as bytes, taken in a polling thread (imu/data at the feed's rate)."""
-
-    def __init__(self, session: RosSession, msg_type, topic: str):
-        import rclpy
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
-
-        self.node = rclpy.create_node(f"parity_raw_{abs(hash(topic)) % 10000}", context=session.context)
-        self.sub = self.node.create_subscription(
-            msg_type, topic, lambda m: None, QoSProfile(depth=50000, reliability=ReliabilityPolicy.RELIABLE),
-            raw=True)
-        self.msg_type = msg_type
-        self.data: list[bytes] = []
-        self._stop = False
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        h = self.sub.handle
-        while not self._stop:
-            got = 0
-            try:
-                with h:
-                    while True:
-                        r = h.take_message(self.msg_type, True)
-                        if r is None:
-                            break
-                        self.data.append(bytes(r[0]))
-                        got += 1
-            except Exception:
-                if self._stop:
-                    return
-            if not got:
-                time.sleep(0.002)
-
-    def close(self) -> None:
-        self._stop = True
-        self._thread.join(timeout=5.0)
-        try:
-            self.node.destroy_node()
-        except Exception:
-            pass
-
-
 OUTPUT_TOPICS = ("alignment/attitude", "alignment/misalignment", "alignment/dov", "alignment/gyro_bias",
                  "alignment/accel_bias")
 
@@ -236,7 +200,10 @@ def run_node(session: RosSession, domain: int, messages: list[Msg], truth, feed:
                        log_path, "alignment_node")
     feeder = rclpy.create_node(f"parity_feeder_{os.getpid()}_{int(t_start * 1000) % 100000}",
                                context=session.context)
-    back = _RawCollector(session, Imu, "imu/data") if with_imu_data else None
+    back = None
+    if with_imu_data:
+        back = FastStampCollector(session, Imu, "imu/data", keep_data=True,
+                                  qos=QoSProfile(depth=50000, reliability=ReliabilityPolicy.RELIABLE))
     busy: list[subprocess.Popen] = []
     stall: threading.Thread | None = None
     try:
@@ -255,7 +222,7 @@ def run_node(session: RosSession, domain: int, messages: list[Msg], truth, feed:
         feeder.create_publisher(QuaternionStamped, "reference/attitude", latched).publish(ref)
         ok = wait_until(lambda: pub[IMU].get_subscription_count() >= 1
                         and pub[JOINT].get_subscription_count() >= 1
-                        and (back is None or back.sub.get_publisher_count() >= 1), 60.0)
+                        and (back is None or back.publisher_count() >= 1), 60.0)
         assert ok, f"alignment_node did not subscribe\n{node.output()}"
         time.sleep(0.5)
         busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(feed.busy)]
@@ -286,6 +253,14 @@ def run_node(session: RosSession, domain: int, messages: list[Msg], truth, feed:
         busy = []
         done = wait_until(lambda: (alignment_status(diags) or (0, "", {}))[2].get("phase") == "done", 90.0)
         assert done, f"no done phase: {alignment_status(diags)}\n{node.output()}"
+        # The alignment may be done before the data end: wait for the node to have taken every message
+        # (a loaded node works through its backlog after the feed); a lost one shows in the comparison.
+        sent = (str(sum(m.kind == IMU for m in messages)), str(sum(m.kind == JOINT for m in messages)))
+
+        def taken() -> bool:
+            v = (alignment_status(diags) or (0, "", {}))[2]
+            return (v.get("imu messages"), v.get("turntable messages")) == sent
+        wait_until(taken, 60.0)
         got = {t: session.collect(QuaternionStamped if t.endswith("attitude") else Vector3Stamped, t, latched)
                for t in OUTPUT_TOPICS}
         wait_until(lambda: all(got.values()), 5.0)

@@ -92,7 +92,8 @@ def test_pump_delivers_every_message_and_follows_publisher_qos(session, mode, mo
     parent = rclpy.create_node(f"pump_{mode}", context=session.context)
     got_imu, got_joint, lock = [], [], threading.Lock()
 
-    def on_batch(imus, joints):
+    def on_batch(imus, joints, imu_received_ns):
+        assert len(imu_received_ns) == len(imus) and all(r > 0 for r in imu_received_ns)
         got_imu.extend(imus)
         got_joint.extend(joints)
 

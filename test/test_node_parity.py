@@ -20,8 +20,9 @@ from harness import RosSession, pick_domain  # noqa: E402
 
 pytestmark = pytest.mark.ros
 DOMAIN = pick_domain(49)
-CI_CASES = ["clean under load", "frame_id change", "malformed", "100 zero stamps", "turntable sent 2.3 s late",
-            "turntable sent 10 s late", "IMU pause 10 s", "node stopped 5 s", "bag loop"]
+CI_CASES = ["clean under load", "frame_id change", "malformed", "100 zero stamps",
+            "turntable sent 2.3 s late", "turntable sent 10 s late", "IMU pause 10 s", "node stopped 5 s",
+            "bag loop"]
 """The cases the node's own input path can get wrong (the others are stamp patterns core.ingest decides
 alike for any arrival: test_core_ingest.py; all of them in bench/parity_sweep.py)."""
 

@@ -358,25 +358,26 @@ class Ingest:
         """One serialized ``sensor_msgs/Imu`` (:func:`.cdr.decode_imu`): the one decode path of the node
         and replay. A message that does not decode is counted (``malformed``) and dropped: returns False.
         ``receive_stamps``: time from ``recv_ns`` instead of the header (the node's ``stamp_source``)."""
-        try:
-            stamp, frame, w, f = cdr.decode_imu(data)
-        except cdr.CdrError as exc:
-            self.last_malformed = f"Imu: {exc}"
-            self.reject_imu("malformed")
-            return False
-        self.add_imu(recv_ns if receive_stamps else stamp, w, f, frame, recv_ns, wall_s, payload)
-        return True
+        got = self._decode(cdr.decode_imu, data, "Imu", self.reject_imu)
+        if got is not None:
+            stamp, frame, w, f = got
+            self.add_imu(recv_ns if receive_stamps else stamp, w, f, frame, recv_ns, wall_s, payload)
+        return got is not None
 
     def add_joint_cdr(self, data: bytes | memoryview, recv_ns: int = 0, receive_stamps: bool = False) -> bool:
         """One serialized ``sensor_msgs/JointState``, as :meth:`add_imu_cdr`."""
+        got = self._decode(cdr.decode_joint_state, data, "JointState", self.reject_joint)
+        if got is not None:
+            self.add_joint(recv_ns if receive_stamps else got[0], got[1], got[2], recv_ns)
+        return got is not None
+
+    def _decode(self, decode, data, what: str, reject):
         try:
-            stamp, names, pos, _ = cdr.decode_joint_state(data)
+            return decode(data)
         except cdr.CdrError as exc:
-            self.last_malformed = f"JointState: {exc}"
-            self.reject_joint("malformed")
-            return False
-        self.add_joint(recv_ns if receive_stamps else stamp, names, pos, recv_ns)
-        return True
+            self.last_malformed = f"{what}: {exc}"
+            reject("malformed")
+            return None
 
     def add_imu(self, stamp_ns: int, omega_p: Sequence[float], f_p: Sequence[float], frame_id: str = "",
                 recv_ns: int = 0, wall_s: float = 0.0, payload: object = None) -> None:

@@ -1,10 +1,11 @@
 """``alignment_node``: the live alignment, a thin adapter over
 :class:`~dov_align_ros.core.stream.AlignmentStream`.
 
-The node decodes messages and hands them to the same stream that ``dov-align replay`` drives; pairing,
-checks and validity happen there, on stamps only, so the node and a replay of the same messages give the
-same numbers whatever the arrival order (as long as neither sensor stream lags the other by more than
-``turntable_timeout_s``).
+The node hands the serialized messages to the same stream that ``dov-align replay`` drives; decoding,
+stamps, pairing, checks, counts and validity happen there, on stamps only, so the node and a replay of
+the same messages give the same numbers, counts and reasons whatever the arrival order (as long as
+neither sensor stream lags the other by more than ``turntable_timeout_s`` of stamps or
+:data:`HOLD_WALL_S` of wall time; test/test_node_parity.py).
 
 * Inputs: ``imu/data_raw`` and ``turntable/joint_states`` (read by their own thread, :mod:`.input_pump`,
   QoS matched to the publishers), ``reference/attitude`` and ``fix`` (transient-local).
@@ -141,17 +142,21 @@ class AlignmentNode(Node):
             self.get_logger().warning(text)
 
     # ------------------------------------------------------------------ input (input thread, under the lock)
-    def _on_input(self, imu_raws, joint_raws) -> None:
+    def _on_input(self, imu_raws, joint_raws, imu_received_ns) -> None:
         """Serialized messages into the stream's decode path, the one replay uses: stamps (a zero one
         included), malformed messages and pairing are decided there; the IMU bytes travel with their
-        sample for imu/data."""
+        sample for imu/data. Each IMU sample's wall time (for HOLD_WALL_S) is when the middleware
+        received it, so a node that is behind its input does not eat into that margin."""
         now = self.get_clock().now().nanoseconds
         receive = self.np["stamp_source"] == "receive"
         st = self.stream
         for raw in joint_raws:
             st.add_joint_cdr(raw, now, receive)
-        wall = time.monotonic()
-        for raw in imu_raws:
+        mono, real = time.monotonic(), time.time_ns()
+        if len(imu_received_ns) != len(imu_raws):
+            imu_received_ns = [0] * len(imu_raws)
+        for raw, rx in zip(imu_raws, imu_received_ns):
+            wall = mono - max(0.0, (real - rx) * 1e-9) if rx else mono
             st.add_imu_cdr(raw, now, wall, raw, receive)
         if imu_raws:
             self._last_imu_wall = time.monotonic()

@@ -3,7 +3,9 @@ bytes, read by a thread of their own and handed over in batches.
 
 The subscriptions (``raw=True``: no deserialization in rclpy, the node decodes with :mod:`..core.cdr`)
 live on a companion node ``<name>_input`` (the node's namespace, the global remappings) that the node's
-executor never sees. The thread takes everything waiting and calls ``on_batch(imu_raws, joint_raws)``
+executor never sees. The thread takes everything waiting and calls ``on_batch(imu_raws, joint_raws,
+imu_received_ns)`` (the last: when the middleware received each IMU message, ns of the system clock, 0
+where unknown: what a wall-clock wait is measured from, not from when a busy node got to it)
 under the node's lock. In ``waitset`` mode deliveries are at least :data:`BATCH_PERIOD_S` apart (the
 messages wait in the subscription's history meanwhile): at 1 kHz that is ~5 samples per call instead of
 one, which cuts the node's per-sample Python cost by about 3 (measured: 141 -> 42 us), for at most 5 ms
@@ -89,30 +91,41 @@ class _Stream:
     def __init__(self, pump: InputPump, msg_type, topic: str):
         self.pump, self.msg_type, self.topic = pump, msg_type, topic
         self.pending: list[bytes] = []  # executor mode: what the callback got
+        self.pending_rx: list[int] = []  # and when the middleware received each (ns, system clock)
         self.sub = None
         self.matcher: QosMatcher | None = None
         self.subscribe(RELIABLE)
 
     def subscribe(self, reliability: str) -> None:
         node, old = self.pump.node, self.sub
-        self.sub = node.create_subscription(self.msg_type, self.topic, self.pending.append,
+        self.sub = node.create_subscription(self.msg_type, self.topic, self._on_message,
                                             sensor_profile(reliability, self.pump.depth),
                                             raw=True, event_callbacks=self.pump.events)
         if old is not None:
             if self.pump.mode == "waitset":  # what the old one still holds goes out with the next take
-                self.pending.extend(self._take_from(old))
+                raws, rx = self._take_from(old)
+                self.pending.extend(raws)
+                self.pending_rx.extend(rx)
             node.destroy_subscription(old)
         if self.matcher is None:
             self.matcher = QosMatcher(node, self.sub.topic_name, reliability)
 
-    def take(self) -> list[bytes]:
-        """Waitset mode: the messages waiting (up to :data:`TAKE_LIMIT`), as the executor takes them."""
-        if self.pending:
-            return self.collected() + self._take_from(self.sub)
-        return self._take_from(self.sub)
+    def _on_message(self, raw: bytes, info) -> None:
+        self.pending.append(raw)
+        self.pending_rx.append(int(info.get("received_timestamp", 0)))
 
-    def _take_from(self, sub) -> list[bytes]:
+    def take(self) -> tuple[list[bytes], list[int]]:
+        """Waitset mode: the messages waiting (up to :data:`TAKE_LIMIT`), as the executor takes them,
+        and when the middleware received each (ns, system clock; 0 unknown)."""
+        raws, rx = self._take_from(self.sub)
+        if self.pending:
+            old, old_rx = self.collected()
+            return old + raws, old_rx + rx
+        return raws, rx
+
+    def _take_from(self, sub) -> tuple[list[bytes], list[int]]:
         out: list[bytes] = []
+        rx: list[int] = []
         handle = sub.handle
         take = handle.take_message
         with handle:
@@ -121,18 +134,21 @@ class _Stream:
                 if got is None:
                     break
                 out.append(got[0])
-        return out
+                rx.append(int(got[1].get("received_timestamp", 0)))
+        return out, rx
 
-    def collected(self) -> list[bytes]:
+    def collected(self) -> tuple[list[bytes], list[int]]:
         out, self.pending[:] = list(self.pending), []
-        return out
+        rx, self.pending_rx[:] = list(self.pending_rx), []
+        return out, rx
 
 
 class InputPump:
-    """The thread that reads both streams and calls ``on_batch(imu_raws, joint_raws)`` under ``lock``."""
+    """The thread that reads both streams and calls ``on_batch(imu_raws, joint_raws, imu_received_ns)``
+    under ``lock``."""
 
     def __init__(self, parent, imu_type, joint_type, depth: int,
-                 on_batch: Callable[[list[bytes], list[bytes]], None], lock, mode: str = "waitset",
+                 on_batch: Callable[[list[bytes], list[bytes], list[int]], None], lock, mode: str = "waitset",
                  on_error: Callable[[BaseException], None] | None = None,
                  on_info: Callable[[str], None] | None = None, batch_period_s: float = BATCH_PERIOD_S):
         import rclpy
@@ -206,13 +222,14 @@ class InputPump:
         else:
             raise exc
 
-    def _deliver(self, imus: list[bytes], joints: list[bytes], pause: bool = True) -> None:
-        if not (imus or joints):
+    def _deliver(self, imus: tuple[list[bytes], list[int]], joints: tuple[list[bytes], list[int]],
+                 pause: bool = True) -> None:
+        if not (imus[0] or joints[0]):
             return
         t0 = time.monotonic()
         try:
             with self.lock:
-                self.on_batch(imus, joints)
+                self.on_batch(imus[0], joints[0], imus[1])
         except Exception as exc:  # a bug must not silently stop the input path
             if self.stopping:
                 return

@@ -3,9 +3,10 @@
 :meth:`~dov_align_ros.core.stream.AlignmentStream.add_imu_cdr` / ``add_joint_cdr``, the decode path
 ``dov-align replay`` uses too (:mod:`..core.cdr`; a message that does not decode is counted there).
 
-``on_batch(imu_raws, joint_raws)`` is called under the node's lock with the bytes in the order they were
-taken (the IMU queue first, then the turntable's: a turntable message that came before an IMU message is
-never left for a later batch); the order does not matter downstream (pairing is by stamp,
+``on_batch(imu_raws, joint_raws, imu_received_ns)`` is called under the node's lock with the bytes in the
+order they were taken (the IMU queue first, then the turntable's: a turntable message that came before an
+IMU message is never left for a later batch) and when the middleware received each IMU message (ns,
+system clock; 0 unknown); the order does not matter downstream (pairing is by stamp,
 :mod:`~dov_align_ros.core.ingest`).
 """
 
@@ -33,17 +34,19 @@ class InputStreams:
         self.mode = self._pump.mode if self._pump is not None else "callbacks"
         if self._pump is None:  # DOV_ALIGN_INPUT=callbacks: the node's own executor, one callback each
             qos = sensor_qos(depth)
-            self._sub_imu = node.create_subscription(Imu, IMU_TOPIC, lambda r: self._locked([r], []), qos,
-                                                     raw=True)
-            node.create_subscription(JointState, JOINT_TOPIC, lambda r: self._locked([], [r]), qos, raw=True)
+            self._sub_imu = node.create_subscription(
+                Imu, IMU_TOPIC, lambda r, info: self._locked([r], [], [info.get("received_timestamp", 0)]),
+                qos, raw=True)
+            node.create_subscription(JointState, JOINT_TOPIC, lambda r: self._locked([], [r], []), qos,
+                                     raw=True)
 
-    def _locked(self, imu_raws, joint_raws) -> None:
+    def _locked(self, imu_raws, joint_raws, imu_rx) -> None:
         with self._lock:
-            self._handle(imu_raws, joint_raws)
+            self._handle(imu_raws, joint_raws, imu_rx)
 
-    def _handle(self, imu_raws: list, joint_raws: list) -> None:
+    def _handle(self, imu_raws: list, joint_raws: list, imu_rx: list) -> None:
         self._busy = self._busy or bool(imu_raws or joint_raws)
-        self._on_batch(imu_raws, joint_raws)
+        self._on_batch(imu_raws, joint_raws, imu_rx)
 
     @staticmethod
     def publish_imu(pub, raw: bytes, q_xyzw, cov) -> None:

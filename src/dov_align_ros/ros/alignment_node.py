@@ -57,8 +57,9 @@ STALL_S = 1.0  # wall seconds without IMU data, while aligning, that /diagnostic
 PRE_SITE_MAX_SAMPLES = 200_000  # samples held while no site is known (then processed: skipped, counted)
 HOLD_WALL_S = 12.0
 """Wall time a sample no turntable sample covers waits, beside turntable_timeout_s of stamp time, before
-it is decided without one (core.ingest.Ingest.release): two drivers of one run may start, or a loaded
-machine deliver their streams, that far apart, at any play rate."""
+it is decided without one (core.ingest.Ingest.release): from the middleware's reception of the sample to
+the last time the turntable queue was found empty, so two streams may arrive that far apart, at any play
+rate, however far behind its input the node is."""
 
 
 class AlignmentNode(Node):
@@ -169,7 +170,9 @@ class AlignmentNode(Node):
         self._process(flush=False)  # (without a site, beyond the limit: skipped and counted)
 
     def _process(self, flush: bool) -> None:
-        released = self.stream.process(flush, time.monotonic())
+        # The wall-clock margin counts to when the turntable queue was last drained, not to now: a node
+        # behind its input must not decide a sample uncovered while the covering message waits in DDS.
+        released = self.stream.process(flush, self.inputs.turntable_drained())
         if not released:
             return
         q_bn, cov = self._q_bn, self._cov

@@ -29,6 +29,7 @@ where the version check passes (``waitset`` too: the private calls are never use
 
 from __future__ import annotations
 
+import math
 import os
 import threading
 import time
@@ -170,6 +171,9 @@ class InputPump:
         self._thread = threading.Thread(target=self._run, name="alignment_input", daemon=True)
         self.wakeups = 0
         self.qos_changes = 0
+        self.turntable_drained = -math.inf
+        """When (time.monotonic) the turntable queue was last found empty: every turntable message the
+        middleware had received by then has been delivered (what the node's wall-clock margin counts to)."""
         self.error: BaseException | None = None
 
     # ------------------------------------------------------------------ control
@@ -275,7 +279,11 @@ class InputPump:
             # taken is in this delivery (pairing decides on stamps, but a turntable message left for the
             # next delivery could let an IMU sample look uncovered to a loaded node).
             imus = self.imu.take()
-            self._deliver(imus, self.joint.take())
+            t_joint = time.monotonic()
+            joints = self.joint.take()
+            if len(joints[0]) < TAKE_LIMIT:
+                self.turntable_drained = t_joint
+            self._deliver(imus, joints)
 
     def _run_executor(self) -> None:
         from rclpy.executors import SingleThreadedExecutor
@@ -293,8 +301,12 @@ class InputPump:
                 until = time.monotonic() + self.batch_period_s
                 for _ in range(TAKE_LIMIT):
                     n = len(self.imu.pending) + len(self.joint.pending)
+                    t_spin = time.monotonic()
                     executor.spin_once(timeout_sec=0.0)
-                    if len(self.imu.pending) + len(self.joint.pending) == n or time.monotonic() > until:
+                    if len(self.imu.pending) + len(self.joint.pending) == n:
+                        self.turntable_drained = t_spin  # nothing left to take at t_spin
+                        break
+                    if time.monotonic() > until:
                         break
                 if self.stopping:
                     return

@@ -12,6 +12,7 @@ system clock; 0 unknown); the order does not matter downstream (pairing is by st
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 
 from sensor_msgs.msg import Imu, JointState
@@ -52,6 +53,11 @@ class InputStreams:
     def publish_imu(pub, raw: bytes, q_xyzw, cov) -> None:
         """imu/data: the input's bytes with the orientation (and its covariance) written in."""
         pub.publish(cdr.imu_with_orientation(raw, q_xyzw, [float(v) for v in cov]))
+
+    def turntable_drained(self) -> float:
+        """time.monotonic() when every turntable message received so far had been delivered (the input
+        thread last found the queue empty); in ``callbacks`` mode: now (best effort)."""
+        return self._pump.turntable_drained if self._pump is not None else time.monotonic()
 
     def imu_publishers(self) -> int:
         if self._pump is not None:

@@ -11,7 +11,6 @@ import pytest
 import yaml
 
 from dov_align_ros.core.config import AlignmentConfig
-from dov_align_ros.core.ingest import IngestStats
 from dov_align_ros.core.status import FIXED_KEYS, KEY_FAMILIES, PHASES, StatusFacts, status_report
 from dov_align_ros.core.stream import AlignmentStream
 from dov_align_ros.offline import messages as m
@@ -62,7 +61,7 @@ def test_status_report_in_every_phase():
     seen = {}
     blk = sim.all_samples()
     facts = StatusFacts(site="x", reference="topic", imu_publishers=1, input_mode="test")
-    seen["waiting"] = _check(status_report(stream.result(), IngestStats(), facts)[2])
+    seen["waiting"] = _check(status_report(stream.result(), facts)[2])
     stream.set_site(tr.lat_deg, tr.lon_deg, tr.h_m)
     stream.set_reference(tr.q_bn_xyzw)
     for k, t in enumerate(blk.stamp_ns.tolist()):
@@ -71,9 +70,9 @@ def test_status_report_in_every_phase():
         if k % 200 == 0:
             stream.process()
             res = stream.result()
-            seen.setdefault(res.phase, _check(status_report(res, stream.ingest.stats, facts)[2]))
+            seen.setdefault(res.phase, _check(status_report(res, facts)[2]))
     res = stream.finish()
-    seen["done"] = _check(status_report(res, stream.ingest.stats, facts)[2])
+    seen["done"] = _check(status_report(res, facts)[2])
     assert set(seen) == set(PHASES)
     assert seen["waiting"]["valid"] == "false" and seen["done"]["valid"] == "true"
     assert seen["done"]["DOV lsq valid"] == "true" and seen["waiting"]["DOV lsq valid"] == "n/a"

@@ -119,15 +119,15 @@ def test_dov_within_1_arcsec_of_truth(run, direct):
 
 
 def test_same_numbers_as_direct_pipeline(run, direct):
+    from dov_align_ros.ros.diagnostics import count_values
+
     _, res, blk = direct
     lock = run.session.lock
-    # First the counts (a lost message shows here, not as a number 0.02" off): the node used exactly
-    # what was published and what the direct run used.
+    # First every count (a lost message would show here, not as a number 0.02" off): the same as the
+    # direct run's, which used every sample.
     _, _, values = alignment_status(run.diag)
-    assert {k: int(values[k]) for k in ("samples used", "imu messages", "samples rejected", "gaps",
-                                        "samples lost", "restarts")} == {
-        "samples used": res.stats.used, "imu messages": len(blk.stamp_ns), "samples rejected": 0,
-        "gaps": 0, "samples lost": 0, "restarts": 0}
+    assert {k: values.get(k) for k, _ in count_values(res.stats)} == dict(count_values(res.stats))
+    assert res.stats.used == res.stats.imu_messages == len(blk.stamp_ns)
     dov = _last(run.out["alignment/dov"], lock)
     prim = res.primary_dov
     assert abs(dov.vector.x - prim.eta_rad) < 1e-6 * ARCSEC

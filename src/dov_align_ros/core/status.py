@@ -14,12 +14,12 @@ import math
 from dataclasses import dataclass
 
 from .health import WARN, status_level
-from .ingest import IngestStats
+from .ingest import COUNT_LABELS
 from .result import ESTIMATOR_NAMES, AlignmentResult
 from .units import ARCSEC
 
 __all__ = [
-    "FIXED_KEYS", "KEY_FAMILIES", "PHASES", "StatusFacts", "estimator_keys", "status_report",
+    "FIXED_KEYS", "KEY_FAMILIES", "PHASES", "StatusFacts", "count_values", "estimator_keys", "status_report",
 ]
 
 PHASES = ("waiting", "coarse", "fine", "done")
@@ -32,9 +32,7 @@ def estimator_keys(name: str) -> tuple[str, ...]:
 
 FIXED_KEYS: tuple[str, ...] = (
     "phase", "valid", "final", "attitude valid",
-    "samples used", "samples rejected", "samples skipped", "gaps", "restarts", "samples lost",
-    "imu messages", "turntable messages", "turntable rejected", "turntable held samples",
-    "samples without encoder", "stream epochs", "frame changes", "zero stamps",
+    *COUNT_LABELS.values(),
     "DOV estimator", "heading estimator", "DOV eta (arcsec)", "DOV xi (arcsec)",
     "DOV eta 1-sigma (arcsec)", "DOV xi 1-sigma (arcsec)", "DOV eta-xi correlation",
     *(k for name in ESTIMATOR_NAMES for k in estimator_keys(name)),
@@ -43,7 +41,7 @@ FIXED_KEYS: tuple[str, ...] = (
     "heading (deg)", "pitch (deg)", "roll (deg)", "coarse time (s)", "fine time (s)",
     "imu frame", "site", "reference", "reference rejected", "imu publishers", "input", "imu stream lost",
 )
-KEY_FAMILIES: tuple[str, ...] = ("rejected ", "check ")
+KEY_FAMILIES: tuple[str, ...] = ("rejected ", "turntable rejected ", "check ")
 
 
 @dataclass
@@ -81,7 +79,13 @@ def _bool(v: bool) -> str:
     return "true" if v else "false"
 
 
-def status_report(result: AlignmentResult, ing: IngestStats, facts: StatusFacts
+def count_values(counts) -> list[tuple[str, str]]:
+    """Every count (:class:`~.ingest.Counts`) under its key (:data:`~.ingest.COUNT_LABELS`), in that
+    order."""
+    return [(label, str(getattr(counts, name))) for name, label in COUNT_LABELS.items()]
+
+
+def status_report(result: AlignmentResult, facts: StatusFacts
                   ) -> tuple[int, str, list[tuple[str, str]]]:
     """(level 0-2, message, [(key, value)]) of one status: level and message from
     :func:`~dov_align_ros.core.health.status_level` plus the producer's facts."""
@@ -90,14 +94,7 @@ def status_report(result: AlignmentResult, ing: IngestStats, facts: StatusFacts
     kv: list[tuple[str, str]] = [
         ("phase", result.phase), ("valid", _bool(result.valid)), ("final", _bool(final)),
         ("attitude valid", _bool(result.attitude_valid)),
-        ("samples used", str(stats.used)), ("samples rejected", str(stats.rejected)),
-        ("samples skipped", str(stats.skipped)), ("gaps", str(stats.gaps)), ("restarts", str(stats.restarts)),
-        ("samples lost", str(ing.lost)), ("imu messages", str(ing.imu_messages)),
-        ("turntable messages", str(ing.joint_messages)),
-        ("turntable rejected", str(sum(ing.joint_rejected.values()))),
-        ("turntable held samples", str(ing.held)), ("samples without encoder", str(ing.no_encoder)),
-        ("stream epochs", str(ing.epochs)), ("frame changes", str(ing.frame_changes)),
-        ("zero stamps", str(ing.zero_stamps)),
+        *count_values(stats),
         ("DOV estimator", str(result.dov_primary or "n/a")),
         ("heading estimator", str(result.heading_estimator or "n/a")),
     ]
@@ -131,6 +128,8 @@ def status_report(result: AlignmentResult, ing: IngestStats, facts: StatusFacts
            ("input", facts.input_mode or "n/a"), ("imu stream lost", str(facts.imu_stalls))]
     for reason, n in sorted(stats.rejected_by_reason.items()):
         kv.append((f"rejected {reason}", str(n)))
+    for reason, n in sorted(stats.joint_rejected_by_reason.items()):
+        kv.append((f"turntable rejected {reason}", str(n)))
     for k, v in result.checks.items():
         kv.append((f"check {k}", _fmt(v, 4)))
     level, msg = status_level(result)

@@ -29,13 +29,13 @@ from typing import Any
 
 import numpy as np
 
+from ..core import cdr
 from ..core.gravity_disturbance import site_gravity
-from ..core.ingest import Ingest, IngestStats
+from ..core.ingest import Ingest
 from ..core.published import OUTPUT_TOPICS, published_values
 from ..core.result import AlignmentResult, covariance_diag
 from ..core.rotations import quat_times_rz
 from ..core.status import StatusFacts, status_report
-from ..core.units import stamp_ns
 from . import messages as m
 from .reader import BagReader
 from .writer import LATCHED, RELIABLE, BagWriter
@@ -132,42 +132,25 @@ def result_outputs(result: AlignmentResult, imu_frame: str, g: float | None = No
 
 
 def diagnostics_msg(result: AlignmentResult, status_name: str, hardware_id: str,
-                    ingest: IngestStats | None = None, facts: StatusFacts | None = None) -> Any:
+                    facts: StatusFacts | None = None) -> Any:
     """``/diagnostics`` for ``result``: level, message and keys as the node's
     (:func:`dov_align_ros.core.status.status_report`)."""
     facts = facts or StatusFacts(name=status_name, imu_frame=hardware_id, imu_publishers=None,
                                  input_mode="bag")
-    level, message, kv = status_report(result, ingest or IngestStats(), facts)
+    level, message, kv = status_report(result, facts)
     status = _DiagnosticStatus(level=level, name=status_name, message=message, hardware_id=status_name,
                                values=[_KeyValue(key=k, value=v) for k, v in kv])
     return _DiagnosticArray(header=m.header(int(result.stamp_ns or 0), ""), status=[status])
 
 
 # ------------------------------------------------------------------------------------------------
-def _with_orientation(data: bytes, topic: Any, q_xyzw: Any, cov: np.ndarray) -> bytes:
-    """The CDR ``Imu`` ``data`` with orientation and its covariance replaced (the rest untouched)."""
-    if len(data) >= 16 and data[1] == 1:  # little-endian CDR: patch the 13 doubles in place
-        (n,) = struct.unpack_from("<I", data, 12)
-        base = 4 + ((12 + n + 7) & ~7)  # after the header, aligned for float64 (as messages.fast_imu)
-        if len(data) >= base + _ORIENTATION.size:
-            buf = bytearray(data)
-            _ORIENTATION.pack_into(buf, base, *(float(v) for v in q_xyzw), *(float(v) for v in cov))
-            return bytes(buf)
-    msg = m.deserialize(data, topic.msgtype)
-    o = msg.orientation
-    o.x, o.y, o.z, o.w = (float(v) for v in q_xyzw)
-    msg.orientation_covariance = np.asarray(cov, dtype=np.float64).copy()
-    return m.serialize(msg)
-
-
 class _ResultStream:
     """The result snapshots in stamp order; :meth:`advance` writes those up to a stamp."""
 
-    def __init__(self, bag: BagWriter, results: list[tuple[AlignmentResult, IngestStats]], ns: str,
+    def __init__(self, bag: BagWriter, results: list[AlignmentResult], ns: str,
                  facts: StatusFacts, g: float, counts: dict[str, int]) -> None:
         self.bag, self.ns, self.facts, self.g, self.counts = bag, ns, facts, g, counts
-        self.results = sorted((r for r in results if r[0].stamp_ns is not None),
-                              key=lambda r: int(r[0].stamp_ns))
+        self.results = sorted((r for r in results if r.stamp_ns is not None), key=lambda r: int(r.stamp_ns))
         self.next = 0
         self.q_bn: np.ndarray | None = None
         self.cov = UNKNOWN_COVARIANCE.copy()
@@ -175,7 +158,7 @@ class _ResultStream:
 
     def advance(self, stamp: int | None) -> None:
         while self.next < len(self.results):
-            res, ingest = self.results[self.next]
+            res = self.results[self.next]
             if stamp is not None and int(res.stamp_ns) > stamp:
                 return
             self.next += 1
@@ -183,8 +166,7 @@ class _ResultStream:
             for topic, msg in result_outputs(res, self.imu_frame, self.g).items():
                 self._write(self.ns + topic, t, msg)
             self.facts.imu_frame = self.imu_frame
-            self._write("/diagnostics", t, diagnostics_msg(res, self.facts.name, self.imu_frame, ingest,
-                                                           self.facts))
+            self._write("/diagnostics", t, diagnostics_msg(res, self.facts.name, self.imu_frame, self.facts))
             if res.q_bn_xyzw is not None:  # as the node fills imu/data
                 self.q_bn = np.asarray(res.q_bn_xyzw, dtype=float)
                 fine = res.phase in ("fine", "done")
@@ -205,9 +187,9 @@ def write_result_bag(outcome: Any, out: str | Path, storage: str = "mcap",
     and the input bag is read again for ``imu/data``. Raises :class:`BagError`; leaves no half bag.
     """
 
-    results = [(p.result, p.ingest) for p in outcome.history]
-    if outcome.result is not None and (not results or results[-1][0] is not outcome.result):
-        results.append((outcome.result, outcome.ingest))
+    results = [p.result for p in outcome.history]
+    if outcome.result is not None and (not results or results[-1] is not outcome.result):
+        results.append(outcome.result)
     lat, _, h = outcome.site
     facts = StatusFacts(name=status_name, site=f"{lat:.6f}, {outcome.site[1]:.6f}, {h:.1f} m "
                                                  f"({outcome.site_source})",
@@ -226,40 +208,34 @@ def write_result_bag(outcome: Any, out: str | Path, storage: str = "mcap",
         bag.add_topic("/diagnostics", DIAGNOSTIC_ARRAY, RELIABLE)
         stream = _ResultStream(bag, results, ns, facts, g, info.counts)
         cfg = outcome.config
-        ingest = Ingest(outcome.turntable_joint or "turntable", cfg.turntable_timeout_s, cfg.max_gap_s)
-        pending: dict[int, bytes] = {}  # input bytes by stamp until the ingest releases the sample
+        ingest = Ingest(None, outcome.turntable_joint or "turntable", cfg.turntable_timeout_s, cfg.max_gap_s)
 
         def release(flush: bool = False) -> None:
             for rel in ingest.release(flush):
                 ok = (np.isfinite(rel.omega_p).all(axis=1) & np.isfinite(rel.f_p).all(axis=1)).tolist()
-                for k, (stamp, theta) in enumerate(zip(rel.stamp_ns.tolist(), rel.theta.tolist())):
-                    data = pending.pop(stamp, None)
-                    if data is None or not ok[k]:
+                for k, (stamp, theta, data) in enumerate(zip(rel.stamp_ns.tolist(), rel.theta.tolist(),
+                                                            rel.payload)):
+                    if not ok[k]:
                         continue
                     stream.advance(stamp)
-                    q = (0.0, 0.0, 0.0, 1.0) if stream.q_bn is None else quat_times_rz(stream.q_bn, theta)
-                    bag.write_raw(ns + "imu/data", stamp, _with_orientation(data, imu, q, stream.cov))
+                    if rel.uncovered[k]:  # no turntable angle: the input orientation, covariance unknown
+                        out_data = cdr.imu_with_orientation(data, None, UNKNOWN_COVARIANCE)
+                    else:
+                        q = (0.0, 0.0, 0.0, 1.0) if stream.q_bn is None else quat_times_rz(stream.q_bn, theta)
+                        out_data = cdr.imu_with_orientation(data, q, stream.cov)
+                    bag.write_raw(ns + "imu/data", stamp, out_data)
                     info.counts[ns + "imu/data"] = info.counts.get(ns + "imu/data", 0) + 1
 
         first = True
         streams = [imu] + ([table] if table is not None else [])
         for n_msg, (topic, t_bag, data) in enumerate(src.messages(streams)):
-            if topic is imu:
-                if first:  # the frame of the bias vectors, as the node takes it from the input
-                    stream.imu_frame = m.deserialize(data, topic.msgtype).header.frame_id or "imu_link"
+            if topic is imu:  # the node's decode path (core.ingest / core.cdr), the input bytes kept
+                ingest.add_imu_cdr(data, recv_ns=t_bag, payload=bytes(data))
+                if first and ingest.frame is not None:  # the frame of the bias vectors, as the node's
+                    stream.imu_frame = ingest.frame or "imu_link"
                     first = False
-                fast = m.fast_imu(data)
-                if fast is None:
-                    stamp, w, f = m.imu_sample(m.deserialize(data, topic.msgtype))
-                    fast = (stamp, tuple(w.tolist()), tuple(f.tolist()))
-                ingest.add_imu(fast[0], fast[1], fast[2], recv_ns=t_bag)
-                pending[fast[0] or t_bag] = bytes(data)
             else:
-                fast = m.fast_joint_state(data)
-                if fast is None:
-                    msg = m.deserialize(data, topic.msgtype)
-                    fast = (stamp_ns(msg.header.stamp), list(msg.name), msg.position)
-                ingest.add_joint(fast[0], fast[1], fast[2], recv_ns=t_bag)
+                ingest.add_joint_cdr(data, recv_ns=t_bag)
             if n_msg % 500 == 499:
                 release()
         release(flush=True)

@@ -1,10 +1,11 @@
 """``alignment_node``: the live alignment, a thin adapter over
 :class:`~dov_align_ros.core.stream.AlignmentStream`.
 
-The node decodes messages and hands them to the same stream that ``dov-align replay`` drives; pairing,
-checks and validity happen there, on stamps only, so the node and a replay of the same messages give the
-same numbers whatever the arrival order (as long as neither sensor stream lags the other by more than
-``turntable_timeout_s``).
+The node hands the serialized messages to the same stream that ``dov-align replay`` drives; decoding,
+stamps, pairing, checks, counts and validity happen there, on stamps only, so the node and a replay of
+the same messages give the same numbers, counts and reasons whatever the arrival order (as long as
+neither sensor stream lags the other by more than ``turntable_timeout_s`` of stamps or
+:data:`HOLD_WALL_S` of wall time; test/test_node_parity.py).
 
 * Inputs: ``imu/data_raw`` and ``turntable/joint_states`` (read by their own thread, :mod:`.input_pump`,
   QoS matched to the publishers), ``reference/attitude`` and ``fix`` (transient-local).
@@ -63,11 +64,11 @@ arrived at most this often (and at every output tick), so its per-call cost is s
 and a node fed thousands of messages a second keeps up (the result does not depend on how the samples are
 split: core.stream)."""
 PRE_SITE_MAX_SAMPLES = 200_000  # samples held while no site is known (then processed: skipped, counted)
-HOLD_WALL_S = 5.0
-"""A sample no turntable sample covers is decided without one (its angle held, beside turntable_timeout_s
-of stamp time) only once the turntable stream has given no angle for this long (core.ingest.Ingest.release):
-while its messages keep coming, however far behind the IMU's on a loaded machine, the samples wait for them
-and pair as in replay."""
+HOLD_WALL_S = 12.0
+"""Wall time a sample no turntable sample covers waits, beside turntable_timeout_s of stamp time, before
+it is decided without one (core.ingest.Ingest.release): from the middleware's reception of the sample to
+the last time the turntable queue was found empty, so two streams may arrive that far apart, at any play
+rate, however far behind its input the node is."""
 
 
 class AlignmentNode(Node):
@@ -86,7 +87,6 @@ class AlignmentNode(Node):
         self._processed_wall = -math.inf  # when the input thread last ran the alignment (monotonic)
         self._finished = False
         self._warned: set[str] = set()
-        self._pending: dict[int, object] = {}  # IMU messages by stamp, waiting for release (imu/data)
 
         latched = latched_qos()
         pub = self.create_publisher
@@ -123,9 +123,9 @@ class AlignmentNode(Node):
             raise StartupError(unfollowed_remap_text(found, self.get_name()))
 
     # ------------------------------------------------------------------ state
-    def _new_stream(self, cfg: AlignmentConfig) -> None:
+    def _new_stream(self, cfg: AlignmentConfig, counts=None) -> None:
         self.cfg = cfg
-        self.stream = AlignmentStream(cfg, str(self.np["turntable_joint"]), HOLD_WALL_S)
+        self.stream = AlignmentStream(cfg, str(self.np["turntable_joint"]), HOLD_WALL_S, counts)
         self._apply_site()
         self._apply_reference()
         self._q_bn = None
@@ -160,50 +160,57 @@ class AlignmentNode(Node):
             self.get_logger().warning(text)
 
     # ------------------------------------------------------------------ input (input thread, under the lock)
-    def _on_input(self, imus, joints) -> None:
+    def _on_input(self, imu_raws, joint_raws, imu_received_ns) -> None:
+        """Serialized messages into the stream's decode path, the one replay uses: stamps (a zero one
+        included), malformed messages and pairing are decided there; the IMU bytes travel with their
+        sample for imu/data. Each IMU sample's wall time (for HOLD_WALL_S) is when the middleware
+        received it, so a node that is behind its input does not eat into that margin."""
         now = self.get_clock().now().nanoseconds
         receive = self.np["stamp_source"] == "receive"
-        wall = time.monotonic()
-        for s, names, pos in joints:
-            self.stream.add_joint(0 if receive else s, names, pos, recv_ns=now, wall_s=wall)
-        keep = self._pending
-        for s, frame, w, f, raw in imus:
-            t = now if receive or s == 0 else s
-            self.stream.add_imu(t, w, f, frame, recv_ns=now)
-            keep[t] = raw
-        if imus:
+        st = self.stream
+        for raw in joint_raws:
+            st.add_joint_cdr(raw, now, receive)
+        mono, real = time.monotonic(), time.time_ns()
+        if len(imu_received_ns) != len(imu_raws):
+            imu_received_ns = [0] * len(imu_raws)
+        for raw, rx in zip(imu_raws, imu_received_ns):
+            wall = mono - max(0.0, (real - rx) * 1e-9) if rx else mono
+            st.add_imu_cdr(raw, now, wall, raw, receive)
+        if imu_raws:
             self._last_imu_wall = time.monotonic()
-            self.facts.imu_frame = imus[-1][1]
-        if self.stream.ingest.stats.frame_changes:
-            self._warn_once("frame", "IMU frame_id changes between messages: two sensors on one topic? "
-                            "(the result is marked invalid; counted on /diagnostics)")
-        if self.stream.site is None and self.stream.ingest.waiting < PRE_SITE_MAX_SAMPLES:
+            self.facts.imu_frame = st.ingest.frame or ""
+        if st.ingest.last_malformed:
+            self._warn_once("malformed", f"malformed message dropped ({st.ingest.last_malformed}); counted "
+                            "on /diagnostics (rejected malformed, turntable rejected malformed)")
+        if st.site is None and st.ingest.waiting < PRE_SITE_MAX_SAMPLES:
             return  # hold the samples until the site is known (fix, transient-local)
-        if wall - self._processed_wall < PROCESS_PERIOD_S:
+        if mono - self._processed_wall < PROCESS_PERIOD_S:
             return  # queued: run with the next batch or the next output tick
-        self._processed_wall = wall
+        self._processed_wall = mono
         self._process(flush=False)  # (without a site, beyond the limit: skipped and counted)
 
     def _process(self, flush: bool) -> None:
-        # The wall clock of the turntable hold (HOLD_WALL_S) is the input thread's: when it last found the
-        # queues empty. A node stalled for seconds (CPU starvation, a long step) or behind its input does
-        # not see the turntable stream as silent, since it has not taken its messages meanwhile.
-        released = self.stream.process(flush, self.inputs.drained_wall())
+        # The wall-clock margin counts to when the turntable queue was last drained, not to now: a node
+        # behind its input must not decide a sample uncovered while the covering message waits in DDS.
+        released = self.stream.process(flush, self.inputs.turntable_drained())
         if not released:
             return
         if self.stream.pipeline.stats.restarts != self._run_restarts:  # a new epoch (loop, new publisher)
             self._new_run(f"stream restarted: {self.stream.last_restart_reason or 'new epoch'}")
-        keep, q_bn, cov = self._pending, self._q_bn, self._cov
+        q_bn, cov = self._q_bn, self._cov
         for rel in released:
-            stamps = rel.stamp_ns.tolist()
             q = None if q_bn is None else quat_times_rz(q_bn, rel.theta).tolist()
-            for k, t in enumerate(stamps):
-                raw = keep.pop(t, None)
-                if raw is not None:
+            uncovered = rel.uncovered.tolist()
+            for k, raw in enumerate(rel.payload):
+                if raw is None:
+                    continue
+                if uncovered[k]:  # no turntable angle: the input orientation, covariance unknown
+                    self.inputs.publish_imu(self.pub_imu, raw, None, UNKNOWN_COVARIANCE)
+                else:
                     self.inputs.publish_imu(self.pub_imu, raw, q[k] if q is not None else None, cov)
-        if len(keep) > 100_000:  # stamps the ingest rejected (duplicates, outliers): never released
-            for t in sorted(keep)[: len(keep) - 50_000]:
-                del keep[t]
+        if self.stream.counts.frame_changes:
+            self._warn_once("frame", "IMU frame_id changes between messages: two sensors on one topic? "
+                            "(the result is marked invalid; counted on /diagnostics)")
         if self.stream.phase == "done" and not self._finished:
             self._finish_log()
 
@@ -239,18 +246,16 @@ class AlignmentNode(Node):
         with self._lock:
             self._restart("restart service")
             response.success = True
-            response.message = f"alignment restarted (restart {self.stream.pipeline.stats.restarts})"
+            response.message = f"alignment restarted (restart {self.stream.counts.restarts})"
         return response
 
     def _restart(self, reason: str, cfg: AlignmentConfig | None = None) -> None:
-        if cfg is None:
-            self.stream.restart(reason)
-        else:
+        if cfg is not None:
             old = self.stream
-            self._new_stream(cfg)
+            self._new_stream(cfg, old.counts)  # the run's counts go on
             if (cfg.turntable_timeout_s, cfg.max_gap_s) == (old.cfg.turntable_timeout_s, old.cfg.max_gap_s):
                 self.stream.ingest = old.ingest  # waiting samples and pairing go on
-            self.stream.pipeline.stats.restarts = old.pipeline.stats.restarts + 1
+        self.stream.restart(reason)
         self._new_run(reason)
 
     def _new_run(self, reason: str) -> None:
@@ -322,7 +327,7 @@ class AlignmentNode(Node):
             res = self._result if self._result is not None else self.stream.result()
             arr = DiagnosticArray()
             arr.header.stamp = self.get_clock().now().to_msg()
-            arr.status = [build_status(res, self.stream.ingest.stats, facts)]
+            arr.status = [build_status(res, facts)]
             self.pub_diag.publish(arr)
 
     def _end_of_data(self) -> None:
@@ -337,8 +342,8 @@ class AlignmentNode(Node):
         if self._gone_checks >= PUBLISHERS_GONE_CHECKS or stalled:
             self.get_logger().info("end of data (IMU publishers gone): finishing the alignment"
                                    if not stalled else f"no IMU data for {tmo:g} s: finishing the alignment")
+            self._process(flush=True)  # the last samples, with their imu/data
             self.stream.finish()
-            self._process(flush=True)
             self._finish_log()
 
     def _finish_log(self) -> None:

@@ -9,12 +9,12 @@ and values, the phases and what ``valid`` means in each). In rclpy the level is 
 
 from __future__ import annotations
 
-from ..core.ingest import IngestStats
 from ..core.result import AlignmentResult
-from ..core.status import StatusFacts, status_report
+from ..core.status import StatusFacts, count_values, status_report
 
 __all__ = [
-    "LEVEL_NAMES", "STATUS_NAME", "NodeFacts", "build_status", "level_name", "level_value", "status_values",
+    "LEVEL_NAMES", "STATUS_NAME", "NodeFacts", "build_status", "count_values", "level_name", "level_value",
+    "status_values",
 ]
 
 LEVEL_NAMES = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
@@ -37,11 +37,11 @@ NodeFacts = StatusFacts
 """What the node knows beyond the stream (:class:`dov_align_ros.core.status.StatusFacts`)."""
 
 
-def build_status(result: AlignmentResult, ing: IngestStats, facts: NodeFacts):
+def build_status(result: AlignmentResult, facts: NodeFacts):
     """A ``diagnostic_msgs/DiagnosticStatus`` for the current result (:func:`status_report`)."""
     from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
-    level, msg, kv = status_report(result, ing, facts)
+    level, msg, kv = status_report(result, facts)
     st = DiagnosticStatus(level=bytes([level]), name=facts.name, message=msg, hardware_id=facts.name)
     st.values = [KeyValue(key=k, value=v) for k, v in kv]
     return st

@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
 
     rng = random.Random(args.seed)
     sim = parity.scenario_sim()
-    domain = pick_domain(51)
+    domain = pick_domain("bench.parity_sweep")
     session = RosSession(domain, "parity_sweep")
     tmp = Path(tempfile.mkdtemp(prefix="parity_sweep_"))
     rows, bad = [], 0

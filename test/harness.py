@@ -57,7 +57,9 @@ DOMAIN_SLOTS = (
     "test_ament_layout",
     "bench.node_latency",
     "bench.cdr_cost",
+    "bench.parity_sweep",
     "test_node_results",
+    "test_node_parity",
     "test_readme_blocks",  # its blocks run one after the other, each ending every process it started
 )
 DOMAIN_BLOCK = len(DOMAIN_SLOTS)

@@ -110,7 +110,7 @@ def test_clean_run_is_valid_and_right(clean, sim):
     assert clean.checks["gyro_encoder_bad"] == 0
     c = clean.stats
     assert (c.uncovered, c.no_encoder, c.lost, c.gaps, c.rejected, c.restarts, c.epochs) == (0,) * 7
-    assert (c.imu_messages, c.joint_messages, c.used) == (6000, 6000, 4001)  # used: 0 .. 40 s
+    assert (c.imu_messages, c.joint_messages, c.used) == (6000, 6000, 4000)  # used: 0 .. 39.99 s
     assert 0.5 < clean.checks["lsq_chi2_dof"] < 1.5
     # a 30 s fine alignment leaves the Kalman DOV short of its own sigma: then WARN naming it, lsq published
     assert status_level(clean)[0] == (WARN if clean.estimator_reasons else OK)
@@ -180,7 +180,7 @@ def test_one_back_jumped_imu_stamp_is_rejected_and_harmless(clean, sim, samples)
 
 def test_one_accelerometer_spike_is_rejected_and_harmless(clean, sim, samples):
     def spike(k, t, w, f):
-        if k == 4000:
+        if k == 3000:
             f = [f[0], f[1] + 22.5, f[2]]
         return t, w, f
     res = feed(sim, samples, imu=spike)
@@ -215,7 +215,7 @@ def test_ten_percent_random_loss_is_counted_and_right(sim, samples):
 
 def test_duplicates_and_out_of_order_are_counted(clean, sim, samples):
     order = interleave(len(samples), None, 0)
-    order = order[:8000] + [("i", 3990), ("i", 3995)] + order[8000:]  # a duplicate and a late one
+    order = order[:7000] + [("i", 3490), ("i", 3495)] + order[7000:]  # a duplicate and a late one
     res = feed(sim, samples, order)
     reasons = res.stats.rejected_by_reason
     assert reasons.get("duplicate", 0) + reasons.get("out_of_order", 0) == 2

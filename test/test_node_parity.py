@@ -19,7 +19,7 @@ import parity  # noqa: E402
 from harness import RosSession, pick_domain  # noqa: E402
 
 pytestmark = pytest.mark.ros
-DOMAIN = pick_domain(49)
+DOMAIN = pick_domain("test_node_parity")
 CI_CASES = ["clean under load", "frame_id change", "malformed", "100 zero stamps",
             "turntable sent 2.3 s late", "turntable sent 10 s late", "IMU pause 10 s", "node stopped 5 s",
             "bag loop"]

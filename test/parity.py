@@ -12,7 +12,7 @@ compared.
 * :func:`run_node`: the node on its own process and domain, fed from this process (the publisher sends
   the very bytes), its final ``/diagnostics`` status, ``alignment/*`` messages and ``imu/data``.
 * :func:`compare`: the node's outputs against what the node publishes for the replay's result
-  (``ros.diagnostics.build_status``, ``ros.outputs.result_messages``): every diagnostics key but the node's
+  (``ros.diagnostics.build_status``, ``ros.outputs.output_messages``): every diagnostics key but the node's
   own facts, the status level and message (the reasons), every component of every result topic (NaN where
   invalid), exactly; and ``imu/data``: the input bytes of each released sample, its orientation written in.
 """
@@ -315,7 +315,7 @@ def compare(node: NodeOutcome, want, imu_frame: str = "imu_link") -> list[str]:
     """Every difference between the node's outputs and what the node publishes for ``want`` (the replay's
     final result); empty when they agree."""
     from dov_align_ros.ros.diagnostics import NodeFacts, build_status, level_value, status_values
-    from dov_align_ros.ros.outputs import result_messages
+    from dov_align_ros.ros.outputs import output_messages
 
     diffs: list[str] = []
     st = build_status(want, NodeFacts(name="/alignment_node", site="x", reference="topic", imu_publishers=1))
@@ -329,8 +329,9 @@ def compare(node: NodeOutcome, want, imu_frame: str = "imu_link") -> list[str]:
         diffs.append(f"level: node {node.level}, replay {level_value(st.level)}")
     if st.message != node.message:
         diffs.append(f"message: node {node.message!r}, replay {st.message!r}")
-    for topic, msg in zip(OUTPUT_TOPICS, result_messages(want, "enu", imu_frame)):
-        a, b = _fields(node.topics.get(topic)), _fields(msg)
+    expect_msgs = output_messages(want, None, "enu", imu_frame)  # the topics compared have no g in them
+    for topic in OUTPUT_TOPICS:
+        a, b = _fields(node.topics.get(topic)), _fields(expect_msgs.get(topic))
         if a.keys() != b.keys():
             diffs.append(f"{topic}: node {'a message' if a else 'none'}, replay {'one' if b else 'none'}")
             continue

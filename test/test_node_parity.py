@@ -60,7 +60,7 @@ def test_compare_sees_every_kind_of_difference(sim, tmp_path):
     """The harness itself: what the node would publish for one result, compared with another result (a
     count, a reason, a number apart), is reported; compared with itself, nothing is."""
     from dov_align_ros.ros.diagnostics import NodeFacts, build_status, level_value, status_values
-    from dov_align_ros.ros.outputs import result_messages
+    from dov_align_ros.ros.outputs import output_messages
 
     clean = parity.replay_of(parity.scenario_messages(sim), sim.truth, tmp_path / "a").result
     other = parity.replay_of(parity.CASES["malformed"].messages(sim), sim.truth, tmp_path / "b").result
@@ -68,7 +68,8 @@ def test_compare_sees_every_kind_of_difference(sim, tmp_path):
 
     def published(res):
         st = build_status(res, NodeFacts(name="/alignment_node", site="x", reference="topic"))
-        topics = dict(zip(parity.OUTPUT_TOPICS, result_messages(res, "enu", "imu_link")))
+        msgs = output_messages(res, None, "enu", "imu_link")
+        topics = {t: msgs[t] for t in parity.OUTPUT_TOPICS if t in msgs}
         return parity.NodeOutcome(level_value(st.level), st.message, status_values(st), topics)
 
     assert parity.compare(published(clean), clean) == []

@@ -296,8 +296,10 @@ class AlignmentNode(Node):
     # ------------------------------------------------------------------ output
     def _on_publish(self) -> None:
         with self._lock:
-            if self.stream.site is not None and not self._finished:
-                self._process(flush=False)  # samples held back by HOLD_WALL_S are due now
+            if self.stream.site is not None:
+                # samples queued by PROCESS_PERIOD_S or held back by HOLD_WALL_S are due now (after done
+                # too: they still go out on imu/data)
+                self._process(flush=False)
             res = self._result = self.stream.result()
             if res.q_bn_xyzw is not None:
                 self._q_bn = np.asarray(res.q_bn_xyzw, dtype=float)

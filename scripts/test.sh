@@ -4,8 +4,8 @@
 #   --quick   the daily subset: no test that starts ROS processes, none marked slow (Monte Carlo,
 #             real-time runs, over ~2 s of CPU): pytest -m "not ros and not slow". CI runs everything.
 # ROS domains: the tests' ROS processes run in a block of domain ids (one per module that starts ROS)
-# that starts at DOV_ALIGN_TEST_DOMAIN_BASE, one of harness.SAFE_BASES (now 0, 16, 32, 48, 64, 80:
-# runs on different bases never share a domain; pytest prints them); unset, the tests take the first
+# that starts at DOV_ALIGN_TEST_DOMAIN_BASE, one of harness.SAFE_BASES (pytest
+# prints them; runs on different bases never share a domain); unset, the tests take the first
 # block no other test run on this machine holds (test/harness.py).
 . "$(dirname -- "$0")/env.sh"
 QUICK=()

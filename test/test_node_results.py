@@ -142,10 +142,13 @@ def sim_run(n, *extra: str) -> None:
 
 
 def wait_done(n, since: int, timeout: float = 30.0):
-    """The first status with phase done among those received after index ``since``."""
+    """The latest status once it has phase done after a status of another phase, among those received
+    after index ``since`` (the previous run's done can still arrive after the next run began)."""
     def done():
-        st = alignment_status(n.diag[since:]) if len(n.diag) > since else None
-        return st is not None and st[2]["phase"] == "done"
+        with n.session.lock:
+            arrs = n.diag[since:]
+        phases = [st[2]["phase"] for st in (alignment_status([a]) for a in arrs) if st is not None]
+        return "done" in phases[next((i for i, p in enumerate(phases) if p != "done"), len(phases)):]
     assert wait_until(done, timeout), (alignment_status(n.diag), n.proc.output()[-3000:])
     return alignment_status(n.diag)
 

@@ -12,6 +12,8 @@ imu/data. It prints:
 * node CPU: utime + stime from /proc/<pid>/stat over the run, as a fraction of one core;
 * the node's input transport (``DOV_ALIGN_INPUT``, see ros/input_pump.py) and, with ``--busy N``, the
   N ``python3 -c 'while True: pass'`` processes competing for the cores during the run;
+* the node's resident memory (VmRSS) every 10 s of the run, and its growth over the second half (a
+  five-minute soak: ``--duration 300 --busy 2``);
 * latency from the IMU stamp (wall clock at send) to the reception of its imu/data in this process
   (which includes the node -> subscriber hop): p50, p99, max.
 """
@@ -49,6 +51,15 @@ def cpu_seconds(pid: int) -> float:
     with open(f"/proc/{pid}/stat", encoding="ascii") as fh:
         fields = fh.read().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def rss_mb(pid: int) -> float:
+    """Resident set size of a process, MB (VmRSS of /proc/<pid>/status)."""
+    with open(f"/proc/{pid}/status", encoding="ascii") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    return math.nan
 
 
 def _input_line(log: str) -> str:
@@ -109,7 +120,12 @@ def main(argv: list[str] | None = None) -> int:
         cpu0, wall0 = cpu_seconds(node.pid), time.monotonic()
         period = 1.0 / args.rate
         sent_ns = np.zeros(n, dtype=np.int64)
+        rss: list[tuple[float, float]] = []  # (s into the run, MB)
+        next_rss = 0.0
         for k in range(n):
+            if k * period >= next_rss:
+                rss.append((k * period, rss_mb(node.pid)))
+                next_rss += 10.0
             due = wall0 + k * period
             dt = due - time.monotonic()
             if dt > 0:
@@ -121,6 +137,7 @@ def main(argv: list[str] | None = None) -> int:
         wall = time.monotonic() - wall0
         time.sleep(1.0)
         cpu = cpu_seconds(node.pid) - cpu0
+        rss.append((wall, rss_mb(node.pid)))
         wait_until(lambda: len(back.stamps) >= n, 3.0)
         time.sleep(1.2)  # one more /diagnostics
         values = {}
@@ -153,6 +170,7 @@ def main(argv: list[str] | None = None) -> int:
         "latency_ms": {"p50": float(np.percentile(lat_ms, 50)) if len(lat_ms) else math.nan,
                        "p99": float(np.percentile(lat_ms, 99)) if len(lat_ms) else math.nan,
                        "max": float(lat_ms.max()) if len(lat_ms) else math.nan},
+        "rss_mb": [[round(t, 1), round(m, 1)] for t, m in rss],
         "node_exit": rc, "busy": args.busy, "input": _input_line(node.output()),
     }
     print(f"alignment_node fed {n} samples at {args.rate:g} Hz over {wall:.1f} s (real time), "
@@ -164,6 +182,10 @@ def main(argv: list[str] | None = None) -> int:
     lm = out["latency_ms"]
     print(f"  latency IMU stamp -> imu/data received: p50 {lm['p50']:.2f} ms, p99 {lm['p99']:.2f} ms, "
           f"max {lm['max']:.2f} ms")
+    half = [m for t, m in rss if t >= wall / 2.0]
+    if len(rss) >= 2:
+        print(f"  node RSS: {rss[0][1]:.1f} MB at the start, {rss[-1][1]:.1f} MB at the end; "
+              f"{half[-1] - half[0]:+.1f} MB over the second half")
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2) + "\n", encoding="utf-8")
     return 0 if rc == 0 else 1

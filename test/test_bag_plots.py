@@ -187,3 +187,44 @@ def test_attitude_in_arcsec_against_the_reference(replayed):
     ref_pitch = fig.get_suptitle().split("pitch ")[1].split(",")[0]
     line = next(ln for ln in fig.axes[0].get_lines() if ln.get_label() == "estimate")
     np.testing.assert_allclose(line.get_ydata(), (pitch - float(ref_pitch)) * 3600.0, atol=2e-3)
+
+
+@pytest.mark.slow
+def test_base_motion_shows_the_bump_found_beside_the_bump_made(tmp_path):
+    """base_motion.png: the bump the alignment found (solid) within a second of the one the simulator
+    made (dashed truth); on a swaying base the truth's RMS rotation beside the measured one; a still base
+    with no bump or truth lines at all."""
+    from dov_align_ros.offline.replay import ReplayOptions, replay_bag
+    from dov_align_ros.offline.report import resolve_truth
+    from imu_sim_ros.config import load_sim_config
+    from support import short_sim_dict
+
+    def sim_dict(motion):
+        data = short_sim_dict(duration_s=60.0, rest_s=10.0, move_deg=600.0, move_s=50.0)
+        if motion:
+            data["motion"] = motion
+        return data
+    cases = {"bumped": {"bumps": [{"time_s": 35.0, "duration_s": 0.5, "rotation_arcsec": [30.0, 0.0, 0.0]}]},
+             "swaying": {"sway": [{"axis": "pitch", "amplitude_deg": 0.01, "period_s": 8.0}]},
+             "still": None}
+    p = tmp_path / "params.yaml"
+    p.write_text(yaml.safe_dump({"/**": {"ros__parameters": {"coarse_s": 20.0, "fine_s": 40.0,
+                                                             "reuse_s": 0.0}}}))
+    labels = {}
+    for name, motion in cases.items():
+        bag = tmp_path / name
+        write_simulation(Simulator(load_sim_config(sim_dict(motion))), bag, "mcap", progress=False)
+        out = replay_bag(bag, ReplayOptions(params_file=str(p), history=True))
+        fig = _figures(out, resolve_truth(bag, None, None, None))["base_motion.png"]
+        labels[name] = {ln.get_label(): ln for ax in fig.axes for ln in ax.get_lines()}
+        assert [ax.get_ylabel() for ax in fig.axes] == ["arcsec", "arcsec"]
+    b, w, s = labels["bumped"], labels["swaying"], labels["still"]
+    found = [ln for lab, ln in b.items() if lab.startswith("bump found")]
+    made = [ln for lab, ln in b.items() if lab.startswith("bump made")]
+    assert found and made, list(b)
+    assert abs(found[0].get_xdata()[0] - made[0].get_xdata()[0]) < 1.0
+    assert "truth RMS" not in b  # the truth's RMS holds the bump's lasting offset
+    measured, truth_rms = w["rotation RMS"].get_ydata()[-1], w["truth RMS"].get_ydata()[0]
+    assert abs(measured - truth_rms) < 0.15 * truth_rms, (measured, truth_rms)  # 25.5" for a 36" sway
+    assert not any(lab.startswith(("bump", "truth")) for lab in s)
+    assert "rotation RMS" in s and "peak rotation" in s

@@ -8,6 +8,7 @@ mean of the exact base attitude over the sample instants, before the first bump.
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -202,3 +203,29 @@ def test_kalman_mean_attitude_is_exact_without_noise():
     tr = sim_of({"sway": SWAY}, quiet=True, short=False).truth
     e = res.dov["kalman"]
     assert abs(e.eta_rad - tr.eta_rad) / ARCSEC < 0.05 and abs(e.xi_rad - tr.xi_rad) / ARCSEC < 0.05
+
+
+def test_the_base_motion_reaches_the_status_report():
+    """/diagnostics (core.status, the same for the node and --out-bag) tells a bumped base from a still one:
+    the model, the motion figures and the bump found, where and how large."""
+    from dov_align_ros.core.status import BASE_MOTION_KEYS, StatusFacts, status_report
+    from support import stream_result
+
+    cfg = AlignmentConfig.from_params({"coarse_s": 20.0, "fine_s": 130.0, "reuse_s": 0.0})
+    bumped = stream_result(sim_of({"bumps": [{"time_s": 70.0, "duration_s": 0.5,
+                                               "rotation_arcsec": [20.0, -10.0, 20.0]}]}), cfg)
+    still = stream_result(sim_of(None), cfg)
+    values = {}
+    for name, res in (("bumped", bumped), ("still", still)):
+        _, _, kv = status_report(res, StatusFacts())
+        values[name] = dict(kv)
+        assert [k for k, _ in kv if k in BASE_MOTION_KEYS] == list(BASE_MOTION_KEYS)
+    b, s = values["bumped"], values["still"]
+    assert (b["base model"], b["bumps"], s["base model"], s["bumps"], s["last bump"]) == (
+        "moving", "1", "still", "0", "n/a")
+    found = re.fullmatch(r"at ([\d.]+) s: ([\d.]+) arcsec over ([\d.]+) s", b["last bump"])
+    assert found, b["last bump"]
+    t_s, size = float(found.group(1)), float(found.group(2))
+    assert abs(t_s - 70.0) < 1.0 and abs(size - 30.0) < 0.5, b["last bump"]
+    assert float(s["base rotation RMS (arcsec)"]) < 2.0
+    assert float(b["base rotation peak (arcsec)"]) > 10.0 > float(s["base rotation peak (arcsec)"])

@@ -19,10 +19,17 @@ from .result import ESTIMATOR_NAMES, AlignmentResult
 from .units import ARCSEC
 
 __all__ = [
-    "FIXED_KEYS", "KEY_FAMILIES", "PHASES", "StatusFacts", "count_values", "estimator_keys", "status_report",
+    "BASE_MOTION_KEYS", "FIXED_KEYS", "KEY_FAMILIES", "PHASES", "StatusFacts", "base_motion_values",
+    "count_values", "estimator_keys", "status_report",
 ]
 
 PHASES = ("waiting", "coarse", "fine", "done")
+BASE_MOTION_KEYS: tuple[str, ...] = (
+    "base model", "base rotation RMS (arcsec)", "base sway RMS (arcsec)", "base vibration RMS (arcsec)",
+    "base rotation peak (arcsec)", "bumps", "last bump",
+)
+"""The base's motion about the reference (:class:`~.base_reference.MotionFigures`, the JSON's
+``base_motion``)."""
 
 
 def estimator_keys(name: str) -> tuple[str, ...]:
@@ -39,6 +46,7 @@ FIXED_KEYS: tuple[str, ...] = (
     "heading 1-sigma (arcsec)", "level E 1-sigma (arcsec)", "level N 1-sigma (arcsec)",
     "misalignment E (arcsec)", "misalignment N (arcsec)", "misalignment U (arcsec)",
     "heading (deg)", "pitch (deg)", "roll (deg)", "coarse time (s)", "fine time (s)",
+    *BASE_MOTION_KEYS,
     "imu frame", "site", "reference", "reference rejected", "imu publishers", "input", "imu stream lost",
 )
 KEY_FAMILIES: tuple[str, ...] = ("rejected ", "turntable rejected ", "check ")
@@ -77,6 +85,26 @@ def _arcsec(v: float | None, digits: int = 3) -> str:
 
 def _bool(v: bool) -> str:
     return "true" if v else "false"
+
+
+def base_motion_values(result: AlignmentResult) -> list[tuple[str, str]]:
+    """The base's motion figures (:data:`BASE_MOTION_KEYS`): RMS, sway and vibration RMS and peak rotation
+    about the reference, the bumps detected and the last one (when, how large, over how long)."""
+    fig = result.base_motion
+    bumps = list(fig.get("bumps", []))
+    last = "n/a"
+    if bumps:
+        b = bumps[-1]
+        last = (f"at {float(b.get('time_s', math.nan)):.1f} s: {float(b.get('size_arcsec', math.nan)):.1f} "
+                f"arcsec over {float(b.get('duration_s', math.nan)):.2f} s")
+
+    def arcsec(key: str) -> str:
+        return _fmt(None if key not in fig else float(fig[key]), 2)
+    return [("base model", result.base_model), ("base rotation RMS (arcsec)", arcsec("rms_arcsec")),
+            ("base sway RMS (arcsec)", arcsec("sway_rms_arcsec")),
+            ("base vibration RMS (arcsec)", arcsec("vibration_rms_arcsec")),
+            ("base rotation peak (arcsec)", arcsec("peak_arcsec")),
+            ("bumps", str(len(bumps)) if fig else "n/a"), ("last bump", last)]
 
 
 def count_values(counts) -> list[tuple[str, str]]:
@@ -122,6 +150,7 @@ def status_report(result: AlignmentResult, facts: StatusFacts
     kv += [("heading (deg)", _fmt(result.heading_deg, 6)), ("pitch (deg)", _fmt(result.pitch_deg, 6)),
            ("roll (deg)", _fmt(result.roll_deg, 6)), ("coarse time (s)", _fmt(result.coarse_time_s, 1)),
            ("fine time (s)", _fmt(result.fine_time_s, 1))]
+    kv += base_motion_values(result)
     kv += [("imu frame", facts.imu_frame or "n/a"), ("site", facts.site), ("reference", facts.reference),
            ("reference rejected", str(facts.reference_rejected)),
            ("imu publishers", _fmt(facts.imu_publishers)),

@@ -12,7 +12,10 @@ heading estimator in use, core.theory), the simulated sensor biases (the bag's t
 * ``dov.png``: eta and xi of each estimator with its 1-sigma band;
 * ``gyro_bias.png``, ``accel_bias.png``: the filter's sensor-error estimates with 1-sigma over the fine
   alignment (Figs. 10-13); an axis the filter does not estimate (prior 1-sigma 0, e.g.
-  ``accel_bias_z_sigma_ug: 0``) is left out and named in the title.
+  ``accel_bias_z_sigma_ug: 0``) is left out and named in the title;
+* ``base_motion.png``: the base's rotation about the reference as the alignment measures it (RMS, sway
+  and vibration RMS, peak; arcsec) and the model in use, with the bumps found (solid) and, from a
+  simulator's truth, the bumps made (dashed) and the truth's RMS and peak rotation.
 """
 
 from __future__ import annotations
@@ -40,7 +43,8 @@ __all__ = ["FIGURES", "PHASE_COLORS", "figures", "write_plots"]
 # greys only: no 1-sigma band (coloured) can be mistaken for a phase
 PHASE_COLORS = {"waiting": "#f4f4f4", "coarse": "#e4e4e4", "fine": "#ffffff", "done": "#c8c8c8"}
 PHASE_LABELS = {"waiting": "waiting", "coarse": "coarse alignment", "fine": "fine alignment", "done": "done"}
-FIGURES = ("attitude.png", "misalignment.png", "dov.png", "gyro_bias.png", "accel_bias.png")
+FIGURES = ("attitude.png", "misalignment.png", "dov.png", "gyro_bias.png", "accel_bias.png",
+           "base_motion.png")
 TRUTH_STYLE = {"color": "k", "ls": "--", "lw": 1.0}
 
 Vector = Callable[[AlignmentResult], "np.ndarray | None"]
@@ -358,10 +362,50 @@ def _bias(pts: Sequence[HistoryPoint], t: np.ndarray, spans: Sequence[Span], val
     return fig
 
 
+def _base_motion(pts: Sequence[HistoryPoint], t: np.ndarray, spans: Sequence[Span], truth: Truth | None,
+                 suffix: str) -> Figure:
+    """RMS, sway RMS, vibration RMS and peak rotation of the base (arcsec) over the run, the bumps found
+    and the truth's where known."""
+    keys = (("rms_arcsec", "rotation RMS"), ("sway_rms_arcsec", "sway RMS (1-s means)"),
+            ("vibration_rms_arcsec", "vibration RMS (within 1 s)"), ("peak_arcsec", "peak rotation"))
+    if not any(p.result.base_motion for p in pts):
+        return _message("Base motion" + suffix, "no base-motion figures (the fine alignment did not run)", t,
+                        spans)
+    last = next(p.result for p in reversed(pts) if p.result.base_motion)
+    fig, axes = _new(2, 1, f"Base motion about the reference (model at the end: {last.base_model})" + suffix)
+    for row, members in enumerate((keys[:3], keys[3:])):
+        ax = axes[row, 0]
+        for j, (key, label) in enumerate(members):
+            val = np.array([float(p.result.base_motion.get(key, math.nan)) for p in pts])
+            ax.plot(t, val, color=f"C{j + 3 * row}", lw=1.2, label=label)
+        # the simulator's RMS and peak are over every sample about the reference: the alignment's
+        # figures only where no bump moved the base off it for good
+        made = (truth.motion or {}).get("bumps", []) if truth is not None else []
+        true_key = "rotation_rms_arcsec" if row == 0 else "rotation_peak_arcsec"
+        if truth is not None and truth.motion and true_key in truth.motion and not made:
+            ax.axhline(float(truth.motion[true_key]), label=f"truth {'RMS' if row == 0 else 'peak'}",
+                       **TRUTH_STYLE)
+        for b in last.base_motion.get("bumps", []):
+            ax.axvline(float(b["time_s"]), color="C3", lw=1.0,
+                       label=f"bump found ({float(b['size_arcsec']):.1f}\")")
+        for b in made:
+            ax.axvline(float(b["time_s"]), label=f"bump made ({float(b['size_arcsec']):.1f}\")",
+                       **TRUTH_STYLE)
+        if len(t):
+            ax.set_xlim(float(t[0]), float(t[-1]))
+        _shade(ax, spans, label_top=row == 0)
+        ax.set_ylabel("arcsec")
+        ax.legend(fontsize=7, loc="upper left")
+    phase = _phase_handles(spans)
+    fig.legend(phase, [h.get_label() for h in phase], loc="outside lower center", ncol=len(phase), fontsize=8,
+               frameon=False)
+    return fig
+
+
 def figures(history: Sequence[HistoryPoint], truth: Truth | None = None,
             reference_q_xyzw: Quaternion | None = None, title: str = "",
             lat_deg: float | None = None) -> dict[str, Figure]:
-    """The five figures by file name (see the module docstring); ``lat_deg`` (the site) gives the DOV's
+    """The figures by file name (see the module docstring); ``lat_deg`` (the site) gives the DOV's
     share of phi_U."""
     pts = list(history)
     t = np.array([p.t_s for p in pts], dtype=float)
@@ -380,13 +424,14 @@ def figures(history: Sequence[HistoryPoint], truth: Truth | None = None,
         "accel_bias.png": _bias(pts, t, spans, lambda r: r.accel_bias_mps2, lambda r: r.accel_bias_sigma_mps2,
                                 UG, "ug", "Accelerometer bias", truth.accel_bias_ug if truth else None,
                                 suffix),
+        "base_motion.png": _base_motion(pts, t, spans, truth, suffix),
     }
 
 
 def write_plots(history: Sequence[HistoryPoint], out_dir: str | Path, truth: Truth | None = None,
                 reference_q_xyzw: Quaternion | None = None, title: str = "",
                 lat_deg: float | None = None) -> list[Path]:
-    """Write the five figures into ``out_dir`` (created if needed); returns their paths."""
+    """Write the figures into ``out_dir`` (created if needed); returns their paths."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     return [_save(fig, out_dir / name)

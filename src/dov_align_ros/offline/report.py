@@ -30,6 +30,7 @@ class Truth:
     source: str = ""
     gyro_bias_dph: list[float] | None = None
     accel_bias_ug: list[float] | None = None
+    motion: dict[str, Any] | None = None  # the simulator's motion summary (sidecar ``motion``), if any
 
 
 def _floats(value: Any, n: int) -> list[float] | None:
@@ -53,8 +54,10 @@ def load_truth(path: str | Path) -> Truth:
         raise UsageError(f"cannot read truth file {path}: {exc.strerror or exc}") from exc
     except (ValueError, KeyError, TypeError) as exc:
         raise UsageError(f"truth file {path} has no valid eta_arcsec/xi_arcsec ({exc})") from exc
+    motion = data.get("motion")
     return Truth(eta, xi, _floats(data.get("q_bn_xyzw"), 4), str(path),
-                 _floats(data.get("gyro_drift_dph"), 3), _floats(data.get("accel_bias_ug"), 3))
+                 _floats(data.get("gyro_drift_dph"), 3), _floats(data.get("accel_bias_ug"), 3),
+                 motion if isinstance(motion, dict) and motion.get("active") else None)
 
 
 def resolve_truth(bag: str | Path, truth_file: str | None, eta: float | None,

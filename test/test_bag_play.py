@@ -146,11 +146,15 @@ def test_sigint_stops_a_looping_play_cleanly(short_bag):
     bag, _, _ = short_bag
     cmd = [sys.executable, "-m", "dov_align_ros.offline.cli", "play", str(bag), "--loop", "--rate", "2"]
     play = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=play_env())
-    time.sleep(4.0)
+    # Ctrl-C once it plays (before, during its start-up, it is an interrupted command: exit 130); a loaded
+    # machine took more than 4 s to get there
+    first = play.stderr.readline()
+    assert first.startswith("dov-align: playing 4 topic(s) at rate 2, looping"), first
+    time.sleep(2.0)
     assert play.poll() is None, play.communicate()
     play.send_signal(signal.SIGINT)
     out, err = play.communicate(timeout=20)
-    assert play.returncode == 0, err
+    assert play.returncode == 0, first + err
     assert "Traceback" not in err
     assert "interrupted" in out
 

@@ -131,6 +131,8 @@ def _run(bag: BagReader, playable: list[TopicInfo], classes: dict[str, Any], rat
         if delay_s > 0.0:
             time.sleep(delay_s)
         started = time.monotonic()
+        log(f"dov-align: playing {len(playable)} topic(s) at rate {rate:g}{', looping' if loop else ''}"
+            " (Ctrl-C stops)")
         while True:
             _play_once(bag, playable, pubs, clock_pub, rate, stats)
             stats.loops += 1

@@ -229,3 +229,5 @@ def test_the_base_motion_reaches_the_status_report():
     assert abs(t_s - 70.0) < 1.0 and abs(size - 30.0) < 0.5, b["last bump"]
     assert float(s["base rotation RMS (arcsec)"]) < 2.0
     assert float(b["base rotation peak (arcsec)"]) > 10.0 > float(s["base rotation peak (arcsec)"])
+    # a still base: the search would find a few arcseconds; the bump found was above its limit
+    assert 0.0 < float(s["bump detection limit (arcsec)"]) < 10.0 < size

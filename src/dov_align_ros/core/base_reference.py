@@ -76,12 +76,14 @@ class MotionFigures:
     vibration_rms_rad: float = 0.0  # within each second, RMS
     peak_rad: float = 0.0  # largest 1-s mean rotation (after the line) plus its within-second spread
     bumps: list[dict] = field(default_factory=list)  # time_s, duration_s, size_arcsec
+    bump_limit_rad: float = math.nan  # the median detection threshold: smaller lasting steps go unnoticed
 
     def as_dict(self) -> dict:
         arcsec = 180.0 / math.pi * 3600.0
         return {"rms_arcsec": self.rms_rad * arcsec, "sway_rms_arcsec": self.sway_rms_rad * arcsec,
                 "vibration_rms_arcsec": self.vibration_rms_rad * arcsec,
-                "peak_arcsec": self.peak_rad * arcsec, "bumps": [dict(b) for b in self.bumps]}
+                "peak_arcsec": self.peak_rad * arcsec, "bumps": [dict(b) for b in self.bumps],
+                "bump_detection_limit_arcsec": self.bump_limit_rad * arcsec}
 
 
 _Z = skew(np.array([0.0, 0.0, 1.0]))
@@ -124,6 +126,7 @@ class BaseReference:
         self._P0: np.ndarray | None = None
         self._bumps: list[Bump] = []
         self._bumps_at: tuple[int, float] | None = None  # (seconds, offset) the bump list was found from
+        self._bump_limit = math.nan  # median detection threshold of the last search (rad)
         self._rv_cache: tuple[float, int, list[np.ndarray]] | None = None  # (offset, seconds, rotvecs)
         # second -> _step_at, once its windows are complete (for _rv_cache's offset)
         self._steps: dict[int, tuple] = {}
@@ -250,6 +253,9 @@ class BaseReference:
         scored = size[GAP_S + 1:m - GAP_S]
         robust = float(np.median(scored)) if len(scored) else 0.0
         limit = np.maximum(max(BUMP_MIN_RAD, BUMP_SIGMAS * robust), BUMP_SIGMAS * white)
+        judged = limit[GAP_S + 1:m - GAP_S]
+        judged = judged[np.isfinite(judged)]
+        self._bump_limit = float(np.median(judged)) if len(judged) else math.nan
         out: list[Bump] = []
         last = -10**9
         for c in range(GAP_S + 1, m - GAP_S):
@@ -381,6 +387,7 @@ class BaseReference:
         fig.bumps = [{"time_s": b.t_before_s, "duration_s": b.t_after_s - b.t_before_s,
                       "size_arcsec": float(np.linalg.norm(dcm_to_rotvec(b.rotation(Om)))) * arcsec}
                      for b in bumps]
+        fig.bump_limit_rad = self._bump_limit
         return fig
 
 

@@ -26,7 +26,7 @@ __all__ = [
 PHASES = ("waiting", "coarse", "fine", "done")
 BASE_MOTION_KEYS: tuple[str, ...] = (
     "base model", "base rotation RMS (arcsec)", "base sway RMS (arcsec)", "base vibration RMS (arcsec)",
-    "base rotation peak (arcsec)", "bumps", "last bump",
+    "base rotation peak (arcsec)", "bumps", "last bump", "bump detection limit (arcsec)",
 )
 """The base's motion about the reference (:class:`~.base_reference.MotionFigures`, the JSON's
 ``base_motion``)."""
@@ -104,7 +104,8 @@ def base_motion_values(result: AlignmentResult) -> list[tuple[str, str]]:
             ("base sway RMS (arcsec)", arcsec("sway_rms_arcsec")),
             ("base vibration RMS (arcsec)", arcsec("vibration_rms_arcsec")),
             ("base rotation peak (arcsec)", arcsec("peak_arcsec")),
-            ("bumps", str(len(bumps)) if fig else "n/a"), ("last bump", last)]
+            ("bumps", str(len(bumps)) if fig else "n/a"), ("last bump", last),
+            ("bump detection limit (arcsec)", arcsec("bump_detection_limit_arcsec"))]
 
 
 def count_values(counts) -> list[tuple[str, str]]:

@@ -45,7 +45,7 @@ def generate_launch_description() -> LaunchDescription:
         arguments=["--ros-args", "--log-level", LaunchConfiguration("log_level")],
         output="screen",
         emulate_tty=True,
-        # Remapping examples (global remappings reach the node's input companion too, see README):
+        # Remapping examples (global remappings reach the node's input companion too, see docs/user-guide.md):
         # remappings=[
         #     ("imu/data_raw", "/vectornav/imu"),            # IMU driver with another topic name
         #     ("turntable/joint_states", "/joint_states"),   # robot_state_publisher's joint states

@@ -1,9 +1,10 @@
-"""Every ROS 2 command block of the README, run as written (issue 17): each reaches ``done`` with the right
-DOV and finishes by itself; the blocks that start the aligner before the simulator lose no sample.
+"""Every ROS 2 command block of the README and of docs/user-guide.md, run as written (issue 17): each
+reaches ``done`` with the right DOV and finishes by itself; the blocks that start the aligner before the
+simulator lose no sample.
 
 A block runs as one terminal would run it, line after line (``bash`` with job control, as an interactive
 shell has it: a trailing ``&`` puts a node in the background, ``kill -INT %1`` is its Ctrl-C), in the
-folder the README says (the repository; for the real-install block a workspace whose
+folder the page says (the repository; for the real-install block a workspace whose
 ``src/dov_align_ros`` is this repository), with the venv's ``ros2`` CLI (../shared/ros2cli) and
 executables on PATH, LOCALHOST discovery and a domain of its own. The install block itself (rosdep,
 colcon, /opt/ros) is the one block not run here.
@@ -27,16 +28,18 @@ from harness import REPO_DIR, RosSession, pick_domain, ros_env  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 README = REPO_DIR / "README.md"
+USER_GUIDE = REPO_DIR / "docs" / "user-guide.md"
+PAGES = (README, USER_GUIDE)
 NODE_COMMANDS = ("ros2 ", "alignment_node ", "imu_sim_node ")
 TRUTH = (5.0, 18.0)  # config/sim_table1.yaml
 SAMPLES = 36000  # its 360 s at 100 Hz
 _CONSUMER = re.compile(r'DOV eta (-?[\d.]+)" \+- ([\d.]+)", xi (-?[\d.]+)" \+- ([\d.]+)"')
 
 
-def readme_blocks() -> tuple[list[str], list[str]]:
-    """(ROS 2 blocks to run, install blocks) of the README, in order."""
+def readme_blocks(page: Path) -> tuple[list[str], list[str]]:
+    """(ROS 2 blocks to run, install blocks) of one page, in order."""
     run, install = [], []
-    for block in re.findall(r"```sh\n(.*?)```", README.read_text(encoding="utf-8"), re.S):
+    for block in re.findall(r"```sh\n(.*?)```", page.read_text(encoding="utf-8"), re.S):
         lines = [ln.strip() for ln in block.splitlines()]
         if any("colcon build" in ln for ln in lines):
             install.append(block)
@@ -45,11 +48,26 @@ def readme_blocks() -> tuple[list[str], list[str]]:
     return run, install
 
 
-RUN, INSTALL = readme_blocks()
+BLOCKS = {page.name: readme_blocks(page) for page in PAGES}
+RUN = [b for run, _ in BLOCKS.values() for b in run]
+INSTALL = [b for _, install in BLOCKS.values() for b in install]
+
+
+def _starts(blocks: list[str], prefix: str) -> int:
+    return sum(b.lstrip().startswith(prefix) for b in blocks)
 
 
 def test_the_readme_has_the_blocks_this_test_runs():
+    """Every ROS 2 block of both pages is one that a test below runs (none is left unrun)."""
     assert len(RUN) == 4 and len(INSTALL) == 1, (len(RUN), len(INSTALL))
+    readme_run, readme_install = BLOCKS["README.md"]
+    guide_run, guide_install = BLOCKS["user-guide.md"]
+    assert len(readme_run) == 2 and not readme_install, (len(readme_run), len(readme_install))
+    assert _starts(readme_run, "alignment_node ") == 1, readme_run
+    assert _starts(readme_run, "ros2 launch dov_align_ros demo.launch.py") == 1, readme_run
+    assert len(guide_run) == 2 and len(guide_install) == 1, (len(guide_run), len(guide_install))
+    assert _starts(guide_run, "ros2 launch dov_align_ros alignment.launch.py") == 1, guide_run
+    assert sum("src/dov_align_ros/config/alignment.yaml" in b for b in guide_run) == 1, guide_run
 
 
 def _run_block(block: str, cwd: Path, domain: int, log: Path, timeout: float = 600.0):

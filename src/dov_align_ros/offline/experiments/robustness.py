@@ -46,7 +46,8 @@ SEPARABLE = ("encoder_offset_5ms", "encoder_quantized_5arcsec", "gyro_scale_30_6
              "nonorthogonality_10_30", "mounting_tilt_30_20", "gyro_instability_0.01dph",
              "accel_instability_10ug")
 """The sources together in ``all``; those left out (accelerometer scale, z rotation of the accelerometer
-triad, z accelerometer instability) are inseparable from the DOV on a single-axis table (docs/error-budget.md)."""
+triad, z accelerometer instability) are inseparable from the DOV on a single-axis table
+(docs/error-budget.md)."""
 CASES["all"] = {k: v for name in SEPARABLE for k, v in CASES[name].items()}
 CALIBRATION = (False, True)
 EARLY_ROTATION = {"turntable": {"sequence": [{"rest_s": 2.0}, {"move_deg": 4320.0, "duration_s": 360.0}]}}

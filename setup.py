@@ -75,7 +75,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "imu_sim_node = dov_align_ros.ros.sim_node:main",
+            "imu_sim_node = imu_sim_ros.ros.sim_node:main",
             "alignment_node = dov_align_ros.ros.alignment_node:main",
             "dov-align = dov_align_ros.offline.cli:main",
         ],

@@ -8,7 +8,13 @@ one of the project's modules (``"dov_align_ros.offline.experiments.table2"``, as
 - ``dov_align_ros.core`` is ROS-free: the standard library and numpy only (no rclpy or ROS messages,
   no rosbags, matplotlib, yaml, tqdm), nothing of ``ros``/``offline``/the package facade above it, and
   nothing of the simulator (its physics is the estimator's independent twin);
-- ``imu_sim_ros`` imports nothing of ``dov_align_ros`` and no ROS, rosbags or matplotlib;
+- nothing in ``imu_sim_ros`` imports ``dov_align_ros`` (truth and estimator are written independently);
+- the simulator's physics (``imu_sim_ros`` outside ``imu_sim_ros.ros``) imports numpy, scipy and yaml only:
+  no ROS, rosbags or matplotlib, and nothing of its ROS node ``imu_sim_ros.ros`` (so not rclpy through it);
+- the simulator's node ``imu_sim_ros.ros`` imports the physics, rclpy and the ROS messages, and numpy,
+  scipy and yaml; nothing else;
+- ``dov_align_ros.offline`` does not import ``imu_sim_ros.ros`` (a ROS adapter, as ``dov_align_ros.ros``),
+  and ``dov_align_ros.core`` nothing of the simulator at all;
 - ``dov_align_ros.ros`` and ``dov_align_ros.offline`` never import each other (they meet in ``core``);
 - no module inside ``dov_align_ros`` imports the facade ``dov_align_ros/__init__.py``;
 - no two layers import each other (the layer graph is acyclic).
@@ -67,10 +73,11 @@ def imports_of(path: Path, src: Path) -> Iterator[tuple[str, int]]:
 
 
 def layer_of(module: str) -> str | None:
-    """The layer of one of the project's modules (``core``, ``ros``, ``offline``, ``sim``, ``facade``)."""
+    """The layer of one of the project's modules (``core``, ``ros``, ``offline``, ``facade``, and the
+    simulator's ``sim`` (physics) and ``sim_ros`` (its node, ``imu_sim_ros.ros``))."""
     parts = module.split(".")
     if parts[0] == "imu_sim_ros":
-        return "sim"
+        return "sim_ros" if len(parts) > 1 and parts[1] == "ros" else "sim"
     if parts[0] != "dov_align_ros":
         return None
     if len(parts) == 1 or parts[1] == "__version__":
@@ -108,15 +115,23 @@ def violations(src: Path) -> list[str]:
                     out.append(f"{at}: core imports ROS")
                 elif root is not None and root not in CORE_THIRD_PARTY:
                     out.append(f"{at}: core imports {root} (core is numpy only)")
-                if there in ("ros", "offline", "facade", "sim"):
+                if there in ("ros", "offline", "facade", "sim", "sim_ros"):
                     out.append(f"{at}: core imports a layer above it ({there})")
+            if here in ("sim", "sim_ros") and there not in (None, "sim", "sim_ros"):
+                out.append(f"{at}: the simulator imports the alignment")
             if here == "sim":
-                if there not in (None, "sim"):
-                    out.append(f"{at}: the simulator imports the alignment")
-                if root is not None and root not in SIM_THIRD_PARTY:
+                if there == "sim_ros":
+                    out.append(f"{at}: the simulator's physics imports its ROS node")
+                if root in ROS:
+                    out.append(f"{at}: the simulator's physics imports ROS")
+                elif root is not None and root not in SIM_THIRD_PARTY:
                     out.append(f"{at}: the simulator imports {root}")
+            if here == "sim_ros" and root is not None and root not in SIM_THIRD_PARTY | ROS:
+                out.append(f"{at}: the simulator's node imports {root}")
             if {here, there} == {"ros", "offline"}:
                 out.append(f"{at}: ros and offline import each other's modules")
+            if here == "offline" and there == "sim_ros":
+                out.append(f"{at}: offline imports the simulator's ROS node")
             if there == "facade" and here != "facade" and target.split(".")[0] == "dov_align_ros" \
                     and name != "dov_align_ros":
                 out.append(f"{at}: a module imports the package facade")
@@ -149,7 +164,9 @@ def test_checker_sees_the_whole_tree():
     """The rules look at every source file, including imports inside functions."""
     files = {module_name(p, SRC)[0] for p in SRC.rglob("*.py")}
     assert {"dov_align_ros.core.pipeline", "dov_align_ros.ros.alignment_node",
-            "dov_align_ros.offline.replay", "imu_sim_ros.simulator"} <= files
+            "dov_align_ros.offline.replay", "imu_sim_ros.simulator", "imu_sim_ros.ros.sim_node"} <= files
+    assert layer_of("imu_sim_ros.ros.sim_node") == "sim_ros" and layer_of("imu_sim_ros.simulator") == "sim"
+    assert layer_of("imu_sim_ros.ros") == "sim_ros" and layer_of("imu_sim_ros") == "sim"
     lazy = set(imports_of(SRC / "dov_align_ros" / "offline" / "play.py", SRC))
     assert any(t == "rclpy" for t, _ in lazy)  # imported inside a function there
 
@@ -160,7 +177,7 @@ def _tree(tmp_path: Path, files: dict[str, str]) -> Path:
         p.parent.mkdir(parents=True, exist_ok=True)
         p.write_text(text)
     for pkg in ("dov_align_ros", "dov_align_ros/core", "dov_align_ros/ros", "dov_align_ros/offline",
-                "imu_sim_ros"):
+                "imu_sim_ros", "imu_sim_ros/ros"):
         (tmp_path / pkg).mkdir(parents=True, exist_ok=True)
         (tmp_path / pkg / "__init__.py").touch()
     return tmp_path
@@ -179,6 +196,20 @@ def test_rules_catch_violations(tmp_path):
             "import importlib\nM = importlib.import_module('dov_align_ros.ros.params')\n",
         "dov_align_ros/offline/bad_facade.py": "from dov_align_ros import AlignmentPipeline\n",
         "imu_sim_ros/bad.py": "from dov_align_ros.core.rotations import skew\n",
+        "imu_sim_ros/good_sim.py": "import numpy as np\nimport yaml\n"
+                                   "from scipy.spatial.transform import Rotation\nfrom .units import DEG\n",
+        "imu_sim_ros/bad_ros.py": "def f():\n    from sensor_msgs.msg import Imu\n    return Imu\n",
+        "imu_sim_ros/bad_node.py": "from .ros.sim_node import main\n",
+        "imu_sim_ros/bad_plot.py": "import matplotlib\n",
+        "imu_sim_ros/ros/good_node.py": "import numpy as np\nimport rclpy\nfrom sensor_msgs.msg import Imu\n"
+                                        "from ..simulator import Simulator\nfrom .runtime import run_node\n",
+        "imu_sim_ros/ros/bad_align.py": "def f():\n    from dov_align_ros.ros.runtime import run_node\n",
+        "imu_sim_ros/ros/bad_units.py": "from dov_align_ros.core.units import sec_nanosec\n",
+        "imu_sim_ros/ros/bad_bag.py": "import rosbags\n",
+        "dov_align_ros/ros/good_runtime.py": "from imu_sim_ros.ros.runtime import run_node\n",
+        "dov_align_ros/offline/bad_simnode.py": "from imu_sim_ros.ros.sim_node import default_config_file\n",
+        "dov_align_ros/offline/good_sim.py": "from imu_sim_ros.simulator import Simulator\n",
+        "dov_align_ros/core/bad_simros.py": "from imu_sim_ros.ros import runtime\n",
     })
     found = violations(src)
     text = "\n".join(found)
@@ -191,10 +222,21 @@ def test_rules_catch_violations(tmp_path):
         ("offline/bad_name.py:2", "ros and offline import each other's modules"),
         ("offline/bad_facade.py:1", "a module imports the package facade"),
         ("imu_sim_ros/bad.py:1", "the simulator imports the alignment"),
+        ("imu_sim_ros/bad_ros.py:2", "the simulator's physics imports ROS"),
+        ("imu_sim_ros/bad_node.py:1", "the simulator's physics imports its ROS node"),
+        ("imu_sim_ros/bad_plot.py:1", "the simulator imports matplotlib"),
+        ("imu_sim_ros/ros/bad_align.py:2", "the simulator imports the alignment"),
+        ("imu_sim_ros/ros/bad_units.py:1", "the simulator imports the alignment"),
+        ("imu_sim_ros/ros/bad_bag.py:1", "the simulator's node imports rosbags"),
+        ("offline/bad_simnode.py:1", "offline imports the simulator's ROS node"),
+        ("core/bad_simros.py:1", "core imports a layer above it (sim_ros)"),
     ]:
         assert any(file in v and rule in v for v in found), f"{file}: {rule} not reported in\n{text}"
     assert any(v.startswith("layers offline and ros import each other") for v in found), text
-    assert not any("good.py" in v or "other.py" in v for v in found), text
+    flagged = {v.split(":", 1)[0] for v in found if not v.startswith("layers ")}
+    assert not any("/good" in f or f.endswith("other.py") for f in flagged), text
+    assert any(v.startswith("layers ros and sim_ros import each other") for v in found), text
+    assert any(v.startswith("layers sim and sim_ros import each other") for v in found), text
 
 
 def test_source_tree_finds_its_config(monkeypatch):
@@ -203,10 +245,30 @@ def test_source_tree_finds_its_config(monkeypatch):
     monkeypatch.delenv("AMENT_PREFIX_PATH", raising=False)
     monkeypatch.setitem(sys.modules, "ament_index_python.packages", None)  # importing it fails
     from dov_align_ros.offline.experiments.runner import config_path
-    from dov_align_ros.ros.sim_node import default_config_file
+    from imu_sim_ros.ros.sim_node import default_config_file
 
     assert config_path("sim_table1.yaml") == config
     assert Path(default_config_file()) == config
+
+
+def test_simulator_loads_no_ros_and_nothing_of_the_alignment():
+    """Importing every module of ``imu_sim_ros`` (its node's too: rclpy waits until the node runs) loads
+    no rclpy, no ROS message and nothing of ``dov_align_ros``."""
+    import subprocess
+
+    modules = sorted(module_name(p, SRC)[0] for p in (SRC / "imu_sim_ros").rglob("*.py"))
+    assert {"imu_sim_ros.simulator", "imu_sim_ros.ros.sim_node", "imu_sim_ros.ros.runtime"} <= set(modules)
+    refused = sorted(ROS | {"dov_align_ros"})
+    code = ("import importlib, sys\n"
+            f"for m in {modules!r}:\n"
+            "    importlib.import_module(m)\n"
+            f"bad = sorted(m for m in sys.modules if m.split('.')[0] in {refused!r})\n"
+            "assert not bad, bad\n"
+            "print(len([m for m in sys.modules if m.startswith('imu_sim_ros')]))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                          env={"PYTHONPATH": str(SRC), "PATH": "/usr/bin:/bin"})
+    assert proc.returncode == 0, proc.stderr
+    assert int(proc.stdout) == len(modules)
 
 
 def test_public_api_from_the_package_is_lazy_and_complete():
@@ -235,7 +297,7 @@ def test_public_api_from_the_package_is_lazy_and_complete():
 
 def test_library_modules_declare_all():
     """Every library module lists its public names in ``__all__``, and each listed name exists."""
-    entry_points = {"cli", "alignment_node", "sim_node", "monitor", "bench"}
+    entry_points = {"cli", "alignment_node", "monitor", "bench"}
     for path in sorted((SRC / "dov_align_ros").rglob("*.py")):
         name, is_pkg = module_name(path, SRC)
         if is_pkg or path.stem in entry_points or ".experiments." in name:

@@ -62,7 +62,7 @@ def test_readings_without_topics_fall_back_to_the_diagnostics():
 
 def test_final_table_takes_phi_u_of_the_heading_estimator_in_use():
     from dov_align_ros.ros.monitor import truth_of
-    from dov_align_ros.ros.sim_node import default_config_file
+    from imu_sim_ros.ros.sim_node import default_config_file
 
     truth = truth_of(str(default_config_file()))
     eq60 = truth["mis_arcsec"][2]

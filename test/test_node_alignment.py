@@ -70,7 +70,7 @@ def run(tmp_path_factory):
     r.sim = None
     try:
         assert wait_until(lambda: alignment_status(r.diag) is not None, 20.0), r.node.output()
-        r.sim = NodeProcess(module_command("dov_align_ros.ros.sim_node:main", [
+        r.sim = NodeProcess(module_command("imu_sim_ros.ros.sim_node:main", [
             "-p", f"config_file:={SIM_FILE}", "-p", f"speed_factor:={SPEED}", "-p", f"seed:={SEED}",
             "-p", "exit_when_done:=true", "-p", "wait_for_subscribers:=1"]),
             ros_env(DOMAIN), tmp / "imu_sim_node.log", "imu_sim_node")

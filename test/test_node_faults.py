@@ -45,8 +45,8 @@ def session():
 
 @pytest.fixture(scope="module")
 def sim():
-    from dov_align_ros.ros.sim_node import default_config_file
     from imu_sim_ros.config import load_sim_config
+    from imu_sim_ros.ros.sim_node import default_config_file
     from imu_sim_ros.simulator import Simulator
 
     over = {"time.duration_s": 55.0,

@@ -124,7 +124,7 @@ def consumer(n, name: str, *params: str) -> NodeProcess:
 def sim_start(n, *extra: str) -> NodeProcess:
     """One simulator run (it waits for the aligner's subscription, exits when its samples are out)."""
     n.runs += 1
-    return NodeProcess(module_command("dov_align_ros.ros.sim_node:main", [
+    return NodeProcess(module_command("imu_sim_ros.ros.sim_node:main", [
         "-p", f"config_file:={n.sim_file}", "-p", f"speed_factor:={SPEED}", "-p", f"seed:={SEED}",
         "-p", "exit_when_done:=true", "-p", "wait_for_subscribers:=1", *extra]),
         ros_env(DOMAIN), n.tmp / f"sim{n.runs}.log", "imu_sim_node")

@@ -24,7 +24,7 @@ from harness import (  # noqa: E402
 
 pytestmark = pytest.mark.ros
 DOMAIN = pick_domain("test_node_sim")
-SIM = "dov_align_ros.ros.sim_node:main"
+SIM = "imu_sim_ros.ros.sim_node:main"
 
 
 @pytest.fixture(scope="module")
@@ -35,8 +35,8 @@ def session():
 
 
 def _sim_cfg():
-    from dov_align_ros.ros.sim_node import default_config_file
     from imu_sim_ros.config import load_sim_config
+    from imu_sim_ros.ros.sim_node import default_config_file
 
     return load_sim_config(default_config_file())
 

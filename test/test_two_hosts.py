@@ -171,7 +171,7 @@ class Run:
         self.env = env
 
     def start_sim(self) -> None:
-        cmd = module_command("dov_align_ros.ros.sim_node:main", [
+        cmd = module_command("imu_sim_ros.ros.sim_node:main", [
             "-p", f"config_file:={self.sim_file}", "-p", f"speed_factor:={SPEED}", "-p", f"seed:={SEED}",
             "-p", "exit_when_done:=true", "-p", "wait_for_subscribers:=1"])
         self.sim = NodeProcess(self.hosts.exec_cmd("sim", cmd), self.env,

@@ -26,6 +26,10 @@ Parameters (``ros2 param describe`` gives each range): ``config_file``, ``speed_
 ``batch_period_s``, ``frame_id``, ``wall_clock_stamps``. Only ``speed_factor`` may change at run time
 (the timeline is re-anchored); the others are read-only. A bad value at start-up prints one line and
 exits with status 2.
+
+The node is the ROS adapter of the ROS-free simulator (``imu_sim_ros.simulator``); like the rest of
+``imu_sim_ros`` it imports nothing of the alignment (``dov_align_ros``). It ships in the ament package
+``dov_align_ros``: ``ros2 run dov_align_ros imu_sim_node``.
 """
 
 from __future__ import annotations
@@ -36,7 +40,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ..core.units import NS_PER_S, sec_nanosec
+from ..units import NS_PER_S
 from .runtime import (
     StartupError,
     latched_qos,
@@ -47,6 +51,7 @@ from .runtime import (
 )
 
 NODE_NAME = "imu_sim_node"
+ROS_PACKAGE = "dov_align_ros"  # the ament package that installs this node, its config/ and its executable
 DEFAULT_CONFIG = "sim_table1.yaml"
 HISTORY_S = 30.0  # wall seconds of messages the sensor publishers keep for subscribers that fall behind
 MAX_HISTORY = 200_000  # messages per publisher at most (at 1 kHz x 10: 20 s)
@@ -59,7 +64,7 @@ def default_config_file() -> str:
     try:
         from ament_index_python.packages import get_package_share_directory
 
-        path = Path(get_package_share_directory("dov_align_ros")) / "config" / DEFAULT_CONFIG
+        path = Path(get_package_share_directory(ROS_PACKAGE)) / "config" / DEFAULT_CONFIG
         if path.is_file():
             return str(path)
     except Exception:  # not installed / no ament index: fall back to the source tree
@@ -131,8 +136,8 @@ def _make_node_class():
     from rosgraph_msgs.msg import Clock as ClockMsg
     from sensor_msgs.msg import Imu, JointState, NavSatFix, NavSatStatus
 
-    from imu_sim_ros.config import ConfigError, load_sim_config
-    from imu_sim_ros.simulator import Simulator
+    from ..config import ConfigError, load_sim_config
+    from ..simulator import Simulator
 
     class ImuSimNode(Node):
         """Publishes one simulated run (see the module docstring)."""
@@ -336,13 +341,13 @@ def _make_node_class():
 
 
 def _set_stamp(stamp, ns: int) -> None:
-    stamp.sec, stamp.nanosec = sec_nanosec(ns)
+    stamp.sec, stamp.nanosec = divmod(int(ns), NS_PER_S)  # floor: nanosec in [0, 1e9) for negatives too
 
 
 def _stamp_msg(ns: int):
     from builtin_interfaces.msg import Time
 
-    sec, nsec = sec_nanosec(ns)
+    sec, nsec = divmod(int(ns), NS_PER_S)
     return Time(sec=sec, nanosec=nsec)
 
 

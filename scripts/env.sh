@@ -28,7 +28,9 @@ if [ "${DOV_ALIGN_ENV_READY:-0}" != 1 ]; then
   if [ -x "$ROS2CLI/install.sh" ] && [ "${DOV_ALIGN_NO_ROS2CLI:-0}" != 1 ]; then
     "$ROS2CLI/install.sh" "$VENV"
   fi
-  # The package itself, every time (non-editable: data_files such as the ament marker need a real install).
+  # The package itself, every time (non-editable: data_files such as the ament marker need a real install);
+  # setuptools' build/ would keep modules deleted or moved since the last install, so it goes first.
+  rm -rf "$ROOT/build"
   "$VENV/bin/python" -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation \
     --force-reinstall "$ROOT" >/dev/null
 fi

@@ -49,6 +49,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from . import cdr
+from .enums import StampAction
 
 __all__ = [
     "BACKJUMP_S", "CONFIRM_SAMPLES", "COUNT_LABELS", "EPOCH_RESTART", "LOST_FACTOR", "NOMINAL_FROM_INTERVALS",
@@ -195,7 +196,8 @@ class StampPeriod:
 class StampSequence:
     """Per-stream sequence policy (see the module docstring). :meth:`offer` returns what to do."""
 
-    ACCEPT, REJECT, GAP, EPOCH, PENDING = "accept", "reject", "gap", "epoch", "pending"
+    ACCEPT, REJECT, GAP, EPOCH, PENDING = (StampAction.ACCEPT, StampAction.REJECT, StampAction.GAP,
+                                           StampAction.EPOCH, StampAction.PENDING)
 
     def __init__(self, max_gap_ns: int, confirm: int = CONFIRM_SAMPLES):
         self.max_gap_ns = max_gap_ns

@@ -1,4 +1,7 @@
-"""Validity of a result: every integrity check, with its threshold and why (a pure function).
+"""Validity of a result: every integrity check, with its threshold and why.
+
+:func:`judge` is a pure function: it reads a result and the evidence and returns a :class:`Verdict`;
+:func:`assess` writes that verdict into the result (the one that changes its argument).
 
 A number the project reports is right within its 1-sigma or marked invalid. The checks:
 
@@ -38,12 +41,14 @@ import math
 from dataclasses import dataclass, field
 
 from .checks import GyroEncoderSummary
+from .enums import Phase
 from .ingest import Counts
 from .result import AlignmentResult
 
 __all__ = [
     "ERROR", "OK", "WARN", "AGREE_SIGMAS", "Evidence", "KALMAN_ENCODER_SPAN_S", "LOST_LIMIT",
-    "LSQ_CHI2_LIMIT", "NIS_LIMIT", "PREFERENCE", "REJECTED_LIMIT", "assess", "status_level",
+    "LSQ_CHI2_LIMIT", "NIS_LIMIT", "PREFERENCE", "REJECTED_LIMIT", "Verdict", "assess", "judge",
+    "status_level",
 ]
 
 LOST_LIMIT = 0.5
@@ -66,9 +71,36 @@ class Evidence:
     global_extra: list[str] = field(default_factory=list)
 
 
+@dataclass(frozen=True)
+class Verdict:
+    """What the checks decide for a result: its validity, the reasons, the spoiled estimators and the
+    published DOV estimator (the sound one first in the preference order, None when none is)."""
+
+    valid: bool
+    attitude_valid: bool
+    invalid_reasons: list[str]
+    estimator_reasons: dict[str, list[str]]
+    dov_primary: str | None
+
+    def apply_to(self, res: AlignmentResult) -> None:
+        """Write the verdict into ``res`` (``valid``, ``attitude_valid``, ``invalid_reasons``,
+        ``estimator_reasons``, ``dov_primary``)."""
+        res.valid = self.valid
+        res.attitude_valid = self.attitude_valid
+        res.invalid_reasons = list(self.invalid_reasons)
+        res.estimator_reasons = {k: list(v) for k, v in self.estimator_reasons.items()}
+        res.dov_primary = self.dov_primary
+
+
 def assess(res: AlignmentResult, ev: Evidence, dov_estimator: str = "best") -> None:
-    """Fill ``res.valid``, ``res.attitude_valid``, ``res.invalid_reasons``, ``res.estimator_reasons``
-    and choose ``res.dov_primary`` among the sound estimators."""
+    """Judge ``res`` (:func:`judge`) and write the verdict into it, in place: ``res.valid``,
+    ``res.attitude_valid``, ``res.invalid_reasons``, ``res.estimator_reasons`` and ``res.dov_primary``
+    (chosen among the sound estimators)."""
+    judge(res, ev, dov_estimator).apply_to(res)
+
+
+def judge(res: AlignmentResult, ev: Evidence, dov_estimator: str = "best") -> Verdict:
+    """The verdict of every check on ``res`` and ``ev``; reads them, changes neither."""
     glob: list[str] = list(ev.global_extra)
     c = ev.counts
     missing = c.lost + c.uncovered
@@ -119,9 +151,7 @@ def assess(res: AlignmentResult, ev: Evidence, dov_estimator: str = "best") -> N
                                 f"{math.degrees(abs(a - b)) * 3600:.2f}\" (> {AGREE_SIGMAS:g} combined "
                                 f"sigma, {math.degrees(lim) * 3600:.2f}\")")
 
-    res.estimator_reasons = spoiled
-    res.dov_primary = next((n for n in PREFERENCE[dov_estimator] if n in res.dov and n not in spoiled),
-                           None)
+    dov_primary = next((n for n in PREFERENCE[dov_estimator] if n in res.dov and n not in spoiled), None)
     attitude_ok = res.q_bn_xyzw is not None and all(map(math.isfinite, res.q_bn_xyzw)) \
         and "kalman" not in spoiled
     if res.heading_estimator == "lsq":  # the heading from the x/y gyros over the encoder angle
@@ -131,15 +161,14 @@ def assess(res: AlignmentResult, ev: Evidence, dov_estimator: str = "best") -> N
     if res.q_bn_xyzw is None:
         reasons.append("no attitude yet")
     blamed = PREFERENCE[dov_estimator] if res.dov else ("kalman",)
-    if (res.dov and res.dov_primary is None) or (not res.dov and "kalman" in spoiled):
+    if (res.dov and dov_primary is None) or (not res.dov and "kalman" in spoiled):
         for name in blamed:
             for why in spoiled.get(name, []):
                 text = f"{name}: {why}"
                 if text not in reasons:
                     reasons.append(text)
-    res.attitude_valid = attitude_ok and not glob
-    res.valid = not reasons
-    res.invalid_reasons = reasons
+    return Verdict(valid=not reasons, attitude_valid=attitude_ok and not glob, invalid_reasons=reasons,
+                   estimator_reasons=spoiled, dov_primary=dov_primary)
 
 
 OK = 0
@@ -154,11 +183,11 @@ def status_level(res: AlignmentResult) -> tuple[int, str]:
     result stays invalid); WARN while waiting or in the coarse alignment, and when one estimator is
     spoiled while the published one is sound (the message names both); OK otherwise.
     """
-    phase = res.phase
-    if not res.valid and phase in ("fine", "done"):
+    phase = str(res.phase)
+    if not res.valid and phase in (Phase.FINE, Phase.DONE):
         return ERROR, f"{phase}: INVALID: " + "; ".join(res.invalid_reasons)
     spoiled = "; ".join(f"{n} spoiled: {'; '.join(w)}" for n, w in res.estimator_reasons.items())
-    if phase in ("waiting", "coarse"):
+    if phase in (Phase.WAITING, Phase.COARSE):
         return WARN, phase + (f" ({spoiled})" if spoiled else "")
     if spoiled:
         return WARN, f"{phase}: published {res.dov_primary}; {spoiled}"

@@ -24,6 +24,8 @@ from __future__ import annotations
 import struct
 from collections.abc import Sequence
 
+from .errors import DovAlignError
+
 __all__ = ["CdrError", "byte_order", "decode_imu", "decode_joint_state", "imu_with_orientation"]
 
 Vec3 = tuple[float, float, float]
@@ -49,7 +51,7 @@ class _Structs:
 _BY_FLAG = {1: _Structs("<"), 0: _Structs(">")}  # second encapsulation byte: 1 little endian, 0 big
 
 
-class CdrError(ValueError):
+class CdrError(DovAlignError, ValueError):
     """Data that is not a whole message of the expected type in plain CDR."""
 
 

@@ -1,8 +1,9 @@
 """The project's errors: one root, :class:`DovAlignError`, and one typed subclass per kind of problem.
 
 Each message is one clear sentence (the CLI shows it as ``dov-align: error: <message>``); the cause, when
-there is one, is kept as ``__cause__`` (``raise ... from exc``). The simulator keeps its own
-``imu_sim_ros.config.ConfigError`` (it imports nothing of the alignment).
+there is one, is kept as ``__cause__`` (``raise ... from exc``). The CDR decoders' error,
+:class:`~dov_align_ros.core.cdr.CdrError`, is one too (kept in :mod:`.cdr`; a ``ValueError`` as well).
+The simulator keeps its own ``imu_sim_ros.config.ConfigError`` (it imports nothing of the alignment).
 """
 
 from __future__ import annotations

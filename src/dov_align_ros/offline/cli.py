@@ -1,8 +1,10 @@
 """``dov-align``: the offline command-line tool (simulate, replay, play, and the lead's extensions).
 
 Every failure the user can cause (missing or corrupt bag, wrong topic, bad parameters file, existing
-output) ends with one line ``dov-align: error: ...`` on stderr and exit status 2, and leaves no
-partial output file. Warnings go to stderr as ``dov-align: warning: ...`` once the command succeeded.
+output, a file that cannot be read or written) ends with one line ``dov-align: error: ...`` on stderr
+and exit status 2, and leaves no partial output file. Anything else is a bug of the tool: one line
+``dov-align: error: internal error: ...`` and exit status 1 (:data:`EXIT_INTERNAL`). Warnings go to
+stderr as ``dov-align: warning: ...`` once the command succeeded.
 
 More subcommands plug in through :data:`EXTENSIONS`: a module offering ``add_arguments(parser)`` and
 ``run(args) -> int`` (and optionally ``HELP``, a one-line description).
@@ -23,6 +25,10 @@ from ..core.errors import BagError, CliError, DovAlignError
 from .argtypes import finite, non_negative_int, positive
 
 PROG = "dov-align"
+EXIT_USAGE = 2
+"""Bad usage or unreadable input (every :class:`DovAlignError`, and a file that cannot be read or written)."""
+EXIT_INTERNAL = 1
+"""An internal error: an exception the tool did not raise on purpose."""
 EXIT_INVALID = 3
 """``replay`` ran to the end but the result is invalid (the JSON is still written, with the reasons)."""
 
@@ -34,9 +40,9 @@ EXTENSIONS: tuple[tuple[str, str], ...] = (
 )
 
 
-def _error(text: str) -> int:
+def _error(text: str, status: int = EXIT_USAGE) -> int:
     print(f"{PROG}: error: {' '.join(str(text).split())}", file=sys.stderr)
-    return 2
+    return status
 
 
 def _warn(text: str) -> None:
@@ -319,10 +325,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     except BrokenPipeError:
         return 0
-    except Exception as exc:
+    except OSError as exc:  # a file that cannot be read or written (permissions, disk full): exit 2
         if os.environ.get("DOV_ALIGN_DEBUG"):
             raise
-        return _error(f"{type(exc).__name__}: {exc} (set DOV_ALIGN_DEBUG=1 for a traceback)")
+        where = f" ({exc.filename})" if exc.filename else ""
+        return _error(f"{exc.strerror or exc}{where}")
+    except Exception as exc:  # a bug of the tool: exit 1, as --help says
+        if os.environ.get("DOV_ALIGN_DEBUG"):
+            raise
+        return _error(f"internal error: {type(exc).__name__}: {exc} (set DOV_ALIGN_DEBUG=1 for a traceback)",
+                      EXIT_INTERNAL)
 
 
 if __name__ == "__main__":

@@ -397,8 +397,8 @@ def _base_motion(pts: Sequence[HistoryPoint], t: np.ndarray, spans: Sequence[Spa
         ax.set_ylabel("arcsec")
         ax.legend(fontsize=7, loc="upper left")
     phase = _phase_handles(spans)
-    fig.legend(phase, [h.get_label() for h in phase], loc="outside lower center", ncol=len(phase), fontsize=8,
-               frameon=False)
+    fig.legend(phase, [str(h.get_label()) for h in phase], loc="outside lower center", ncol=len(phase),
+               fontsize=8, frameon=False)
     return fig
 
 

@@ -38,7 +38,7 @@ def _pipeline(sim, cfg):
 
 # Caches of pure functions, filled on first use by whoever asks first (the result included): the motion
 # memo here, and the base tracker's per-second rotation vectors and bump list (core.base_reference).
-REFERENCE_CACHES = ("_bumps", "_bumps_at", "_rv_cache", "_steps")
+REFERENCE_CACHES = ("_bumps", "_bumps_at", "_bump_limit", "_rv_cache", "_steps")
 
 
 def _state_bytes(p: AlignmentPipeline) -> bytes:

@@ -26,7 +26,7 @@ __all__ = ["SITE_PARAMS", "params_hash", "software_commit"]
 SITE_PARAMS = ("latitude_deg", "longitude_deg", "height_m")
 
 
-def _canonical(value):
+def _canonical(value: object) -> object:
     if isinstance(value, float) and not math.isfinite(value):
         return repr(value)  # nan, inf: JSON has neither
     return value

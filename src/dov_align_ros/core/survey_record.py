@@ -15,13 +15,15 @@ import hashlib
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 from .atomic_file import write_text_atomic
 from .result import AlignmentResult
 from .units import ARCSEC
 
 __all__ = [
-    "RUN_FIELDS", "STATUSES", "RunStore", "failed_record", "record_from_result", "record_key", "time_utc",
+    "RUN_FIELDS", "STATUSES", "Record", "RunStore", "failed_record", "record_from_result", "record_key",
+    "time_utc",
 ]
 
 STATUSES = ("ok", "invalid", "failed")
@@ -34,13 +36,16 @@ RUN_FIELDS: tuple[str, ...] = (
     "samples_used", "fine_time_s", "truth_eta_arcsec", "truth_xi_arcsec",
     "software_commit", "params_hash", "input_fingerprint",
 )
+Record = dict[str, Any]
+"""A run record (or a table row): field name to its JSON value (str, number, bool or None), as
+``json.loads`` gives it back."""
 
 
-def _num(v) -> float | None:
+def _num(v: float | None) -> float | None:
     if v is None:
         return None
-    v = float(v)
-    return v if math.isfinite(v) else None
+    x = float(v)
+    return x if math.isfinite(x) else None
 
 
 def time_utc(stamp_ns: int | None) -> str | None:
@@ -58,8 +63,8 @@ def record_key(kind: str, source: str, stamp_ns: int | None = None) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def _base(kind: str, source: str, run_id: str, params_hash: str, commit: str) -> dict:
-    rec = dict.fromkeys(RUN_FIELDS)
+def _base(kind: str, source: str, run_id: str, params_hash: str, commit: str) -> Record:
+    rec: Record = dict.fromkeys(RUN_FIELDS)
     rec.update(run_id=run_id, kind=kind, source=source, software_commit=commit, params_hash=params_hash,
                failure="", invalid_reasons="")
     return rec
@@ -68,7 +73,7 @@ def _base(kind: str, source: str, run_id: str, params_hash: str, commit: str) ->
 def record_from_result(res: AlignmentResult, *, kind: str, source: str, run_id: str,
                        site: tuple[float, float, float] | None, site_source: str, params_hash: str,
                        commit: str, truth: tuple[float, float] | None = None,
-                       fingerprint: str | None = None) -> dict:
+                       fingerprint: str | None = None) -> Record:
     """The record of a finished alignment (``status`` ``ok`` or ``invalid`` from ``res.valid``)."""
     rec = _base(kind, source, run_id, params_hash, commit)
     prim = res.primary_dov
@@ -94,7 +99,7 @@ def record_from_result(res: AlignmentResult, *, kind: str, source: str, run_id: 
 
 
 def failed_record(*, kind: str, source: str, run_id: str, reason: str, params_hash: str, commit: str,
-                  fingerprint: str | None = None) -> dict:
+                  fingerprint: str | None = None) -> Record:
     """The record of a run that gave no result (an unreadable bag, a crash), with its reason."""
     rec = _base(kind, source, run_id, params_hash, commit)
     rec.update(status="failed", failure=" ".join(str(reason).split()) or "failed", valid=False,
@@ -115,21 +120,22 @@ class RunStore:
     def path(self, run_id: str) -> Path:
         return self.runs / f"{run_id}.json"
 
-    def get(self, run_id: str) -> dict | None:
+    def get(self, run_id: str) -> Record | None:
         """The record of ``run_id``, None when there is none (or it is unreadable)."""
         try:
-            return json.loads(self.path(run_id).read_text(encoding="utf-8"))["record"]
+            rec: Record = json.loads(self.path(run_id).read_text(encoding="utf-8"))["record"]
+            return rec
         except (OSError, ValueError, KeyError, TypeError):
             return None
 
-    def put(self, record: dict, detail: dict | None = None) -> None:
+    def put(self, record: Record, detail: dict[str, Any] | None = None) -> None:
         self.create()
         doc = {"record": {k: record.get(k) for k in RUN_FIELDS}, "detail": detail or {}}
         write_text_atomic(self.path(record["run_id"]), json.dumps(doc, indent=1, allow_nan=False) + "\n")
 
-    def records(self) -> list[dict]:
+    def records(self) -> list[Record]:
         """Every readable record, in file-name order."""
-        out = []
+        out: list[Record] = []
         if not self.runs.is_dir():
             return out
         for p in sorted(self.runs.glob("*.json")):

@@ -21,6 +21,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import NDArray
 
 __all__ = [
     "EARTH_RADIUS_M", "RunPoint", "StationResult", "chi2_survival", "combine", "distance_m", "group_stations",
@@ -35,11 +36,11 @@ class RunPoint:
     ``x``/``cov`` None for a run that gave no usable DOV (failed or invalid)."""
 
     run_id: str
-    order: tuple
+    order: tuple[bool | int | str, ...]  # compared as a tuple
     lat_deg: float
     lon_deg: float
-    x: np.ndarray | None = None
-    cov: np.ndarray | None = None
+    x: NDArray[np.float64] | None = None
+    cov: NDArray[np.float64] | None = None
 
 
 @dataclass
@@ -48,8 +49,8 @@ class StationResult:
     runs: list[str] = field(default_factory=list)  # every run at the station, in order
     combined: list[str] = field(default_factory=list)  # the runs averaged
     flagged: list[str] = field(default_factory=list)  # valid runs left out as inconsistent
-    mean: np.ndarray | None = None  # (eta, xi), rad
-    cov: np.ndarray | None = None  # 2x2, rad^2
+    mean: NDArray[np.float64] | None = None  # (eta, xi), rad
+    cov: NDArray[np.float64] | None = None  # 2x2, rad^2
     chi2: float = math.nan  # of the combined runs
     dof: int = 0
     p: float = math.nan
@@ -72,7 +73,7 @@ def group_stations(runs: list[RunPoint], radius_m: float) -> dict[str, str]:
     for r in sorted(runs, key=lambda r: r.order):
         if not (math.isfinite(r.lat_deg) and math.isfinite(r.lon_deg)):
             continue
-        best = None
+        best: tuple[float, str] | None = None
         for sid, lat, lon in centres:
             d = distance_m(lat, lon, r.lat_deg, r.lon_deg)
             if d <= radius_m and (best is None or d < best[0]):
@@ -101,7 +102,8 @@ def chi2_survival(chi2: float, dof: int) -> float:
     return math.exp(-h) * total
 
 
-def _mean(xs: list[np.ndarray], covs: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, float]:
+def _mean(xs: list[NDArray[np.float64]], covs: list[NDArray[np.float64]]
+          ) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
     ws = [np.linalg.inv(c) for c in covs]
     C = np.linalg.inv(sum(ws))
     m = C @ sum(w @ x for w, x in zip(ws, xs))
@@ -113,27 +115,30 @@ def combine(station: str, runs: list[RunPoint], alpha: float) -> StationResult:
     """Weighted mean and consistency test of a station's runs (see the module docstring)."""
     runs = sorted(runs, key=lambda r: r.order)
     res = StationResult(station, runs=[r.run_id for r in runs])
-    good = [r for r in runs if r.x is not None and r.cov is not None]
+    good = [(r.run_id, r.x, r.cov) for r in runs if r.x is not None and r.cov is not None]
     if not good:
         return res
     first = True
     while True:
-        m, C, chi2 = _mean([r.x for r in good], [r.cov for r in good])
+        m, C, chi2 = _mean([x for _, x, _ in good], [cov for _, _, cov in good])
         dof = 2 * (len(good) - 1)
         p = chi2_survival(chi2, dof) if dof else math.nan
         if first:
             res.chi2_all, res.p_all, first = chi2, p, False
         if len(good) < 2 or not (p < alpha):
             break
-        worst, worst_d = None, -1.0
-        for i, r in enumerate(good):
+        worst: int | None = None
+        worst_d = -1.0
+        for i, (_, x, cov) in enumerate(good):
             others = good[:i] + good[i + 1:]
-            m_o, C_o, _ = _mean([o.x for o in others], [o.cov for o in others])
-            e = r.x - m_o
-            d = float(e @ np.linalg.solve(r.cov + C_o, e))
+            m_o, C_o, _ = _mean([o[1] for o in others], [o[2] for o in others])
+            e = x - m_o
+            d = float(e @ np.linalg.solve(cov + C_o, e))
             if d >= worst_d * (1.0 - 1e-9):  # a tie goes to the later run
                 worst, worst_d = i, d
-        res.flagged.append(good.pop(worst).run_id)
-    res.combined = [r.run_id for r in good]
+        # the first run's d >= 0 > -1 picks one; only NaN distances leave none (a TypeError before)
+        assert worst is not None, "combine: no distance to flag a run by"
+        res.flagged.append(good.pop(worst)[0])
+    res.combined = [run_id for run_id, _, _ in good]
     res.mean, res.cov, res.chi2, res.dof, res.p = m, C, chi2, dof, p
     return res

@@ -20,14 +20,17 @@ import csv
 import io
 import json
 import math
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .atomic_file import write_text_atomic
-from .survey_record import RUN_FIELDS, RunStore
+from .survey_record import RUN_FIELDS, Record, RunStore
 from .survey_stats import RunPoint, StationResult, combine, group_stations
 from .units import ARCSEC
 
@@ -51,15 +54,16 @@ _DIGITS = (("_deg", 9), ("_arcsec", 4), ("_corr", 4), ("chi2", 3), ("chi2_all_va
 
 @dataclass
 class SurveyTables:
-    runs: list[dict]  # rows of survey.csv (TABLE_COLUMNS), in table order
-    stations: list[dict]  # rows of stations.csv (STATION_COLUMNS)
+    runs: list[Record]  # rows of survey.csv (TABLE_COLUMNS), in table order
+    stations: list[Record]  # rows of stations.csv (STATION_COLUMNS)
     results: dict[str, StationResult]
 
 
-def _point(rec: dict) -> RunPoint:
+def _point(rec: Record) -> RunPoint:
     lat = rec.get("latitude_deg")
     lon = rec.get("longitude_deg")
-    x = cov = None
+    x: NDArray[np.float64] | None = None
+    cov: NDArray[np.float64] | None = None
     if rec.get("status") == "ok" and rec.get("eta_arcsec") is not None and rec.get("eta_sigma_arcsec"):
         se, sx = rec["eta_sigma_arcsec"] * ARCSEC, rec["xi_sigma_arcsec"] * ARCSEC
         c = (rec.get("eta_xi_corr") or 0.0) * se * sx
@@ -69,25 +73,25 @@ def _point(rec: dict) -> RunPoint:
                     math.nan if lon is None else float(lon), x, cov)
 
 
-def _order(rec: dict) -> tuple:
+def _order(rec: Record) -> tuple[bool, int, str, str]:
     return (rec.get("stamp_ns") is None, rec.get("stamp_ns") or 0, rec.get("source") or "", rec["run_id"])
 
 
-def _arcsec(v) -> float | None:
+def _arcsec(v: float | None) -> float | None:
     return None if v is None else float(v) / ARCSEC
 
 
-def build_tables(records: list[dict], radius_m: float = DEFAULT_RADIUS_M,
+def build_tables(records: list[Record], radius_m: float = DEFAULT_RADIUS_M,
                  alpha: float = DEFAULT_ALPHA) -> SurveyTables:
     """Stations, combination and consistency of ``records`` (pure: no files)."""
     records = sorted(records, key=_order)
     points = {r["run_id"]: _point(r) for r in records}
     station_of = group_stations(list(points.values()), radius_m)
     by_station: dict[str, list[RunPoint]] = {}
-    for rid, sid in station_of.items():
-        by_station.setdefault(sid, []).append(points[rid])
+    for rid, station in station_of.items():
+        by_station.setdefault(station, []).append(points[rid])
     results = {sid: combine(sid, pts, alpha) for sid, pts in sorted(by_station.items())}
-    rows = []
+    rows: list[Record] = []
     for rec in records:
         row = {k: rec.get(k) for k in RUN_FIELDS}
         sid = station_of.get(rec["run_id"])
@@ -98,11 +102,13 @@ def build_tables(records: list[dict], radius_m: float = DEFAULT_RADIUS_M,
             row["consistency"] = "failed"
         elif rec.get("status") != "ok" or points[rec["run_id"]].x is None:
             row["consistency"] = "invalid"
+        elif st is None:  # a DOV without a finite site: no station (group_stations)
+            raise ValueError(f"survey: run {rec['run_id']} has a DOV but no site")
         elif rec["run_id"] in st.flagged:
             row["consistency"] = "inconsistent"
         else:
             row["consistency"] = "combined" if len(st.combined) > 1 else "single"
-        if st is not None and st.mean is not None:
+        if st is not None and st.mean is not None and st.cov is not None:  # set together
             sig = np.sqrt(np.diag(st.cov))
             row.update(station_runs=len(st.combined), station_eta_arcsec=_arcsec(st.mean[0]),
                        station_xi_arcsec=_arcsec(st.mean[1]), station_eta_sigma_arcsec=_arcsec(sig[0]),
@@ -111,8 +117,8 @@ def build_tables(records: list[dict], radius_m: float = DEFAULT_RADIUS_M,
                        station_chi2=st.chi2 if st.dof else None, station_dof=st.dof,
                        station_p=st.p if st.dof else None)
         rows.append(row)
-    stations = []
-    first_of = {}
+    stations: list[Record] = []
+    first_of: dict[str, Record] = {}
     for rec in records:
         sid = station_of.get(rec["run_id"])
         if sid and sid not in first_of:
@@ -124,7 +130,7 @@ def build_tables(records: list[dict], radius_m: float = DEFAULT_RADIUS_M,
                    height_m=rec.get("height_m"), runs=len(st.runs), combined=len(st.combined),
                    flagged=len(st.flagged), combined_runs=" ".join(st.combined),
                    flagged_runs=" ".join(st.flagged))
-        if st.mean is not None:
+        if st.mean is not None and st.cov is not None:  # set together
             sig = np.sqrt(np.diag(st.cov))
             row.update(eta_arcsec=_arcsec(st.mean[0]), xi_arcsec=_arcsec(st.mean[1]),
                        eta_sigma_arcsec=_arcsec(sig[0]), xi_sigma_arcsec=_arcsec(sig[1]),
@@ -144,7 +150,7 @@ def _digits(col: str) -> int:
     return 6
 
 
-def _cell(col: str, v) -> str:
+def _cell(col: str, v: object) -> str:
     if v is None:
         return ""
     if isinstance(v, bool):
@@ -154,7 +160,7 @@ def _cell(col: str, v) -> str:
     return str(v)
 
 
-def _csv(rows: list[dict], columns: tuple[str, ...]) -> str:
+def _csv(rows: list[Record], columns: tuple[str, ...]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(columns)
@@ -163,14 +169,14 @@ def _csv(rows: list[dict], columns: tuple[str, ...]) -> str:
     return buf.getvalue()
 
 
-def _json_value(col: str, v):
+def _json_value(col: str, v: object) -> object:
     if isinstance(v, float):
         return float(_cell(col, v)) if math.isfinite(v) else None
     return v
 
 
-def _geojson(rows: list[dict]) -> str:
-    features = []
+def _geojson(rows: list[Record]) -> str:
+    features: list[dict[str, object]] = []
     for row in rows:
         lat, lon, h = row.get("latitude_deg"), row.get("longitude_deg"), row.get("height_m")
         coords = [_json_value("longitude_deg", lon), _json_value("latitude_deg", lat),
@@ -182,7 +188,7 @@ def _geojson(rows: list[dict]) -> str:
 
 
 @contextmanager
-def survey_lock(directory: Path):
+def survey_lock(directory: Path) -> Iterator[None]:
     """An exclusive lock on ``<dir>/.survey.lock`` (POSIX advisory; a no-op where fcntl is missing)."""
     directory.mkdir(parents=True, exist_ok=True)
     try:
@@ -210,7 +216,7 @@ def rebuild(directory: str | Path, radius_m: float = DEFAULT_RADIUS_M, alpha: fl
     return tables
 
 
-def append_run(directory: str | Path, record: dict, detail: dict | None = None) -> SurveyTables:
+def append_run(directory: str | Path, record: Record, detail: dict[str, Any] | None = None) -> SurveyTables:
     """Store one run (the node's ``survey_log``: a final result) and rebuild the tables."""
     RunStore(directory).put(record, detail)
     return rebuild(directory)

@@ -39,8 +39,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
-from .base_reference import BaseReference
+from .base_reference import BaseReference, MotionFigures
 from .earth import OMEGA_IE
 from .rotations import skew
 from .tapered_sums import TaperedSums, lf_variance_ratio
@@ -64,32 +65,33 @@ STILL_VIBRATION_RMS_RAD = math.radians(2.0 / 3600.0)
 of a still base averages the gyro rates, whose vibration leaves its net angle over the run in them."""
 
 
-def earth_terms(t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def earth_terms(t_s: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(a, b) with ``exp(t Omega) = I + a Omega + b Omega^2`` for ``|omega| = omega_ie``."""
     wt = OMEGA_IE * np.asarray(t_s, dtype=float)
     return np.sin(wt) / OMEGA_IE, (1.0 - np.cos(wt)) / OMEGA_IE**2
 
 
-def _rz_t_apply(c: np.ndarray, s: np.ndarray, v: np.ndarray) -> np.ndarray:
+def _rz_t_apply(c: NDArray[np.float64], s: NDArray[np.float64], v: NDArray[np.float64]
+                ) -> NDArray[np.float64]:
     """``Rz(theta)^T v`` per row."""
     return np.column_stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1], v[:, 2]])
 
 
-def _rz_apply(c: np.ndarray, s: np.ndarray, v: np.ndarray) -> np.ndarray:
+def _rz_apply(c: NDArray[np.float64], s: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
     """``Rz(theta) v`` per row."""
     return np.column_stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1], v[:, 2]])
 
 
 @dataclass
 class MovingLsqSolution:
-    f_bref: np.ndarray  # (3,) specific force in the reference (mean) base frame, m/s^2
-    cov_f: np.ndarray  # (3, 3) its covariance
-    nabla_xy: np.ndarray  # (2,) x/y accelerometer bias in p, m/s^2
-    lever_arm_m: np.ndarray  # (3,) IMU point minus pivot, in b
-    lever_arm_sigma_m: np.ndarray  # (3,)
+    f_bref: NDArray[np.float64]  # (3,) specific force in the reference (mean) base frame, m/s^2
+    cov_f: NDArray[np.float64]  # (3, 3) its covariance
+    nabla_xy: NDArray[np.float64]  # (2,) x/y accelerometer bias in p, m/s^2
+    lever_arm_m: NDArray[np.float64]  # (3,) IMU point minus pivot, in b
+    lever_arm_sigma_m: NDArray[np.float64]  # (3,)
     n_samples: int
     chi2_dof: float  # residuals against the configured per-sample noise, per degree of freedom
-    P: np.ndarray  # (3, 3) C_{b_ref}^{i_p0} up to A: the mean base attitude in i_p0
+    P: NDArray[np.float64]  # (3, 3) C_{b_ref}^{i_p0} up to A: the mean base attitude in i_p0
     lf_ratio: float = math.nan  # the residuals' low-frequency variance over the white noise (tapered_sums)
 
 
@@ -98,6 +100,8 @@ _M, _MF, _F, _FF, _QK, _RK, _KK, _KRF, _ONE = (slice(0, 27), slice(27, 36), slic
                                                slice(40, 67), slice(67, 76), slice(76, 85), slice(85, 88),
                                                slice(88, 89))
 _BATCH_COLS = np.r_[0:27, 36:39, 67:76]  # M [1, a, b], f, Rz^T K: the residuals' batch means
+_Block = dict[str, np.ndarray]
+"""Per-sample arrays by name (t, f, c, s, M, Q, w, w3: float; g: the summing groups, integers)."""
 
 
 class MovingBaseLsq:
@@ -114,11 +118,12 @@ class MovingBaseLsq:
         self.sums = TaperedSums(_ROWS, _BATCH_COLS)
         self.reference_sums = BaseReference()
         self._prev: tuple[float, float] | None = None  # t, theta of the last sample (encoder rate)
-        self._hold: dict | None = None  # the last sample, its terms waiting for the next one's rate
-        self._w_before: tuple[float, np.ndarray] | None = None  # t, omega^b of the sample before it
+        self._hold: _Block | None = None  # the last sample, its terms waiting for the next one's rate
+        self._w_before: tuple[float, NDArray[np.float64]] | None = None  # t, omega^b of the sample before it
 
-    def add(self, t_s: np.ndarray, omega_p: np.ndarray, f_p: np.ndarray, theta: np.ndarray,
-            M: np.ndarray, groups: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def add(self, t_s: NDArray[np.float64], omega_p: NDArray[np.float64], f_p: NDArray[np.float64],
+            theta: NDArray[np.float64], M: NDArray[np.float64], groups: np.ndarray
+            ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """Samples: times since the first (s), rates and specific force in p, encoder angle,
         ``M = C_p^{i_p0}`` (N, 3, 3), the filter step of each (the summing groups, :mod:`.tapered_sums`).
         Returns the base attitudes ``Q = C_b^{i_p0}`` (N, 3, 3), the base's angular rates in b (N, 3)
@@ -143,7 +148,7 @@ class MovingBaseLsq:
         self._add_terms(dict(t=t_s, f=f_p, c=c, s=s, M=M, Q=Q, w=omega_b, w3=w3, g=np.asarray(groups)))
         return Q, omega_b, theta_dot
 
-    def _add_terms(self, new: dict) -> None:
+    def _add_terms(self, new: _Block) -> None:
         """Terms of the held sample and of all new ones but the last (held in turn)."""
         blk = new if self._hold is None else {k: np.concatenate([self._hold[k], v]) for k, v in new.items()}
         t, w = blk["t"], blk["w"]
@@ -159,11 +164,12 @@ class MovingBaseLsq:
         if k:
             self.sums.add(t[:k], _rows({key: v[:k] for key, v in blk.items()}, alpha[:k]), blk["g"][:k])
 
-    def _expand(self, S: np.ndarray, Om: np.ndarray) -> np.ndarray:
+    def _expand(self, S: NDArray[np.float64], Om: NDArray[np.float64]) -> NDArray[np.float64]:
         """``sum exp(t Omega)^T X`` from the [1, a, b] sums (3, ...): ``S0 - Om S1 + Om^2 S2``."""
-        return S[0] - Om @ S[1] + Om @ Om @ S[2]
+        out: NDArray[np.float64] = S[0] - Om @ S[1] + Om @ Om @ S[2]
+        return out
 
-    def solve(self, omega_ip0: np.ndarray, sample_sigma_mps2: float, offset_s: float = 0.0
+    def solve(self, omega_ip0: NDArray[np.float64], sample_sigma_mps2: float, offset_s: float = 0.0
               ) -> MovingLsqSolution | None:
         """The estimate with the Earth axis ``omega^{i_p0} = A^T omega_ie^n`` (rad/s), or None while the
         motion does not separate the biases from the force."""
@@ -195,13 +201,15 @@ class MovingBaseLsq:
         rss = max(0.0, float(T[_FF][0]) - 2.0 * float(x @ rhs) + float(x @ N @ x))
         chi2_dof = rss / sample_sigma_mps2**2 / max(1.0, 3.0 * n - 8.0)
         P = self.reference_sums.reference(omega_ip0, offset_s)
+        if P is None:  # not reached: the reference holds the samples the sums came from
+            raise RuntimeError("MovingBaseLsq: no reference attitude for the samples")
         cov_y = sample_sigma_mps2**2 * Ninv[:3, :3]
         return MovingLsqSolution(
             f_bref=P.T @ x[:3], cov_f=P.T @ cov_y @ P, nabla_xy=x[3:5].copy(), lever_arm_m=x[5:8].copy(),
             lever_arm_sigma_m=sample_sigma_mps2 * np.sqrt(np.diag(Ninv)[5:8]), n_samples=int(round(n)),
             chi2_dof=chi2_dof, P=P, lf_ratio=self._lf_ratio(x, Om, sample_sigma_mps2))
 
-    def _lf_ratio(self, x: np.ndarray, Om: np.ndarray, sigma: float) -> float:
+    def _lf_ratio(self, x: NDArray[np.float64], Om: NDArray[np.float64], sigma: float) -> float:
         """:func:`~.tapered_sums.lf_variance_ratio` of the residuals in p."""
         B, sw, sw2 = self.sums.batches()
         if not len(sw):
@@ -214,7 +222,7 @@ class MovingBaseLsq:
         return lf_variance_ratio(resid / sw[:, None], sw, sw2, sigma)
 
 
-def _rows(d: dict, alpha: np.ndarray) -> np.ndarray:
+def _rows(d: _Block, alpha: NDArray[np.float64]) -> NDArray[np.float64]:
     """Per-sample terms (N, 89) of the normal equations (layout of the module's slices)."""
     M, Q, f, w3, c, s, w = d["M"], d["Q"], d["f"], d["w3"], d["c"], d["s"], d["w"]
     n = len(f)
@@ -244,7 +252,7 @@ def _rows(d: dict, alpha: np.ndarray) -> np.ndarray:
     return out
 
 
-def base_model(fig) -> str:
+def base_model(fig: MotionFigures) -> str:
     """``still`` (the base never moved beyond :data:`STILL_SWAY_RMS_RAD` / :data:`STILL_RMS_RAD` and no
     bump: the encoder least squares of :mod:`.dov_lsq` and the x/y-gyro heading apply, bit for bit as on
     a static base) or ``moving`` (the base's motion is tracked: :class:`MovingBaseLsq`, the Kalman
@@ -255,6 +263,6 @@ def base_model(fig) -> str:
     return "still"
 
 
-def rotation_angle(C: np.ndarray) -> float:
+def rotation_angle(C: NDArray[np.float64]) -> float:
     """Angle (rad) of a rotation matrix."""
     return math.acos(max(-1.0, min(1.0, 0.5 * (float(np.trace(C)) - 1.0))))

@@ -29,6 +29,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .rotations import dcm_to_rotvec, dcm_to_rotvec_many, orthonormalize, orthonormalize_many, skew
 
@@ -57,14 +58,15 @@ class Bump:
 
     t_before_s: float
     t_after_s: float
-    Q_before: np.ndarray
-    Q_after: np.ndarray
+    Q_before: NDArray[np.float64]
+    Q_after: NDArray[np.float64]
     step_rad: float
 
-    def rotation(self, Om: np.ndarray) -> np.ndarray:
+    def rotation(self, Om: NDArray[np.float64]) -> NDArray[np.float64]:
         """``Lambda = G(t_after) G(t_before)^T`` with ``G = exp(-t Omega) Q``."""
-        return _earth_removed(self.t_after_s, self.Q_after, Om) @ _earth_removed(
+        L: NDArray[np.float64] = _earth_removed(self.t_after_s, self.Q_after, Om) @ _earth_removed(
             self.t_before_s, self.Q_before, Om).T
+        return L
 
 
 @dataclass
@@ -75,9 +77,9 @@ class MotionFigures:
     sway_rms_rad: float = 0.0  # of the 1-s means (sway band), after a straight line per segment
     vibration_rms_rad: float = 0.0  # within each second, RMS
     peak_rad: float = 0.0  # largest 1-s mean rotation (after the line) plus its within-second spread
-    bumps: list[dict] = field(default_factory=list)  # time_s, duration_s, size_arcsec
+    bumps: list[dict[str, float]] = field(default_factory=list)  # time_s, duration_s, size_arcsec
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, float | list[dict[str, float]]]:
         arcsec = 180.0 / math.pi * 3600.0
         return {"rms_arcsec": self.rms_rad * arcsec, "sway_rms_arcsec": self.sway_rms_rad * arcsec,
                 "vibration_rms_arcsec": self.vibration_rms_rad * arcsec,
@@ -85,21 +87,29 @@ class MotionFigures:
 
 
 _Z = skew(np.array([0.0, 0.0, 1.0]))
+_Line = tuple[float, NDArray[np.float64], NDArray[np.float64]]
+"""A fitted line of rotation vectors: (t_mean, intercept, slope)."""
+_Step = tuple[NDArray[np.float64], float, _Line]
+"""A fitted step at a second: (step, its white-noise 1-sigma, the line before it)."""
+_Rows = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
+"""A block of samples: times, attitudes ``Q`` and their weights (or encoder rates)."""
 
 
-def _expand(S: np.ndarray, Om: np.ndarray, offset_s: float) -> np.ndarray:
+def _expand(S: NDArray[np.float64], Om: NDArray[np.float64], offset_s: float) -> NDArray[np.float64]:
     """``sum_k exp(-t_k Omega) Q_k Rz(d theta_dot_k)^T`` from sums (6, 3, 3) of ``Q`` weighted
     ``[1, a, b]`` and ``theta_dot [1, a, b]`` (first order in ``d theta_dot``)."""
     Om2 = Om @ Om
-    return S[0] - Om @ S[1] + Om2 @ S[2] - offset_s * (S[3] - Om @ S[4] + Om2 @ S[5]) @ _Z
+    out: NDArray[np.float64] = S[0] - Om @ S[1] + Om2 @ S[2] - offset_s * (S[3] - Om @ S[4] + Om2 @ S[5]) @ _Z
+    return out
 
 
-def _earth_removed(t: float, Q: np.ndarray, Om: np.ndarray) -> np.ndarray:
+def _earth_removed(t: float, Q: NDArray[np.float64], Om: NDArray[np.float64]) -> NDArray[np.float64]:
     w = float(np.linalg.norm(Om[[2, 0, 1], [1, 2, 0]]))
     if w == 0.0:
         return Q
     a, b = math.sin(w * t) / w, (1.0 - math.cos(w * t)) / w**2
-    return (np.eye(3) - a * Om + b * Om @ Om) @ Q
+    G: NDArray[np.float64] = (np.eye(3) - a * Om + b * Om @ Om) @ Q
+    return G
 
 
 class BaseReference:
@@ -110,26 +120,28 @@ class BaseReference:
 
     def __init__(self) -> None:
         # per second: (6, 3, 3) sums of Q weighted [1, a, b] and theta_dot [1, a, b]
-        self._sec: list[np.ndarray] = []
+        self._sec: list[NDArray[np.float64]] = []
         self._sec_n: list[float] = []  # the seconds' weights (s, ~1)
         self._sec_t: list[float] = []  # mean time of each second's samples
         self._cur_s: int | None = None
-        self._cur_buf: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # the open second's rows
+        self._cur_buf: list[_Rows] = []  # the open second's rows
         self._t_before: float | None = None  # the last sample before the open second
         self._ten_t: list[float] = []  # per 0.1 s: mean time, sums [1, theta_dot] of Q, count
-        self._ten_S: list[np.ndarray] = []
+        self._ten_S: list[NDArray[np.float64]] = []
         self._ten_nn: list[int] = []
         self._ten_i: int | None = None
-        self._ten_buf: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # the open tenth's rows
-        self._P0: np.ndarray | None = None
+        self._ten_buf: list[_Rows] = []  # the open tenth's rows
+        self._P0: NDArray[np.float64] | None = None
         self._bumps: list[Bump] = []
         self._bumps_at: tuple[int, float] | None = None  # (seconds, offset) the bump list was found from
-        self._rv_cache: tuple[float, int, list[np.ndarray]] | None = None  # (offset, seconds, rotvecs)
+        # (offset, seconds, rotvecs)
+        self._rv_cache: tuple[float, int, list[NDArray[np.float64]]] | None = None
         # second -> _step_at, once its windows are complete (for _rv_cache's offset)
-        self._steps: dict[int, tuple] = {}
+        self._steps: dict[int, _Step] = {}
 
     # ------------------------------------------------------------------ input
-    def add(self, t_s: np.ndarray, Q: np.ndarray, w3: np.ndarray, theta_dot: np.ndarray) -> None:
+    def add(self, t_s: NDArray[np.float64], Q: NDArray[np.float64], w3: NDArray[np.float64],
+            theta_dot: NDArray[np.float64]) -> None:
         """Samples: times (s since the first sample), base attitudes ``Q`` (N, 3, 3), Earth weights
         ``[1, a, b]`` (N, 3), encoder rates (N,). A second's (and a tenth's) samples are summed at once
         when it closes, so the sums do not depend on how the samples were split into blocks."""
@@ -165,7 +177,7 @@ class BaseReference:
         self._ten_S.append(np.stack([Q.sum(axis=0), np.einsum("k,kij->ij", d, Q)]))
         self._ten_nn.append(len(t))
 
-    def _second_sums(self, t_next: float | None = None) -> tuple[np.ndarray, float, float]:
+    def _second_sums(self, t_next: float | None = None) -> tuple[NDArray[np.float64], float, float]:
         """(sums (6, 3, 3), their weight (s), mean time) of the second still open, each sample weighted by
         the time it stands for (half the intervals to its neighbours; ``t_next``: the first sample after
         the second, None at the end of data): a lost or rejected sample is bridged by its neighbours, so
@@ -202,13 +214,19 @@ class BaseReference:
 
     # ------------------------------------------------------------------ bumps
     @staticmethod
-    def _mean_Q(S: np.ndarray, n: int, offset_s: float) -> np.ndarray:
+    def _mean_Q(S: NDArray[np.float64], n: float, offset_s: float) -> NDArray[np.float64]:
         """Mean attitude (in i_p0, Earth's rotation in it) from sums weighted ``1`` and ``theta_dot`` (the
         first and the middle of the per-second or per-tenth sums) with the encoder ``offset_s`` late:
         ``Q Rz(d theta_dot)^T ~ Q (I - d theta_dot [e_z x])``."""
         return orthonormalize((S[0] - offset_s * S[len(S) // 2] @ _Z) / n)
 
-    def _sec_rv(self, offset_s: float) -> list[np.ndarray]:
+    def _first(self) -> NDArray[np.float64]:
+        """``P0``: the first sample's attitude (set by the first :meth:`add`, before any second or tenth)."""
+        if self._P0 is None:
+            raise RuntimeError("BaseReference: no samples yet")
+        return self._P0
+
+    def _sec_rv(self, offset_s: float) -> list[NDArray[np.float64]]:
         """Per second, the rotation vector of the mean attitude from the first sample's."""
         c = self._rv_cache
         if c is None or c[0] != offset_s:
@@ -216,7 +234,7 @@ class BaseReference:
             self._steps = {}
         rv = c[2]
         for i in range(c[1], len(self._sec)):
-            rv.append(dcm_to_rotvec(self._mean_Q(self._sec[i], self._sec_n[i], offset_s) @ self._P0.T))
+            rv.append(dcm_to_rotvec(self._mean_Q(self._sec[i], self._sec_n[i], offset_s) @ self._first().T))
         self._rv_cache = (offset_s, len(self._sec), rv)
         return rv
 
@@ -238,7 +256,7 @@ class BaseReference:
             return []
         steps = np.zeros((m, 3))
         white = np.full(m, np.inf)
-        lines: dict[int, tuple[float, np.ndarray, np.ndarray]] = {}
+        lines: dict[int, _Line] = {}
         for c in range(GAP_S + 1, m - GAP_S):
             got = self._steps.get(c)
             if got is None:
@@ -261,8 +279,7 @@ class BaseReference:
             last = c
         return out
 
-    def _step_at(self, c: int, rv: list[np.ndarray]) -> tuple[np.ndarray, float, tuple[float, np.ndarray,
-                                                                                          np.ndarray]]:
+    def _step_at(self, c: int, rv: list[NDArray[np.float64]]) -> _Step:
         """(step, its white-noise 1-sigma, the line before it as (t_mean, intercept, slope)): line + step
         at second ``c`` fitted to the windows either side."""
         m = len(rv)
@@ -280,8 +297,7 @@ class BaseReference:
         sigma = math.sqrt(float((res**2).sum()) / (3 * max(1, len(idx) - 3)))
         return coef[2], sigma * math.sqrt(float(np.linalg.inv(H.T @ H)[2, 2])), (t_mean, coef[0], coef[1])
 
-    def _locate(self, c: int, step: np.ndarray, line: tuple[float, np.ndarray, np.ndarray],
-                offset_s: float) -> Bump:
+    def _locate(self, c: int, step: NDArray[np.float64], line: _Line, offset_s: float) -> Bump:
         """The ramp on the 0.1-s means within ``c -+ (GAP_S + 1)``: from the last one before the
         attitude leaves the fitted line (10 % of the step along it) to the first one past 90 %, each
         widened by :data:`RAMP_MARGIN` means."""
@@ -297,7 +313,8 @@ class BaseReference:
             return Bump(self._sec_t[k0], self._sec_t[k1], Qb, Qa, size)
         t = tt[sel]
         Qs = [self._mean_Q(self._ten_S[i], self._ten_nn[i], offset_s) for i in sel]
-        rv = np.array([dcm_to_rotvec(Q @ self._P0.T) for Q in Qs])
+        P0 = self._first()
+        rv = np.array([dcm_to_rotvec(Q @ P0.T) for Q in Qs])
         t_mean, c0, c1 = line
         prog = (rv - c0[None] - (t - t_mean)[:, None] * c1[None]) @ u / size
         above = np.flatnonzero(prog > 0.9)
@@ -314,7 +331,7 @@ class BaseReference:
         cuts = [0] + [min(m, int(math.floor(b.t_before_s)) + 1) for b in bumps] + [m]
         return [(cuts[j], cuts[j + 1]) for j in range(len(cuts) - 1)]
 
-    def carried(self, Om: np.ndarray, offset_s: float = 0.0) -> list[np.ndarray]:
+    def carried(self, Om: NDArray[np.float64], offset_s: float = 0.0) -> list[NDArray[np.float64]]:
         """Per segment, the rotation that carries its attitudes back to before the first bump."""
         out, L = [np.eye(3)], np.eye(3)
         for b in self.bumps(offset_s):
@@ -322,14 +339,14 @@ class BaseReference:
             out.append(L)
         return out
 
-    def reference(self, omega_ip0: np.ndarray, offset_s: float = 0.0) -> np.ndarray | None:
+    def reference(self, omega_ip0: NDArray[np.float64], offset_s: float = 0.0) -> NDArray[np.float64] | None:
         """``P``: the mean base attitude with the Earth's rotation removed, so that ``R = A P``."""
         S_open, n_open, _ = self._second_sums()
         if not self._sec and not n_open:
             return None
         Om = skew(np.asarray(omega_ip0, dtype=float))
 
-        def expand(S: np.ndarray) -> np.ndarray:
+        def expand(S: NDArray[np.float64]) -> NDArray[np.float64]:
             return _expand(S, Om, offset_s)
 
         total = np.zeros((3, 3))
@@ -341,7 +358,7 @@ class BaseReference:
             total += Ls[-1].T @ expand(S_open)
         return orthonormalize(total)
 
-    def figures(self, omega_ip0: np.ndarray, offset_s: float = 0.0) -> MotionFigures:
+    def figures(self, omega_ip0: NDArray[np.float64], offset_s: float = 0.0) -> MotionFigures:
         """Motion figures about the reference (see :class:`MotionFigures`)."""
         fig = MotionFigures()
         P = self.reference(omega_ip0, offset_s)
@@ -384,7 +401,8 @@ class BaseReference:
         return fig
 
 
-def _time_weights(t: np.ndarray, t_before: float | None, t_after: float | None) -> np.ndarray:
+def _time_weights(t: NDArray[np.float64], t_before: float | None, t_after: float | None
+                  ) -> NDArray[np.float64]:
     """Half the intervals to each sample's neighbours (s); a missing neighbour at the ends of the data
     mirrors the interval on the other side (so a uniform run weighs every sample by its period)."""
     if len(t) == 1 and t_before is None and t_after is None:
@@ -392,10 +410,11 @@ def _time_weights(t: np.ndarray, t_before: float | None, t_after: float | None) 
     first = t_before if t_before is not None else 2 * t[0] - (t[1] if len(t) > 1 else t_after)
     prev = np.concatenate([[first], t[:-1]])
     nxt = np.concatenate([t[1:], [t_after if t_after is not None else 2 * t[-1] - prev[-1]]])
-    return 0.5 * (nxt - prev)
+    w: NDArray[np.float64] = 0.5 * (nxt - prev)
+    return w
 
 
-def _runs(idx: np.ndarray) -> list[tuple[int, int]]:
+def _runs(idx: NDArray[np.int64]) -> list[tuple[int, int]]:
     """[lo, hi) ranges of equal consecutive values."""
     if not len(idx):
         return []

@@ -30,6 +30,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .earth import OMEGA_IE
 
@@ -53,6 +54,9 @@ MIN_TOL_RPS = 2e-3
 """Floor of the tolerance (0.11 deg/s): a bump of the base turns it by tens of arcseconds within a second;
 a missing, held or wrong encoder leaves the table rate, a hundred times more at 12 deg/s."""
 MAD_TO_SIGMA = 1.4826
+
+_Window = tuple[float, float, float, float, bool]
+"""A closed window: end (s), residual rate, tolerance, encoder rate (rad/s), turning."""
 
 
 @dataclass
@@ -80,13 +84,14 @@ class GyroEncoderCheck:
         self._win = -1
         self._acc = np.zeros(3)  # int omega_z dt, d theta, T
         self._rate_prev: float | None = None
-        self._windows: list[tuple] = []  # every closed window (5 numbers a second)
+        self._windows: list[_Window] = []  # every closed window (5 numbers a second)
         self._judged = 0  # windows counted into the summary
 
-    def add(self, stamp_ns: np.ndarray, omega_z: np.ndarray, theta: np.ndarray) -> None:
+    def add(self, stamp_ns: NDArray[np.int64], omega_z: NDArray[np.float64], theta: NDArray[np.float64]
+            ) -> None:
         if not len(stamp_ns):
             return
-        if self._t0 is None:
+        if self._t0 is None or self._prev is None:  # the first sample (both set together)
             self._t0 = int(stamp_ns[0])
             self._win = 0
             self._prev = (int(stamp_ns[0]), float(omega_z[0]), float(theta[0]))
@@ -134,7 +139,7 @@ class GyroEncoderCheck:
             self._judge(self.summary, self._windows[self._judged], _span(resid, k))
             self._judged += 1
 
-    def _window(self, acc: np.ndarray, rate_prev: float | None) -> tuple | None:
+    def _window(self, acc: NDArray[np.float64], rate_prev: float | None) -> _Window | None:
         """(end s, residual rate, tolerance, encoder rate, turning) of a window, None when empty."""
         gyro, dtheta, T = (float(v) for v in acc)
         if T <= 0.0:
@@ -147,7 +152,7 @@ class GyroEncoderCheck:
         return ((self._win + 1) * WINDOW_S, (gyro - dtheta) / T, tol, rate, turning)
 
     @staticmethod
-    def _judge(s: GyroEncoderSummary, w: tuple, span: list[float]) -> None:
+    def _judge(s: GyroEncoderSummary, w: _Window, span: NDArray[np.float64]) -> None:
         """Count one window into ``s``. The base's own yaw moves the residual too; it is zero-mean over the
         span (:data:`SPAN_WINDOWS` either side), an encoder fault is not: the window fails when its
         residual leaves the span's median by more than the tolerance plus :data:`SWAY_SIGMAS` robust
@@ -166,7 +171,7 @@ class GyroEncoderCheck:
             s.last_bad_s = t_end if s.last_bad_s is None else max(s.last_bad_s, t_end)
 
 
-def _span(resid: np.ndarray, k: int) -> np.ndarray:
+def _span(resid: NDArray[np.float64], k: int) -> NDArray[np.float64]:
     """The residuals of the 2 :data:`SPAN_WINDOWS` + 1 windows about window ``k`` (shifted inside at the
     ends)."""
     width = 2 * SPAN_WINDOWS + 1

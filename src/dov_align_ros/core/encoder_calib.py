@@ -29,8 +29,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .dov_lsq import EncoderLsq
 from .tapered_sums import TaperedSums
@@ -60,7 +62,7 @@ class EncoderCalibration:
     drift_z_sigma_rps: float
     scale_observable: bool
     offset_observable: bool
-    cov: np.ndarray  # (3, 3) of [s, d, c]
+    cov: NDArray[np.float64]  # (3, 3) of [s, d, c]
     n_steps: int
 
     @property
@@ -82,7 +84,7 @@ class EncoderCalibration:
         g = np.array([mean_rate_rps if self.scale_observable else 0.0, 0.0, 1.0])
         return float(self.drift_z_rps + g[0] * self.scale_z), float(math.sqrt(g @ self.cov @ g))
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, float | bool | int]:
         return {
             "encoder_offset_ms": self.offset_s * 1e3,
             "encoder_offset_sigma_ms": self.offset_sigma_s * 1e3,
@@ -108,7 +110,7 @@ class GyroEncoderPair:
         self._last: tuple[float, float, float] | None = None  # t, omega_z, theta of the last sample
         self._A = 0.0  # integrated z gyro since the first sample (trapezoid)
         self._carry = np.zeros(5)  # sums of r, theta, omega_z, t and the count of an unfinished step
-        self._node: np.ndarray | None = None  # mean r, theta, omega_z, t of the last finished step
+        self._node: NDArray[np.float64] | None = None  # mean r, theta, omega_z, t of the last finished step
         self.XtX = np.zeros((3, 3))
         self.Xty = np.zeros(3)
         self.yty = 0.0
@@ -120,7 +122,8 @@ class GyroEncoderPair:
         self._last, self._A, self._carry = other._last, other._A, other._carry.copy()
         self._node = None if other._node is None else other._node.copy()
 
-    def add(self, t: np.ndarray, omega_z: np.ndarray, theta: np.ndarray, ends: np.ndarray) -> None:
+    def add(self, t: NDArray[np.float64], omega_z: NDArray[np.float64], theta: NDArray[np.float64],
+            ends: np.ndarray) -> None:
         """Samples in time order; ``ends`` the indices of the filter-step ends among them."""
         t, wz, th = (np.asarray(a, dtype=float) for a in (t, omega_z, theta))
         if not len(t):
@@ -164,9 +167,10 @@ class GyroEncoderPair:
         prior_info = np.diag(1.0 / PRIOR_SIGMA**2)
         u = np.linalg.solve(self.XtX / max(model_var, 1e-30) + prior_info,
                             self.Xty / max(model_var, 1e-30))
-        rss = self.yty - 2.0 * u @ self.Xty + u @ self.XtX @ u
+        rss = float(self.yty - 2.0 * u @ self.Xty + u @ self.XtX @ u)
         var = max(model_var, rss / max(self.n - 3, 1), 1e-30)
-        cov = np.linalg.inv(self.XtX / var + prior_info)
+        # the inverse of a float64 matrix (the stubs say floating[Any])
+        cov = cast(NDArray[np.float64], np.linalg.inv(self.XtX / var + prior_info))
         u = cov @ (self.Xty / var)
         sig = np.sqrt(np.diag(cov))
         obs = sig < OBSERVABLE_RATIO * PRIOR_SIGMA
@@ -179,7 +183,7 @@ class GyroEncoderPair:
         )
 
 
-def _terms_d1(theta: np.ndarray, f_p: np.ndarray) -> np.ndarray:
+def _terms_d1(theta: NDArray[np.float64], f_p: NDArray[np.float64]) -> NDArray[np.float64]:
     """d/dtheta of :meth:`EncoderLsq.terms` (the constant, fx, fy, fz and |f_xy|^2 columns have none)."""
     c, s = np.cos(theta), np.sin(theta)
     fx, fy = f_p[:, 0], f_p[:, 1]
@@ -187,7 +191,7 @@ def _terms_d1(theta: np.ndarray, f_p: np.ndarray) -> np.ndarray:
     return np.column_stack([z, -s, c, -s * fx - c * fy, c * fx - s * fy, z, z, z, z])
 
 
-def _terms_d2(theta: np.ndarray, f_p: np.ndarray) -> np.ndarray:
+def _terms_d2(theta: NDArray[np.float64], f_p: NDArray[np.float64]) -> NDArray[np.float64]:
     c, s = np.cos(theta), np.sin(theta)
     fx, fy = f_p[:, 0], f_p[:, 1]
     z = np.zeros_like(c)
@@ -203,15 +207,16 @@ class OffsetLsqSums:
         self.d2 = EncoderLsq()
 
     @staticmethod
-    def terms(theta: np.ndarray, f_p: np.ndarray, rate: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def terms(theta: NDArray[np.float64], f_p: NDArray[np.float64], rate: NDArray[np.float64]
+              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         return _terms_d1(theta, f_p) * rate[:, None], _terms_d2(theta, f_p) * (rate * rate)[:, None]
 
-    def add_sums(self, s1: np.ndarray, s2: np.ndarray) -> None:
+    def add_sums(self, s1: NDArray[np.float64], s2: NDArray[np.float64]) -> None:
         self.d1.add_sums(s1)
         self.d2.add_sums(s2)
 
     @classmethod
-    def from_sums(cls, sums18: np.ndarray) -> OffsetLsqSums:
+    def from_sums(cls, sums18: NDArray[np.float64]) -> OffsetLsqSums:
         out = cls()
         out.add_sums(sums18[:9], sums18[9:])
         return out
@@ -225,9 +230,10 @@ class OffsetLsqSums:
         return out
 
 
-def eps_z_observation(x: np.ndarray, P: np.ndarray, u_n: np.ndarray, omega_ie_n: np.ndarray,
+def eps_z_observation(x: NDArray[np.float64], P: NDArray[np.float64], u_n: NDArray[np.float64],
+                      omega_ie_n: NDArray[np.float64],
                       excess_rps: float, excess_sigma_rps: float, phi: slice, eps_z: int
-                      ) -> tuple[np.ndarray, np.ndarray]:
+                      ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Kalman update of the fine-alignment state with the z-gyro excess over the encoder rate.
 
     The excess is ``eps_z + omega_ie^n . u_true``; with the computed axis ``u' = C_p^n' e_z`` and
@@ -249,9 +255,10 @@ def eps_z_observation(x: np.ndarray, P: np.ndarray, u_n: np.ndarray, omega_ie_n:
     return x, 0.5 * (P + P.T)
 
 
-def eps_z_initial(x: np.ndarray, P: np.ndarray, u_n: np.ndarray, omega_ie_n: np.ndarray,
+def eps_z_initial(x: NDArray[np.float64], P: NDArray[np.float64], u_n: NDArray[np.float64],
+                  omega_ie_n: NDArray[np.float64],
                   excess_rps: float, excess_sigma_rps: float, phi: slice, eps_z: int
-                  ) -> tuple[np.ndarray, np.ndarray]:
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Start the filter's ``eps_z`` from the measurement instead of its prior: ``eps_z = excess -
     omega_ie . u'``, uncorrelated, with the measurement's variance plus that of the initial attitude
     error through ``(u' x omega_ie) . phi``. (A Bayesian update would be wrong here: a z-gyro scale
@@ -286,13 +293,14 @@ class EncoderCompensation:
     def add_first(self, t: float, omega_z: float, theta: float) -> None:
         self.pair.add(np.array([t]), np.array([omega_z]), np.array([theta]), np.zeros(0, dtype=int))
 
-    def add_samples(self, t: np.ndarray, theta: np.ndarray, f_p: np.ndarray, omega_z: np.ndarray,
-                    groups: np.ndarray) -> None:
+    def add_samples(self, t: NDArray[np.float64], theta: NDArray[np.float64], f_p: NDArray[np.float64],
+                    omega_z: NDArray[np.float64], groups: np.ndarray) -> None:
         """Samples' derivative terms (rate from the z gyro), weighted and grouped as the lsq's own terms."""
         s1, s2 = OffsetLsqSums.terms(theta, f_p, omega_z)
         self.offset_rows.add(t, np.hstack([s1, s2]), groups)
 
-    def add_chunk(self, t: np.ndarray, omega_z: np.ndarray, theta: np.ndarray) -> None:
+    def add_chunk(self, t: NDArray[np.float64], omega_z: NDArray[np.float64], theta: NDArray[np.float64]
+                  ) -> None:
         """One filter step's samples (its last sample ends the step), for the pair."""
         self.pair.add(t, omega_z, theta, np.array([len(t) - 1]))
         if self.pair_post is not None:

@@ -30,6 +30,7 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .rotations import skew
 
@@ -72,19 +73,20 @@ class FilterNoise:
 class FineAlignmentFilter:
     """Discrete filter: propagate over one step with :meth:`predict`, then :meth:`update`."""
 
-    def __init__(self, noise: FilterNoise, omega_ie_n: np.ndarray):
+    def __init__(self, noise: FilterNoise, omega_ie_n: NDArray[np.float64]):
         self.noise = noise
-        self.x = np.zeros(N_STATES)
+        self.x: NDArray[np.float64] = np.zeros(N_STATES)
         sig = np.concatenate([
             noise.phi0_rad, [noise.dv0_mps] * 3, noise.eps0_rps, noise.nabla0_mps2, [noise.dg0_mps2] * 3,
             [0.0] * 3,
         ])
-        self.P = np.diag(sig**2)
+        self.P: NDArray[np.float64] = np.diag(sig**2)
         self.nis_sum = 0.0
         self.nis_count = 0
         self._W_ie = -skew(omega_ie_n)
         self._R = np.eye(2) * noise.zupt_sigma_mps**2
-        self._innov: deque[tuple[np.ndarray, np.ndarray]] = deque()  # (innovation^2, H P H^T) per update
+        # (innovation^2, H P H^T) per update
+        self._innov: deque[tuple[NDArray[np.float64], NDArray[np.float64]]] = deque()
         self._innov_sum = np.zeros(2)  # running sum of innovation^2 - H P H^T over them
         self._dg_on = noise.dg0_mps2 > 0.0
         self._F = np.zeros((N_STATES, N_STATES))
@@ -96,7 +98,8 @@ class FineAlignmentFilter:
             q[DG] = 2.0 * noise.dg0_mps2**2 / noise.dg_corr_time_s  # eq. 73: sqrt(2 zeta sigma^2) w
         self._Qc = np.diag(q)
 
-    def transition(self, C_p_n_mean: np.ndarray, f_n: np.ndarray, T: float) -> np.ndarray:
+    def transition(self, C_p_n_mean: NDArray[np.float64], f_n: NDArray[np.float64], T: float
+                   ) -> NDArray[np.float64]:
         """``Phi = I + F T + (F T)^2 / 2`` with F of eq. 75 at the step's mean ``C_p^n`` (and
         ``psi' = phi``)."""
         F = self._F
@@ -108,20 +111,22 @@ class FineAlignmentFilter:
             F[DV, DG] = np.eye(3)
             F[DG, DG] = -np.eye(3) / self.noise.dg_corr_time_s
         FT = F * T
-        return _I + FT + 0.5 * FT @ FT
+        Phi: NDArray[np.float64] = _I + FT + 0.5 * FT @ FT
+        return Phi
 
-    def process_noise(self, Phi: np.ndarray, T: float) -> np.ndarray:
+    def process_noise(self, Phi: NDArray[np.float64], T: float) -> NDArray[np.float64]:
         """Discrete Q (trapezoid of ``Phi G Q G^T Phi^T``); ARW/VRW are isotropic, so
         ``C Q C^T = Q`` whatever the turntable angle."""
         Qc = self._Qc
-        return 0.5 * (Phi @ Qc @ Phi.T + Qc) * T
+        Q: NDArray[np.float64] = 0.5 * (Phi @ Qc @ Phi.T + Qc) * T
+        return Q
 
-    def predict(self, C_p_n_mean: np.ndarray, f_n: np.ndarray, T: float) -> None:
+    def predict(self, C_p_n_mean: NDArray[np.float64], f_n: NDArray[np.float64], T: float) -> None:
         Phi = self.transition(C_p_n_mean, f_n, T)
         self.x = Phi @ self.x
         self.P = Phi @ self.P @ Phi.T + self.process_noise(Phi, T)
 
-    def update(self, v_en: np.ndarray) -> None:
+    def update(self, v_en: NDArray[np.float64]) -> None:
         """Zero-velocity update with the computed horizontal velocity ``Z = [V_E, V_N]``.
 
         The observation noise adapts to the data (covariance matching over the last
@@ -150,7 +155,7 @@ class FineAlignmentFilter:
         P = IKH @ self.P @ IKH.T + K @ R @ K.T
         self.P = 0.5 * (P + P.T)
 
-    def _adapted_R(self) -> np.ndarray:
+    def _adapted_R(self) -> NDArray[np.float64]:
         if len(self._innov) < ADAPT_STEPS:
             return self._R
         excess = self._innov_sum / ADAPT_STEPS  # mean innovation^2 minus mean H P H^T
@@ -159,7 +164,7 @@ class FineAlignmentFilter:
             return self._R
         return np.diag(np.where(excess > ADAPT_FACTOR * r0, excess, r0))
 
-    def take_feedback(self) -> tuple[np.ndarray, np.ndarray]:
+    def take_feedback(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Return ``(phi, dV)`` for the strapdown and reset them in the state (closed loop)."""
         phi = self.x[PHI].copy()
         dv = self.x[DV].copy()
@@ -167,7 +172,7 @@ class FineAlignmentFilter:
         self.x[DV] = 0.0
         return phi, dv
 
-    def set_integral_prior(self, J: np.ndarray, noise_cov: np.ndarray) -> None:
+    def set_integral_prior(self, J: NDArray[np.float64], noise_cov: NDArray[np.float64]) -> None:
         """``psi`` at the start as ``J x + nu`` (``J`` (3, 15) on the other states, ``nu`` with covariance
         ``noise_cov``): the integral of the misalignment over the data before the filter started."""
         base = slice(0, PSI.start)
@@ -177,5 +182,6 @@ class FineAlignmentFilter:
         P[PSI, PSI] = J @ P[base, base] @ J.T + noise_cov
         self.x[PSI] = J @ self.x[base]
 
-    def sigma(self, part: slice) -> np.ndarray:
-        return np.sqrt(np.diag(self.P)[part])
+    def sigma(self, part: slice) -> NDArray[np.float64]:
+        sigma: NDArray[np.float64] = np.sqrt(np.diag(self.P)[part])
+        return sigma

@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 __all__ = ["BATCH_S", "MIN_BATCHES", "TAPER_S", "TaperedSums", "lf_variance_ratio", "taper_weight"]
 
@@ -32,11 +33,12 @@ MIN_BATCHES = 8
 """Fewer complete batches than this give no low-frequency ratio (the white chi-square serves)."""
 
 
-def taper_weight(s: np.ndarray) -> np.ndarray:
+def taper_weight(s: ArrayLike) -> NDArray[np.float64]:
     """Raised cosine ``(1 - cos(pi s / TAPER_S)) / 2`` for ``s`` in [0, TAPER_S] seconds from an end,
     1 beyond."""
-    s = np.clip(np.asarray(s, dtype=float) / TAPER_S, 0.0, 1.0)
-    return 0.5 * (1.0 - np.cos(math.pi * s))
+    x = np.clip(np.asarray(s, dtype=float) / TAPER_S, 0.0, 1.0)
+    w: NDArray[np.float64] = 0.5 * (1.0 - np.cos(math.pi * x))
+    return w
 
 
 class TaperedSums:
@@ -54,13 +56,15 @@ class TaperedSums:
         self._committed = np.zeros(self.width)
         # closed groups not yet committed, per block: (times, start-tapered rows, group starts (row index),
         # group ends (time), group sums)
-        self._ring: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+        self._ring: list[tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.intp],
+                               NDArray[np.float64], NDArray[np.float64]]] = []
         self._open_g: int | None = None
         self._open_t = np.zeros(0)
         self._open_raw = np.zeros((0, self.width))
-        self._t_last: float | None = None
+        self._t_last = 0.0  # the latest sample's time (nothing is read before the first)
         self._cols = None if batch_cols is None else np.asarray(batch_cols, dtype=np.int64)
-        self._batch_sums: dict[int, np.ndarray] = {}  # batch index -> Hann-weighted column sums, w, w^2
+        # batch index -> Hann-weighted column sums, w, w^2
+        self._batch_sums: dict[int, NDArray[np.float64]] = {}
         self._batch_open: int | None = None
 
     def add(self, t_s: np.ndarray, rows: np.ndarray, groups: np.ndarray) -> None:
@@ -83,7 +87,7 @@ class TaperedSums:
         self._t_last = float(t[-1])
         self._commit()
 
-    def _close(self, t: np.ndarray, raw: np.ndarray, g: np.ndarray) -> None:
+    def _close(self, t: NDArray[np.float64], raw: NDArray[np.float64], g: np.ndarray) -> None:
         """Complete groups (whole, in order): their start-tapered sums into the ring, their rows into the
         batches."""
         starts = np.flatnonzero(np.concatenate([[True], g[1:] != g[:-1]]))
@@ -109,9 +113,9 @@ class TaperedSums:
                 break
             self._ring.pop(0)
 
-    def total(self) -> np.ndarray:
+    def total(self) -> NDArray[np.float64]:
         """The sums with both ends tapered (the end at the latest sample), group by group in order."""
-        out = self._committed.copy()
+        out: NDArray[np.float64] = self._committed.copy()
         for t, rows, starts, _, _ in self._ring:
             for gs in np.add.reduceat(rows * taper_weight(self._t_last - t)[:, None], starts, axis=0):
                 out += gs
@@ -121,7 +125,7 @@ class TaperedSums:
         return out
 
     # ------------------------------------------------------------------ batches
-    def _add_batches(self, t: np.ndarray, rows: np.ndarray, g: np.ndarray) -> None:
+    def _add_batches(self, t: NDArray[np.float64], rows: NDArray[np.float64], g: np.ndarray) -> None:
         """Complete groups' rows into their Hann-weighted batches: per (group, batch) piece, then the
         pieces added in order."""
         b = np.floor(t / BATCH_S).astype(np.int64)
@@ -135,7 +139,7 @@ class TaperedSums:
             self._batch_sums[bi] = sums[j].copy() if acc is None else acc + sums[j]
         self._batch_open = int(b[-1])
 
-    def batches(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def batches(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """Completed batches (the one still filling left out): (column sums (B, k), sum of weights (B,),
         sum of squared weights (B,))."""
         done = [self._batch_sums[k] for k in sorted(self._batch_sums) if k != self._batch_open]
@@ -146,8 +150,8 @@ class TaperedSums:
         return arr[:, :k], arr[:, k], arr[:, k + 1]
 
 
-def lf_variance_ratio(batch_means: np.ndarray, sw: np.ndarray, sw2: np.ndarray, sample_sigma: float
-                      ) -> float:
+def lf_variance_ratio(batch_means: NDArray[np.float64], sw: NDArray[np.float64], sw2: NDArray[np.float64],
+                      sample_sigma: float) -> float:
     """``rho``: the mean square of the weighted batch means of the residuals (B, m), each scaled to the
     variance a per-sample white noise would give it (``sum w^2 / (sum w)^2``), over ``sample_sigma^2``;
     NaN with fewer than :data:`MIN_BATCHES` batches."""

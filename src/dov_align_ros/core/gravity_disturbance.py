@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from .earth import normal_gravity
 from .result import AlignmentResult, DovEstimate
@@ -43,7 +44,7 @@ def site_gravity(gravity_model: str, latitude_deg: float, height_m: float) -> fl
     return float(normal_gravity(gravity_model, math.radians(latitude_deg), height_m))
 
 
-def disturbance_covariance(est: DovEstimate, g: float) -> np.ndarray:
+def disturbance_covariance(est: DovEstimate, g: float) -> NDArray[np.float64]:
     """The 6x6 row-major covariance (36,) of ``dg^n = [-eta g, -xi g, dg]`` and the (unknown) angular
     part, (m/s^2)^2."""
     cov = np.zeros((6, 6))
@@ -54,12 +55,12 @@ def disturbance_covariance(est: DovEstimate, g: float) -> np.ndarray:
     return out
 
 
-def gravity_disturbance(est: DovEstimate, g: float) -> tuple[tuple[float, float, float], np.ndarray]:
+def gravity_disturbance(est: DovEstimate, g: float) -> tuple[tuple[float, float, float], NDArray[np.float64]]:
     """(linear acceleration ``[-eta g, -xi g, 0]`` in ENU, m/s^2; its 6x6 covariance (36,))."""
     return (-est.eta_rad * g, -est.xi_rad * g, 0.0), disturbance_covariance(est, g)
 
 
-def nan_gravity_disturbance() -> tuple[tuple[float, float, float], np.ndarray]:
+def nan_gravity_disturbance() -> tuple[tuple[float, float, float], NDArray[np.float64]]:
     """The invalid / not-yet-final message content: NaN values, every block marked unknown."""
     cov = np.zeros(36)
     cov[0] = UNKNOWN
@@ -67,7 +68,7 @@ def nan_gravity_disturbance() -> tuple[tuple[float, float, float], np.ndarray]:
     return (math.nan, math.nan, math.nan), cov
 
 
-def pose_covariance(attitude_sigma_rad) -> np.ndarray:
+def pose_covariance(attitude_sigma_rad: ArrayLike) -> NDArray[np.float64]:
     """6x6 row-major (36,): position unknown, rotation block ``diag(sigma_E^2, sigma_N^2, sigma_U^2)``
     (the misalignment angles about E, N, U); the rotation block is marked unknown if a sigma is not finite."""
     s = np.asarray(attitude_sigma_rad, dtype=float).reshape(3)
@@ -81,13 +82,16 @@ def pose_covariance(attitude_sigma_rad) -> np.ndarray:
     return out
 
 
-def pose_with_covariance(res: AlignmentResult) -> tuple[tuple[float, float, float, float], np.ndarray]:
+def pose_with_covariance(res: AlignmentResult
+                         ) -> tuple[tuple[float, float, float, float], NDArray[np.float64]]:
     """(quaternion b -> n (x, y, z, w), covariance (36,)) of a final, valid result's attitude."""
-    q = tuple(float(v) for v in res.q_bn_xyzw)
-    return q, pose_covariance(res.attitude_sigma_rad)
+    if res.q_bn_xyzw is None:
+        raise ValueError("pose_with_covariance: the result has no attitude")
+    x, y, z, w = (float(v) for v in res.q_bn_xyzw)
+    return (x, y, z, w), pose_covariance(res.attitude_sigma_rad)
 
 
-def nan_pose() -> tuple[tuple[float, float, float, float], np.ndarray]:
+def nan_pose() -> tuple[tuple[float, float, float, float], NDArray[np.float64]]:
     cov = np.zeros(36)
     cov[_POS] = UNKNOWN
     cov[_ROT] = UNKNOWN

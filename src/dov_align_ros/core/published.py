@@ -23,41 +23,48 @@ After a restart every topic gets :func:`restart_values` (all NaN) before the new
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .gravity_disturbance import gravity_disturbance, nan_gravity_disturbance, nan_pose, pose_with_covariance
 from .result import AlignmentResult
 
-__all__ = ["NAN3", "NAN4", "OUTPUT_TOPICS", "Published", "published_values", "restart_values"]
+__all__ = [
+    "NAN3", "NAN4", "OUTPUT_TOPICS", "Published", "PublishedValue", "published_values", "restart_values",
+]
 
 NAN3 = (math.nan, math.nan, math.nan)
 NAN4 = (math.nan, math.nan, math.nan, math.nan)
 OUTPUT_TOPICS = ("alignment/attitude", "alignment/misalignment", "alignment/dov", "alignment/gyro_bias",
                  "alignment/accel_bias", "alignment/gravity_disturbance", "alignment/pose")
+PublishedValue = tuple[float, ...] | tuple[tuple[float, ...], NDArray[np.float64]]
+"""What one topic carries: its numbers, or (its numbers, its row-major covariance (36,))."""
 
 
 @dataclass
 class Published:
     """The numbers of each output topic (None: nothing to publish on it yet)."""
 
-    attitude: tuple | None = None
-    misalignment: tuple | None = None
-    dov: tuple | None = None
-    gyro_bias: tuple | None = None
-    accel_bias: tuple | None = None
-    gravity_disturbance: tuple[tuple, np.ndarray] | None = None  # (linear (3,), covariance (36,))
-    pose: tuple[tuple, np.ndarray] | None = None  # (q (4,), covariance (36,))
+    attitude: tuple[float, ...] | None = None
+    misalignment: tuple[float, ...] | None = None
+    dov: tuple[float, ...] | None = None
+    gyro_bias: tuple[float, ...] | None = None
+    accel_bias: tuple[float, ...] | None = None
+    # (linear (3,), covariance (36,))
+    gravity_disturbance: tuple[tuple[float, float, float], NDArray[np.float64]] | None = None
+    pose: tuple[tuple[float, float, float, float], NDArray[np.float64]] | None = None  # (q, covariance (36,))
 
-    def items(self):
+    def items(self) -> list[tuple[str, PublishedValue]]:
         """(topic, value) in :data:`OUTPUT_TOPICS` order, the topics with something to publish."""
         vals = (self.attitude, self.misalignment, self.dov, self.gyro_bias, self.accel_bias,
                 self.gravity_disturbance, self.pose)
         return [(t, v) for t, v in zip(OUTPUT_TOPICS, vals) if v is not None]
 
 
-def _floats(values) -> tuple:
+def _floats(values: Iterable[float]) -> tuple[float, ...]:
     return tuple(float(v) for v in values)
 
 

@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass
 
 from .health import WARN, status_level
-from .ingest import COUNT_LABELS
+from .ingest import COUNT_LABELS, Counts
 from .result import ESTIMATOR_NAMES, AlignmentResult
 from .units import ARCSEC
 
@@ -63,7 +63,7 @@ class StatusFacts:
     imu_idle_s: float = 0.0  # wall seconds since the last IMU message while stalled, else 0
 
 
-def _fmt(v, digits: int = 4) -> str:
+def _fmt(v: object, digits: int = 4) -> str:
     if v is None:
         return "n/a"
     if isinstance(v, float):
@@ -79,7 +79,7 @@ def _bool(v: bool) -> str:
     return "true" if v else "false"
 
 
-def count_values(counts) -> list[tuple[str, str]]:
+def count_values(counts: Counts) -> list[tuple[str, str]]:
     """Every count (:class:`~.ingest.Counts`) under its key (:data:`~.ingest.COUNT_LABELS`), in that
     order."""
     return [(label, str(getattr(counts, name))) for name, label in COUNT_LABELS.items()]

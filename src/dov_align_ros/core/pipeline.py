@@ -302,7 +302,7 @@ class AlignmentPipeline:
         per-step stages in order."""
         st = self._st
         assert st.last is not None and st.att is not None
-        t = (stamps - self._t0()) * 1e-9
+        t = np.asarray((stamps - self._t0()) * 1e-9, dtype=np.float64)  # (no copy: the dtype, typed)
         t_prev, _, f_prev_ip0, _ = st.last
         tt = np.concatenate([[t_prev], t])
         dt = np.diff(tt)

@@ -24,7 +24,11 @@ from __future__ import annotations
 import struct
 from collections.abc import Sequence
 
-__all__ = ["CdrError", "byte_order", "decode_imu", "decode_joint_state", "imu_with_orientation"]
+import numpy as np
+
+__all__ = ["CdrError", "byte_order", "decode_imu", "decode_imu_batch", "decode_joint_state",
+           "decode_joint_state_batch", "decode_navsatfix", "decode_quaternion_stamped",
+           "imu_with_orientation"]
 
 Vec3 = tuple[float, float, float]
 
@@ -151,6 +155,152 @@ def decode_joint_state(data: bytes | memoryview
     velocity, rel = _doubles(s, data, (rel + 3) & ~3)
     _doubles(s, data, (rel + 3) & ~3)  # effort: unused, but it must be there
     return stamp, names, position, velocity
+
+
+# ------------------------------------------------------------------------------------------------ batches
+# A stream's messages usually all have one layout: the same length, frame_id (and joint names and counts).
+# Such a batch is decoded at once with numpy, each value read from the very bytes the per-message decoder
+# reads; a message of another layout goes through the per-message decoder (and its errors).
+
+
+def _template(datas: Sequence[bytes | memoryview], decode) -> int | None:
+    """Index of the first message ``decode`` accepts (the layout of the batch), None if none does."""
+    for i, data in enumerate(datas):
+        try:
+            decode(data)
+        except CdrError:
+            continue
+        return i
+    return None
+
+
+def _rows(datas: Sequence[bytes | memoryview], template: bytes, fixed: Sequence[tuple[int, int]]
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """(mask of the messages of ``template``'s length whose bytes in the ``fixed`` (start, end) ranges are
+    ``template``'s, their bytes (m, length) uint8)."""
+    size = len(template)
+    sizes = np.fromiter(map(len, datas), dtype=np.int64, count=len(datas))
+    same = sizes == size
+    picked = np.flatnonzero(same)
+    joined = b"".join([bytes(datas[i]) for i in picked])
+    rows = np.frombuffer(joined, dtype=np.uint8).reshape(len(picked), size)
+    ref = np.frombuffer(template, dtype=np.uint8)
+    ok = np.ones(len(picked), dtype=bool)
+    for a, b in fixed:
+        ok &= (rows[:, a:b] == ref[a:b]).all(axis=1)
+    same[picked[~ok]] = False
+    return same, rows[ok]
+
+
+def _column(rows: np.ndarray, at: int, dtype: str, count: int = 1) -> np.ndarray:
+    """``count`` values of ``dtype`` at byte ``at`` of each row: (m, count)."""
+    width = np.dtype(dtype).itemsize * count
+    return np.ascontiguousarray(rows[:, at:at + width]).view(dtype).reshape(len(rows), count)
+
+
+def _stamps(rows: np.ndarray, order: str) -> np.ndarray:
+    sec = _column(rows, _ENCAPSULATION, order + "i4")[:, 0].astype(np.int64)
+    nanosec = _column(rows, _ENCAPSULATION + 4, order + "u4")[:, 0].astype(np.int64)
+    return sec * 1_000_000_000 + nanosec
+
+
+def decode_imu_batch(datas: Sequence[bytes | memoryview]
+                     ) -> tuple[np.ndarray, np.ndarray, str, np.ndarray, np.ndarray]:
+    """Serialized ``sensor_msgs/Imu`` messages of one layout at once: ``(fit, stamp_ns, frame_id, omega,
+    f)``, ``fit`` (N,) the mask of the messages decoded (the layout of the first one that decodes: same
+    length, encapsulation and frame_id), the others (M,) int64 / (M, 3) float64 in order. Each value is
+    :func:`decode_imu`'s; a message not in ``fit`` is left to it (another layout, or malformed)."""
+    n = len(datas)
+    i = _template(datas, decode_imu)
+    if i is None:
+        return np.zeros(n, dtype=bool), np.zeros(0, dtype=np.int64), "", np.zeros((0, 3)), np.zeros((0, 3))
+    template = bytes(datas[i])
+    s = _structs(template)
+    _, frame_id, base = _imu_body(s, template)
+    head_end = _ENCAPSULATION + 8 + 4 + len(frame_id.encode("utf-8")) + 1
+    fit, rows = _rows(datas, template, [(0, 2), (_ENCAPSULATION + 8, head_end)])
+    d = s.order + "f8"
+    return (fit, _stamps(rows, s.order), frame_id, _column(rows, base + _W_OFFSET, d, 3),
+            _column(rows, base + _F_OFFSET, d, 3))
+
+
+def _joint_layout(s: _Structs, data: bytes) -> tuple[list[tuple[int, int]], int, int, int, int]:
+    """(fixed byte ranges, position offset, position count, velocity offset, velocity count) of a
+    JointState that :func:`decode_joint_state` accepts: the ranges hold everything but the stamp, the
+    doubles and the padding."""
+    _, _, rel = _header(s, data)
+    fixed = [(0, 2), (_ENCAPSULATION + 8, _ENCAPSULATION + rel)]
+    rel = (rel + 3) & ~3
+    start = _ENCAPSULATION + rel
+    (count,) = s.u32.unpack_from(data, start)
+    rel += 4
+    for _ in range(count):
+        _, rel = _string(s, data, (rel + 3) & ~3)
+    fixed.append((start, _ENCAPSULATION + rel))
+    seqs = []
+    for _ in range(3):
+        rel = (rel + 3) & ~3
+        (k,) = s.u32.unpack_from(data, _ENCAPSULATION + rel)
+        fixed.append((_ENCAPSULATION + rel, _ENCAPSULATION + rel + 4))
+        rel += 4
+        if k:
+            rel = (rel + 7) & ~7
+        seqs.append((_ENCAPSULATION + rel, k))
+        rel += 8 * k
+    return fixed, seqs[0][0], seqs[0][1], seqs[1][0], seqs[1][1]
+
+
+def decode_joint_state_batch(datas: Sequence[bytes | memoryview]
+                             ) -> tuple[np.ndarray, np.ndarray, list[str], np.ndarray, np.ndarray]:
+    """Serialized ``sensor_msgs/JointState`` messages of one layout at once: ``(fit, stamp_ns, names,
+    positions, velocities)``, ``fit`` the mask of the messages decoded (the layout of the first that
+    decodes: same length, encapsulation, frame_id, names and sequence counts), then (M,) int64, the names
+    and (M, P), (M, V) float64, each value :func:`decode_joint_state`'s; the others are left to it."""
+    n = len(datas)
+    i = _template(datas, decode_joint_state)
+    if i is None:
+        return np.zeros(n, dtype=bool), np.zeros(0, dtype=np.int64), [], np.zeros((0, 0)), np.zeros((0, 0))
+    template = bytes(datas[i])
+    s = _structs(template)
+    _, names, _, _ = decode_joint_state(template)
+    fixed, p_at, p_n, v_at, v_n = _joint_layout(s, template)
+    fit, rows = _rows(datas, template, fixed)
+    d = s.order + "f8"
+    return fit, _stamps(rows, s.order), names, _column(rows, p_at, d, p_n), _column(rows, v_at, d, v_n)
+
+
+def _whole(data: bytes | memoryview, end: int, what: str) -> None:
+    """A message ends at ``end`` (absolute), up to 3 bytes of final padding; :class:`CdrError` else."""
+    if end > len(data):
+        raise CdrError(f"truncated {what}: {len(data)} bytes, needs {end}")
+    if len(data) > end + 3:
+        raise CdrError(f"{what} of {len(data)} bytes has {len(data) - end} bytes after its end")
+
+
+def decode_quaternion_stamped(data: bytes | memoryview) -> tuple[int, str, tuple[float, float, float, float]]:
+    """``(stamp_ns, frame_id, (x, y, z, w))`` of a serialized ``geometry_msgs/QuaternionStamped``;
+    :class:`CdrError` when the data is not exactly one (nothing after it but alignment padding)."""
+    s = _structs(data)
+    stamp, frame_id, rel = _header(s, data)
+    base = _ENCAPSULATION + ((rel + 7) & ~7)
+    _whole(data, base + 32, "QuaternionStamped")
+    return stamp, frame_id, s.quat.unpack_from(data, base)
+
+
+def decode_navsatfix(data: bytes | memoryview) -> tuple[int, str, int, int, tuple[float, float, float]]:
+    """``(stamp_ns, frame_id, status, service, (latitude, longitude, altitude))`` of a serialized
+    ``sensor_msgs/NavSatFix`` (``int8 status``, ``uint16 service``, three float64, ``float64[9]``
+    covariance, ``uint8`` covariance type); :class:`CdrError` when the data is not exactly one."""
+    s = _structs(data)
+    stamp, frame_id, rel = _header(s, data)
+    status_at = _ENCAPSULATION + rel
+    service_at = _ENCAPSULATION + ((rel + 1 + 1) & ~1)
+    base = _ENCAPSULATION + ((service_at + 2 - _ENCAPSULATION + 7) & ~7)
+    end = base + 24 + 72 + 1
+    _whole(data, end, "NavSatFix")
+    (status,) = struct.unpack_from("b", data, status_at)
+    (service,) = struct.unpack_from(s.order + "H", data, service_at)
+    return stamp, frame_id, status, service, s.vec3.unpack_from(data, base)
 
 
 def imu_with_orientation(raw: bytes | memoryview, q_xyzw: Sequence[float] | None,

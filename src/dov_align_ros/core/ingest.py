@@ -371,6 +371,35 @@ class Ingest:
             self.add_joint(recv_ns if receive_stamps else got[0], got[1], got[2], recv_ns)
         return got is not None
 
+    def add_cdr_batch(self, datas: Sequence[bytes | memoryview], recv_ns: Sequence[int],
+                      is_imu: Sequence[bool]) -> None:
+        """Serialized messages of both streams in arrival order (``is_imu``: an Imu, else a JointState), as
+        :meth:`add_imu_cdr` / :meth:`add_joint_cdr` one by one would take them, decoded a stream at a
+        time (:func:`.cdr.decode_imu_batch`, :func:`.cdr.decode_joint_state_batch`); a message of another
+        layout takes the per-message path (and is counted ``malformed`` there when it does not decode)."""
+        imu = [k for k, flag in enumerate(is_imu) if flag]
+        joint = [k for k, flag in enumerate(is_imu) if not flag]
+        decoded: list = [None] * len(datas)
+        if imu:
+            fit, st, frame, w, f = cdr.decode_imu_batch([datas[k] for k in imu])
+            rows = iter(zip(st.tolist(), w.tolist(), f.tolist()))
+            for k, ok in zip(imu, fit.tolist()):
+                if ok:
+                    decoded[k] = (*next(rows), frame)
+        if joint:
+            fit, st, names, pos, _ = cdr.decode_joint_state_batch([datas[k] for k in joint])
+            rows = iter(zip(st.tolist(), pos.tolist()))
+            for k, ok in zip(joint, fit.tolist()):
+                if ok:
+                    decoded[k] = (*next(rows), names)
+        for k, got in enumerate(decoded):
+            if got is None:
+                (self.add_imu_cdr if is_imu[k] else self.add_joint_cdr)(datas[k], recv_ns[k])
+            elif is_imu[k]:
+                self.add_imu(got[0], got[1], got[2], got[3], recv_ns[k])
+            else:
+                self.add_joint(got[0], got[2], got[1], recv_ns[k])
+
     def _decode(self, decode, data, what: str, reject):
         try:
             return decode(data)

@@ -37,6 +37,17 @@ MAD_TO_SIGMA = 1.4826
 MAX_TABLE_ACCEL_RPS2 = 1.0
 
 
+def _median(w: np.ndarray) -> np.ndarray:
+    """The median over the last axis of odd length :data:`WINDOW`, of finite values: its middle order
+    statistic, which is what ``np.median`` returns for an odd count (without its NaN check and mean)."""
+    k = w.shape[-1] // 2
+    return np.partition(w, k, axis=-1)[..., k]
+
+
+def _np_median(w: np.ndarray) -> np.ndarray:
+    return np.median(w, axis=-1)
+
+
 class SampleScreen:
     """Feed :meth:`check` with consecutive released samples; it returns the mask of the sound ones."""
 
@@ -68,8 +79,9 @@ class SampleScreen:
             win = sliding_window_view(hist[:-1], WINDOW, axis=0)  # (rows, 6, WINDOW)
             first = max(0, WINDOW - m)  # block rows with a full window behind them
             w = win[m + first - WINDOW:]
-            med = np.median(w, axis=2)
-            mad = np.median(np.abs(w - med[:, :, None]), axis=2)
+            median = _median if np.isfinite(hist).all() else _np_median  # (an inf feature: NaN in the MAD)
+            med = median(w)
+            mad = median(np.abs(w - med[:, :, None]))
             dev = np.abs(feats[first:] - med)
             sig_a = self.vrw / np.sqrt(nominal_dt)
             sig_g = self.arw / np.sqrt(nominal_dt)
@@ -87,16 +99,18 @@ class SampleScreen:
         """Gyro outliers among the flagged rows (``sign``: +-1 per flagged feature, 0 elsewhere): a row
         flagged the same way as the row before it is motion, not a spike (a bump turns the base over a
         few tenths of a second; a spike is one sample), and is kept."""
-        bad = np.zeros(len(sign), dtype=bool)
-        prev = self._prev_sign
-        for k in range(len(sign)):
-            row = sign[k]
-            if row.any():
-                bad[k] = prev is None or not np.any((row != 0) & (row == prev))
-                prev = row
-            else:
-                prev = None
-        self._prev_sign = prev
+        n = len(sign)
+        bad = np.zeros(n, dtype=bool)
+        if not n:
+            return bad
+        flagged = sign.any(axis=1)
+        # The row before each (the last row of the previous block before the first), None: not flagged.
+        last = np.zeros((1, sign.shape[1])) if self._prev_sign is None else self._prev_sign[None]
+        before = np.vstack([last, sign[:-1]])
+        before_flagged = np.concatenate([[self._prev_sign is not None], flagged[:-1]])
+        same = ((sign != 0) & (sign == before)).any(axis=1) & before_flagged
+        bad = flagged & ~same
+        self._prev_sign = sign[-1].copy() if flagged[-1] else None
         return bad
 
     def _features(self, t: np.ndarray, w: np.ndarray, f: np.ndarray, th: np.ndarray) -> np.ndarray:

@@ -76,6 +76,12 @@ class AlignmentStream:
         """One serialized ``sensor_msgs/JointState``: :meth:`Ingest.add_joint_cdr`."""
         return self.ingest.add_joint_cdr(data, recv_ns, receive_stamps)
 
+    def add_cdr_batch(self, datas: Sequence[bytes | memoryview], recv_ns: Sequence[int],
+                      is_imu: Sequence[bool]) -> None:
+        """Serialized messages of both streams in arrival order: :meth:`Ingest.add_cdr_batch` (the same
+        as :meth:`add_imu_cdr` / :meth:`add_joint_cdr` one by one)."""
+        self.ingest.add_cdr_batch(datas, recv_ns, is_imu)
+
     def add_imu(self, stamp_ns: int, omega_p: Sequence[float], f_p: Sequence[float], frame_id: str = "",
                 recv_ns: int = 0, wall_s: float = 0.0, payload: object = None) -> None:
         self.ingest.add_imu(stamp_ns, omega_p, f_p, frame_id, recv_ns, wall_s, payload)

@@ -292,7 +292,18 @@ def _add_extension(sub: Any, name: str, module: str) -> None:
 
 
 # ------------------------------------------------------------------------------------------------
-def build_parser() -> argparse.ArgumentParser:
+_BUILTIN = ("simulate", "replay", "play")
+
+
+def _command_of(argv: Sequence[str]) -> str | None:
+    """The built-in subcommand ``argv`` starts with, else None (``--help``, an extension, a mistake): the
+    extensions' modules (heavy imports) are loaded only when they may be asked for or listed."""
+    return argv[0] if argv and argv[0] in _BUILTIN else None
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every subcommand; ``command`` (a built-in one): the extensions get a placeholder
+    without importing their modules (nothing else is parsed then)."""
     parser = argparse.ArgumentParser(
         prog=PROG,
         description="Offline tool of dov_align_ros: simulate a rotating-IMU bag, replay a bag through "
@@ -302,14 +313,18 @@ def build_parser() -> argparse.ArgumentParser:
     _add_replay(sub)
     _add_play(sub)
     for name, module in EXTENSIONS:
-        _add_extension(sub, name, module)
+        if command in _BUILTIN:
+            sub.add_parser(name, help=f"(see {PROG} --help)", add_help=False)
+        else:
+            _add_extension(sub, name, module)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``dov-align``; returns the exit status."""
-    parser = build_parser()
-    args = parser.parse_args(list(argv) if argv is not None else None)
+    argv = list(argv) if argv is not None else sys.argv[1:]
+    parser = build_parser(_command_of(argv))
+    args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except DovAlignError as exc:  # a usage, bag or configuration problem: one line, exit 2

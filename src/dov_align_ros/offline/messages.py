@@ -24,10 +24,7 @@ __all__ = [
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
-IMU = "sensor_msgs/msg/Imu"
-JOINT_STATE = "sensor_msgs/msg/JointState"
-QUATERNION_STAMPED = "geometry_msgs/msg/QuaternionStamped"
-NAVSATFIX = "sensor_msgs/msg/NavSatFix"
+from .msgtypes import IMU, JOINT_STATE, NAVSATFIX, QUATERNION_STAMPED  # noqa: E402
 
 _T = TYPESTORE.types
 _Time = _T["builtin_interfaces/msg/Time"]

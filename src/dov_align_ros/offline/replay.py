@@ -19,12 +19,13 @@ from typing import Any
 
 import numpy as np
 
+from ..core import cdr
 from ..core.config import AlignmentConfig
 from ..core.errors import BagError, UsageError
 from ..core.result import AlignmentResult
 from ..core.stream import AlignmentStream
 from ..core.units import NS_PER_S
-from . import messages as m
+from . import msgtypes as m
 from .params_file import REPLAY_NODE_PARAMS, SILENT_NODE_PARAMS, ParamsFile, load_params_file
 from .reader import BagReader, TopicInfo, find_topic
 
@@ -122,6 +123,29 @@ def _site_from_options(opts: ReplayOptions, cfg: AlignmentConfig) -> tuple[float
     return float(opts.latitude), float(opts.longitude), float(height)
 
 
+def _decode_first(data: bytes, topic: TopicInfo) -> Any:
+    """A reference attitude (its (x, y, z, w) as an array) or a fix ((latitude, longitude, altitude,
+    status)): read straight from the CDR (:mod:`..core.cdr`) when it has the plain layout, else through
+    rosbags' typestore (imported only then), whose error is the one reported."""
+    try:
+        if topic.msgtype == m.QUATERNION_STAMPED:
+            return np.array(cdr.decode_quaternion_stamped(data)[2], dtype=np.float64)
+        if topic.msgtype == m.NAVSATFIX:
+            _, _, status, _, (lat, lon, alt) = cdr.decode_navsatfix(data)
+            return lat, lon, alt, status
+    except cdr.CdrError:
+        pass
+    from . import messages
+
+    try:
+        msg = messages.deserialize(data, topic.msgtype)
+    except Exception as exc:
+        raise BagError(f"cannot decode a {topic.msgtype} message on {topic.name}: {exc}") from exc
+    if topic.msgtype == m.NAVSATFIX:
+        return msg.latitude, msg.longitude, msg.altitude, msg.status.status
+    return messages.quaternion_xyzw(msg)
+
+
 def _first_messages(bag: BagReader, topics: list[TopicInfo]) -> dict[str, Any]:
     """The first decodable message of each topic (a short read: these topics hold a few messages)."""
     first: dict[str, Any] = {}
@@ -130,13 +154,9 @@ def _first_messages(bag: BagReader, topics: list[TopicInfo]) -> dict[str, Any]:
     for topic, _, data in bag.messages(topics):
         if topic.name in first:
             continue
-        try:
-            msg = m.deserialize(data, topic.msgtype)
-        except Exception as exc:
-            raise BagError(f"cannot decode a {topic.msgtype} message on {topic.name}: {exc}") from exc
+        msg = _decode_first(data, topic)
         if topic.msgtype == m.NAVSATFIX and not (
-                math.isfinite(msg.latitude) and math.isfinite(msg.longitude)
-                and int(msg.status.status) >= 0):
+                math.isfinite(msg[0]) and math.isfinite(msg[1]) and int(msg[3]) >= 0):
             continue
         first[topic.name] = msg
     return first
@@ -145,9 +165,6 @@ def _first_messages(bag: BagReader, topics: list[TopicInfo]) -> dict[str, Any]:
 def replay_bag(path: str | Path, opts: ReplayOptions | None = None,
                warn: Callable[[str], None] | None = None) -> ReplayOutcome:
     """Replay ``path`` through the alignment pipeline; raises :class:`BagError` on any bag problem."""
-    from tqdm import tqdm
-
-
     opts = opts or ReplayOptions()
     warnings: list[str] = []
 
@@ -186,7 +203,7 @@ def replay_bag(path: str | Path, opts: ReplayOptions | None = None,
                                       and (t is not fix or site is None)])
         q_ref = None
         if ref is not None and ref.name in first:
-            q_ref = m.quaternion_xyzw(first[ref.name])
+            q_ref = first[ref.name]
             norm = float(np.linalg.norm(q_ref))
             if not math.isfinite(norm) or abs(norm - 1.0) > 1e-3:
                 raise BagError(f"reference attitude on {ref.name} is not a unit quaternion: {q_ref.tolist()}")
@@ -194,8 +211,8 @@ def replay_bag(path: str | Path, opts: ReplayOptions | None = None,
             _warn("no reference attitude in the bag: misalignment and DOV are not computed")
         if site is None:
             if fix is not None and fix.name in first:
-                msg = first[fix.name]
-                site = (float(msg.latitude), float(msg.longitude), float(msg.altitude))
+                lat, lon, alt, _ = first[fix.name]
+                site = (float(lat), float(lon), float(alt))
                 site_source = f"fix ({fix.name})"
             else:
                 raise UsageError("no site: give --latitude/--longitude, latitude_deg/longitude_deg in "
@@ -223,31 +240,34 @@ def replay_bag(path: str | Path, opts: ReplayOptions | None = None,
 
         show = sys.stderr.isatty() if opts.progress is None else opts.progress
         feeder = _Feeder(stream, opts.history, out)
-        bar = tqdm(total=imu.count or None, unit="msg", desc="replay", file=sys.stderr,
-                   disable=not show, dynamic_ncols=True, mininterval=0.5)
-        pending_bar = 0
-        since_release = 0
+        bar = _progress_bar(imu.count, show)
+        datas: list[bytes] = []
+        stamps: list[int] = []
+        is_imu: list[bool] = []
+
+        def feed() -> None:
+            # the node's decode path (core.cdr via core.stream, a batch at a time): a message that does
+            # not decode is counted (malformed) and dropped, as the node does; a zero stamp takes the
+            # bag time
+            stream.add_cdr_batch(datas, stamps, is_imu)
+            if bar is not None:
+                bar.update(sum(is_imu))
+            datas.clear(), stamps.clear(), is_imu.clear()
+
         try:
             streams = [imu] + ([table] if table is not None else [])
             for topic, t_bag, data in bag.messages(streams):
-                # the node's decode path (core.cdr via core.stream): a message that does not decode is
-                # counted (malformed) and dropped, as the node does; a zero stamp takes the bag time
-                if topic is imu:
-                    stream.add_imu_cdr(data, recv_ns=t_bag)
-                    pending_bar += 1
-                    if pending_bar >= 2000:
-                        bar.update(pending_bar)
-                        pending_bar = 0
-                else:
-                    stream.add_joint_cdr(data, recv_ns=t_bag)
-                since_release += 1
-                if since_release >= RELEASE_EVERY:  # releasing is deterministic: how often is speed only
-                    since_release = 0
+                datas.append(data)
+                stamps.append(t_bag)
+                is_imu.append(topic is imu)
+                if len(datas) >= RELEASE_EVERY:  # releasing is deterministic: how often is speed only
+                    feed()
                     feeder.process()
+            feed()
             feeder.process(flush=True)
-            bar.update(pending_bar)
         finally:
-            bar.close()
+            if bar is not None:
+                bar.close()
         out.result = stream.finish()
         feeder.snapshot(out.result)
 
@@ -271,6 +291,16 @@ def replay_bag(path: str | Path, opts: ReplayOptions | None = None,
     if not out.result.valid:
         _warn("result INVALID: " + "; ".join(out.result.invalid_reasons))
     return out
+
+
+def _progress_bar(total: int, show: bool) -> Any:
+    """A tqdm bar on stderr, or None when it is not shown (tqdm is not imported then)."""
+    if not show:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total or None, unit="msg", desc="replay", file=sys.stderr, dynamic_ncols=True,
+                mininterval=0.5)
 
 
 class _Feeder:

@@ -13,8 +13,8 @@ import numpy as np
 from ..core.errors import UsageError
 from ..core.result import AlignmentResult
 from ..core.units import ARCSEC, DPH, UG
+from .msgtypes import truth_path_of
 from .replay import ReplayOutcome
-from .writer import truth_path_of
 
 __all__ = ["dov_errors", "json_document", "load_truth", "resolve_truth", "summary_text", "Truth"]
 

@@ -21,6 +21,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from ..core.errors import BagError
 from ..core.units import ARCSEC
 from . import messages as m
+from .msgtypes import truth_path_of
 
 __all__ = [
     "LATCHED", "RELIABLE", "STORAGES", "BagWriter", "qos_profile", "SimulationBag", "truth_dict",
@@ -107,12 +108,6 @@ class SimulationBag:
     n_samples: int
     duration_s: float
     truth: dict[str, Any]
-
-
-def truth_path_of(bag: str | Path) -> Path:
-    """The truth sidecar of a bag: ``<BAG>.truth.json`` beside the bag folder."""
-    bag = Path(bag)
-    return bag.with_name(bag.name.rstrip("/") + ".truth.json")
 
 
 def truth_dict(truth: Any, bag_name: str = "", motion: dict[str, Any] | None = None, imu: Any = None

@@ -115,7 +115,8 @@ def test_ingest_batch_counts_and_samples_as_one_by_one():
     r1, r2 = one.release(flush=True), batch.release(flush=True)
     assert len(r1) == len(r2)
     for x, y in zip(r1, r2):
-        for name in ("stamp_ns", "omega_p", "f_p", "theta", "no_encoder", "uncovered", "lost", "frame_change"):
+        for name in ("stamp_ns", "omega_p", "f_p", "theta", "no_encoder", "uncovered", "lost",
+                     "frame_change"):
             assert np.array_equal(getattr(x, name), getattr(y, name), equal_nan=True), name
         assert x.rejected == y.rejected and x.restart == y.restart
     assert sum(len(r) for r in r1) > 390

@@ -1,7 +1,7 @@
 """Benchmark (not a test): alignment_node fed 1 kHz in real time from another process.
 
     PYTHONPATH=src .venv/bin/python bench/node_latency.py [--rate 1000] [--duration 60] [--busy N]
-        [--input auto|waitset|executor|callbacks] [--json FILE]
+        [--input auto|waitset|events|executor|callbacks] [--json FILE]
 
 This process starts alignment_node (its own process, LOCALHOST discovery, a private domain), then
 publishes simulator samples (config/sim_table1.yaml at --rate) on imu/data_raw and
@@ -62,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rate", type=float, default=1000.0, help="IMU rate, Hz (default 1000)")
     ap.add_argument("--duration", type=float, default=60.0, help="seconds of real-time feeding (default 60)")
     ap.add_argument("--busy", type=int, default=0, help="busy-loop processes competing during the run")
-    ap.add_argument("--input", default="auto", choices=["auto", "waitset", "executor", "callbacks"],
+    ap.add_argument("--input", default="auto", choices=["auto", "waitset", "events", "executor", "callbacks"],
                     help="the node's input transport (DOV_ALIGN_INPUT; default auto)")
     ap.add_argument("--json", help="also write the figures to this file")
     ap.add_argument("--profile", metavar="FILE", help="run the node under cProfile, writing FILE")

@@ -61,6 +61,7 @@ DOMAIN_SLOTS = (
     "test_node_results",
     "test_node_parity",
     "test_readme_blocks",  # its blocks run one after the other, each ending every process it started
+    "bench.input_executor",
 )
 DOMAIN_BLOCK = len(DOMAIN_SLOTS)
 TEST_DOMAIN_MAX = 95

@@ -1,4 +1,4 @@
-"""The node's input transport (ros/input_pump.py, ros/qos_match.py): both ways of waiting deliver every
+"""The node's input transport (ros/input_pump.py, ros/qos_match.py): every way of waiting delivers every
 serialized message, the fast path hides behind its version check, the subscription's reliability
 follows the publishers, and the node in each input mode uses every sample, publishes imu/data from the
 input bytes and stops on SIGINT under a fast feed without a traceback."""
@@ -45,6 +45,8 @@ def test_version_check_and_mode_choice(monkeypatch):
     assert not ok and "8.0.0" in why
     monkeypatch.setenv(input_pump.MODE_ENV, "Executor")
     assert input_pump.requested_mode() == "executor"
+    monkeypatch.setenv(input_pump.MODE_ENV, "EVENTS")
+    assert input_pump.requested_mode() == "events"
     monkeypatch.setenv(input_pump.MODE_ENV, "bogus")
     with pytest.raises(ValueError, match="bogus"):
         input_pump.requested_mode()
@@ -68,7 +70,7 @@ def _subscription_reliability(session, topic: str, node_name: str):
     return infos[0].qos_profile.reliability if infos else None
 
 
-@pytest.mark.parametrize("mode", ["waitset", "executor", "auto"])
+@pytest.mark.parametrize("mode", ["waitset", "events", "executor", "auto"])
 def test_pump_delivers_every_message_and_follows_publisher_qos(session, mode, monkeypatch):
     """In-process: a pump on a node of the session's context; 3000 IMU + 300 joint messages in bursts;
     then a best-effort publisher appears and the subscription is re-created best effort."""
@@ -88,7 +90,9 @@ def test_pump_delivers_every_message_and_follows_publisher_qos(session, mode, mo
     got_imu, got_joint, lock = [], [], threading.Lock()
 
     def on_batch(imus, joints, imu_received_ns):
-        assert len(imu_received_ns) == len(imus) and all(r > 0 for r in imu_received_ns)
+        # EventsExecutor gives no message info: the receive time is unknown (0) there, known elsewhere
+        assert len(imu_received_ns) == len(imus)
+        assert all((r == 0) if mode == "events" else (r > 0) for r in imu_received_ns)
         got_imu.extend(imus)
         got_joint.extend(joints)
 
@@ -144,7 +148,7 @@ def _status(diags):
     return {}
 
 
-@pytest.mark.parametrize("mode", ["waitset", "executor", "callbacks"])
+@pytest.mark.parametrize("mode", ["waitset", "events", "executor", "callbacks"])
 def test_node_input_modes(session, tmp_path, mode):
     """The node in each input mode: every IMU message counted, imu/data published from the input bytes
     (same stamps and rates, orientation covariance set), then SIGINT during a fast feed: exit 0, no

@@ -13,17 +13,22 @@ more latency on ``imu/data``; a burst is one call.
 About once a second it also matches the subscriptions' reliability to the publishers (:mod:`.qos_match`)
 and counts the publishers (:meth:`InputPump.publishers`: the streams' presence, for end of data).
 
-Two ways to wait, the same deliveries:
+Three ways to wait, the same deliveries:
 
 * ``waitset`` (the fast path, rclpy 7.1.x only: :data:`WAITSET_RCLPY`): rclpy's private wait-set calls
   (``_rclpy.WaitSet``, ``take_message``) on the two subscriptions and a guard condition, as
   ``rclpy.executors.Executor`` uses them; the Python executor instead rebuilds its wait set from every
   entity on each cycle (0.2-0.4 ms here, most of a core at 1 kHz);
+* ``events`` (public API, opt-in: ``auto`` never takes it): ``rclpy.experimental.EventsExecutor``
+  spinning only the companion node, its one-argument callbacks collecting the bytes (it passes no
+  message info in rclpy 7.1, so the receive times are 0, unknown); measured against ``waitset`` at
+  1 kHz under load by ``bench/input_executor.py`` (docs/input-path.md): 1.9-8x the node's CPU per
+  message, so not the default;
 * ``executor`` (public API only, any rclpy): a ``SingleThreadedExecutor`` spinning only the companion
   node in the thread, its callbacks collecting the bytes.
 
-``DOV_ALIGN_INPUT`` (``auto`` by default, ``waitset``, ``executor``, or ``callbacks``, which makes
-:func:`make_pump` give None: the node's own executor callbacks) chooses; ``auto`` takes ``waitset``
+``DOV_ALIGN_INPUT`` (``auto`` by default, ``waitset``, ``events``, ``executor``, or ``callbacks``, which
+makes :func:`make_pump` give None: the node's own executor callbacks) chooses; ``auto`` takes ``waitset``
 where the version check passes (``waitset`` too: the private calls are never used on another rclpy).
 """
 
@@ -44,7 +49,7 @@ __all__ = [
 ]
 
 MODE_ENV = "DOV_ALIGN_INPUT"
-MODES = ("auto", "waitset", "executor", "callbacks")
+MODES = ("auto", "waitset", "events", "executor", "callbacks")
 WAITSET_RCLPY = ("7.1.",)  # rclpy versions whose private wait-set calls the fast path was written for
 WAIT_TIMEOUT_S = 0.1  # the thread looks at its stop flag at least this often
 BATCH_PERIOD_S = 0.005  # shortest time between two deliveries
@@ -99,7 +104,9 @@ class _Stream:
 
     def subscribe(self, reliability: str) -> None:
         node, old = self.pump.node, self.sub
-        self.sub = node.create_subscription(self.msg_type, self.topic, self._on_message,
+        # EventsExecutor (rclpy 7.1) calls only one-argument callbacks: no message info there
+        callback = self._on_bytes if self.pump.mode == "events" else self._on_message
+        self.sub = node.create_subscription(self.msg_type, self.topic, callback,
                                             sensor_profile(reliability, self.pump.depth),
                                             raw=True, event_callbacks=self.pump.events)
         if old is not None:
@@ -114,6 +121,10 @@ class _Stream:
     def _on_message(self, raw: bytes, info) -> None:
         self.pending.append(raw)
         self.pending_rx.append(int(info.get("received_timestamp", 0)))
+
+    def _on_bytes(self, raw: bytes) -> None:
+        self.pending.append(raw)
+        self.pending_rx.append(0)
 
     def take(self) -> tuple[list[bytes], list[int]]:
         """Waitset mode: the messages waiting (up to :data:`TAKE_LIMIT`), as the executor takes them,
@@ -167,7 +178,9 @@ class InputPump:
         self.imu = _Stream(self, imu_type, IMU_TOPIC)
         self.joint = _Stream(self, joint_type, JOINT_TOPIC)
         self._stop = threading.Event()
-        self._wake = self.node.create_guard_condition(lambda: None)
+        # EventsExecutor takes no guard conditions: there stop() wakes the executor itself
+        self._wake = None if mode == "events" else self.node.create_guard_condition(lambda: None)
+        self._executor = None
         self._thread = threading.Thread(target=self._run, name="alignment_input", daemon=True)
         self.wakeups = 0
         self.qos_changes = 0
@@ -184,7 +197,10 @@ class InputPump:
         """Stop the thread (before the context shuts down, so it never reads a dead context)."""
         self._stop.set()
         try:
-            self._wake.trigger()
+            if self._wake is not None:
+                self._wake.trigger()
+            elif self._executor is not None:
+                self._executor.wake()
         except Exception:  # the context is already gone: the thread notices by itself
             pass
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
@@ -213,6 +229,8 @@ class InputPump:
         try:
             if self.mode == "waitset":
                 self._run_waitset()
+            elif self.mode == "events":
+                self._run_events()
             else:
                 self._run_executor()
         except BaseException as exc:
@@ -313,6 +331,38 @@ class InputPump:
                 imus = self.imu.collected()
                 # No pause here: each spin takes one message, so waiting would only slow the reading.
                 self._deliver(imus, self.joint.collected(), pause=False)
+        finally:
+            executor.remove_node(self.node)
+            executor.shutdown(timeout_sec=0.0)
+
+
+    def _run_events(self) -> None:
+        """As :meth:`_run_executor`, with rclpy's EventsExecutor; a pause between deliveries (the
+        messages wait in the subscriptions meanwhile), as in ``waitset`` mode."""
+        from rclpy.experimental import EventsExecutor
+
+        executor = self._executor = EventsExecutor(context=self.context)
+        executor.add_node(self.node)
+        self._next_check = 0.0
+        try:
+            while not self.stopping:
+                self._check_qos(time.monotonic())
+                executor.spin_once(timeout_sec=WAIT_TIMEOUT_S)
+                self.wakeups += 1
+                until = time.monotonic() + self.batch_period_s
+                for _ in range(TAKE_LIMIT):
+                    n = len(self.imu.pending) + len(self.joint.pending)
+                    t_spin = time.monotonic()
+                    executor.spin_once(timeout_sec=0.0)
+                    if len(self.imu.pending) + len(self.joint.pending) == n:
+                        self.turntable_drained = t_spin
+                        break
+                    if time.monotonic() > until:
+                        break
+                if self.stopping:
+                    return
+                imus = self.imu.collected()
+                self._deliver(imus, self.joint.collected())
         finally:
             executor.remove_node(self.node)
             executor.shutdown(timeout_sec=0.0)

@@ -306,7 +306,21 @@ class InputPump:
     def _run_executor(self) -> None:
         from rclpy.executors import SingleThreadedExecutor
 
-        executor = SingleThreadedExecutor(context=self.context)
+        # No pause between deliveries: each spin takes one message, so waiting would only slow the reading.
+        self._spin(SingleThreadedExecutor(context=self.context), pause=False)
+
+    def _run_events(self) -> None:
+        """As :meth:`_run_executor`, with rclpy's EventsExecutor; a pause between deliveries (the
+        messages wait in the subscriptions meanwhile), as in ``waitset`` mode."""
+        from rclpy.experimental import EventsExecutor
+
+        self._executor = EventsExecutor(context=self.context)
+        self._spin(self._executor, pause=True)
+
+    def _spin(self, executor, pause: bool) -> None:
+        """Spin ``executor`` on the input node: wait for a message, then take the backlog one callback
+        per spin, without waiting, for one batch period at most (at 1 kHz a spin may take as long as
+        the next message takes to come), and deliver it."""
         executor.add_node(self.node)
         self._next_check = 0.0
         try:
@@ -314,8 +328,6 @@ class InputPump:
                 self._check_qos(time.monotonic())
                 executor.spin_once(timeout_sec=WAIT_TIMEOUT_S)
                 self.wakeups += 1
-                # The backlog, one callback per spin, without waiting; for one batch period at most
-                # (at 1 kHz a spin may take as long as the next message takes to come).
                 until = time.monotonic() + self.batch_period_s
                 for _ in range(TAKE_LIMIT):
                     n = len(self.imu.pending) + len(self.joint.pending)
@@ -329,40 +341,7 @@ class InputPump:
                 if self.stopping:
                     return
                 imus = self.imu.collected()
-                # No pause here: each spin takes one message, so waiting would only slow the reading.
-                self._deliver(imus, self.joint.collected(), pause=False)
-        finally:
-            executor.remove_node(self.node)
-            executor.shutdown(timeout_sec=0.0)
-
-
-    def _run_events(self) -> None:
-        """As :meth:`_run_executor`, with rclpy's EventsExecutor; a pause between deliveries (the
-        messages wait in the subscriptions meanwhile), as in ``waitset`` mode."""
-        from rclpy.experimental import EventsExecutor
-
-        executor = self._executor = EventsExecutor(context=self.context)
-        executor.add_node(self.node)
-        self._next_check = 0.0
-        try:
-            while not self.stopping:
-                self._check_qos(time.monotonic())
-                executor.spin_once(timeout_sec=WAIT_TIMEOUT_S)
-                self.wakeups += 1
-                until = time.monotonic() + self.batch_period_s
-                for _ in range(TAKE_LIMIT):
-                    n = len(self.imu.pending) + len(self.joint.pending)
-                    t_spin = time.monotonic()
-                    executor.spin_once(timeout_sec=0.0)
-                    if len(self.imu.pending) + len(self.joint.pending) == n:
-                        self.turntable_drained = t_spin
-                        break
-                    if time.monotonic() > until:
-                        break
-                if self.stopping:
-                    return
-                imus = self.imu.collected()
-                self._deliver(imus, self.joint.collected())
+                self._deliver(imus, self.joint.collected(), pause=pause)
         finally:
             executor.remove_node(self.node)
             executor.shutdown(timeout_sec=0.0)

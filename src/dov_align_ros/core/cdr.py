@@ -22,7 +22,7 @@ message as ``malformed`` and drops it. Stamps are int64 nanoseconds (``sec * 1e9
 from __future__ import annotations
 
 import struct
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -165,7 +165,8 @@ def decode_joint_state(data: bytes | memoryview
 # reads; a message of another layout goes through the per-message decoder (and its errors).
 
 
-def _template(datas: Sequence[bytes | memoryview], decode) -> int | None:
+def _template(datas: Sequence[bytes | memoryview],
+              decode: Callable[[bytes | memoryview], object]) -> int | None:
     """Index of the first message ``decode`` accepts (the layout of the batch), None if none does."""
     for i, data in enumerate(datas):
         try:
@@ -184,7 +185,7 @@ def _rows(datas: Sequence[bytes | memoryview], template: bytes, fixed: Sequence[
     sizes = np.fromiter(map(len, datas), dtype=np.int64, count=len(datas))
     same = sizes == size
     picked = np.flatnonzero(same)
-    joined = b"".join([bytes(datas[i]) for i in picked])
+    joined = b"".join([bytes(datas[i]) for i in picked.tolist()])
     rows = np.frombuffer(joined, dtype=np.uint8).reshape(len(picked), size)
     ref = np.frombuffer(template, dtype=np.uint8)
     ok = np.ones(len(picked), dtype=bool)

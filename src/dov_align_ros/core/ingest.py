@@ -43,8 +43,9 @@ from __future__ import annotations
 
 import bisect
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields
+from typing import Any
 
 import numpy as np
 
@@ -152,7 +153,7 @@ class Counts:
                 setattr(self, f.name, getattr(fresh, f.name))
         self.restarts += 1
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, Any]:
         """The counts under their names (the replay JSON's ``samples``)."""
         return {f.name: dict(v) if isinstance(v := getattr(self, f.name), dict) else v for f in fields(self)}
 
@@ -208,7 +209,7 @@ class StampSequence:
     def _normal(self, step: int) -> bool:
         return 0 < step <= self.max_gap_ns
 
-    def offer(self, t: int, item: object) -> tuple[str, list, list[str]]:
+    def offer(self, t: int, item: Any) -> tuple[str, list[Any], list[str]]:
         """(action, items, reasons): ``accept`` -> [item]; ``gap`` / ``epoch`` -> the confirmed
         candidates (a forward jump in the same epoch / a jump back: a new epoch); ``reject`` /
         ``pending`` -> []. ``reasons`` names every item rejected by this call."""
@@ -233,12 +234,14 @@ class StampSequence:
         if len(self.cand) < self.confirm:
             return self.PENDING, [], rejected
         items = [c[1] for c in self.cand]
+        assert self.last is not None  # set by the first offer
         forward = self.cand[0][0] > self.last
         self.last = self.cand[-1][0]
         self.cand = []
         return (self.GAP if forward else self.EPOCH), items, rejected
 
     def _why(self, t: int) -> str:
+        assert self.last is not None
         back = self.last - t
         return "out_of_order" if 0 < back < BACKJUMP_S * 1e9 else "stamp_outlier"
 
@@ -281,7 +284,7 @@ class Released:
     lost: np.ndarray
     frame_change: np.ndarray
     rejected: list[tuple[str, ...]]
-    payload: list
+    payload: list[Any]
     restart: str = ""
 
     def __len__(self) -> int:
@@ -344,7 +347,7 @@ class Ingest:
         self._buf_frame: list[bool] = []
         self._buf_wall: list[float] = []
         self._buf_rej: list[tuple[str, ...]] = []
-        self._buf_payload: list = []
+        self._buf_payload: list[Any] = []
         self._rej_pending: list[str] = []
         self._last_released: int | None = None
         self._now_wall: float | None = None
@@ -381,7 +384,7 @@ class Ingest:
         layout takes the per-message path (and is counted ``malformed`` there when it does not decode)."""
         imu = [k for k, flag in enumerate(is_imu) if flag]
         joint = [k for k, flag in enumerate(is_imu) if not flag]
-        decoded: list = [None] * len(datas)
+        decoded: list[Any] = [None] * len(datas)
         if imu:
             fit, st, frame, w, f = cdr.decode_imu_batch([datas[k] for k in imu])
             rows = iter(zip(st.tolist(), w.tolist(), f.tolist()))
@@ -390,10 +393,10 @@ class Ingest:
                     decoded[k] = (*next(rows), frame)
         if joint:
             fit, st, names, pos, _ = cdr.decode_joint_state_batch([datas[k] for k in joint])
-            rows = iter(zip(st.tolist(), pos.tolist()))
+            joint_rows = iter(zip(st.tolist(), pos.tolist()))
             for k, ok in zip(joint, fit.tolist()):
                 if ok:
-                    decoded[k] = (*next(rows), names)
+                    decoded[k] = (*next(joint_rows), names)
         for k, got in enumerate(decoded):
             if got is None:
                 (self.add_imu_cdr if is_imu[k] else self.add_joint_cdr)(datas[k], recv_ns[k])
@@ -402,7 +405,8 @@ class Ingest:
             else:
                 self.add_joint(got[0], got[2], got[1], recv_ns[k])
 
-    def _decode(self, decode, data, what: str, reject):
+    def _decode(self, decode: Callable[[bytes | memoryview], Any], data: bytes | memoryview, what: str,
+                reject: Callable[[str], None]) -> Any:
         try:
             return decode(data)
         except cdr.CdrError as exc:

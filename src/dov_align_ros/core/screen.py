@@ -41,11 +41,13 @@ def _median(w: np.ndarray) -> np.ndarray:
     """The median over the last axis of odd length :data:`WINDOW`, of finite values: its middle order
     statistic, which is what ``np.median`` returns for an odd count (without its NaN check and mean)."""
     k = w.shape[-1] // 2
-    return np.partition(w, k, axis=-1)[..., k]
+    out: np.ndarray = np.partition(w, k, axis=-1)[..., k]
+    return out
 
 
 def _np_median(w: np.ndarray) -> np.ndarray:
-    return np.median(w, axis=-1)
+    out: np.ndarray = np.median(w, axis=-1)
+    return out
 
 
 class SampleScreen:
@@ -103,7 +105,7 @@ class SampleScreen:
         bad = np.zeros(n, dtype=bool)
         if not n:
             return bad
-        flagged = sign.any(axis=1)
+        flagged = np.asarray(sign.any(axis=1), dtype=bool)
         # The row before each (the last row of the previous block before the first), None: not flagged.
         last = np.zeros((1, sign.shape[1])) if self._prev_sign is None else self._prev_sign[None]
         before = np.vstack([last, sign[:-1]])
@@ -111,7 +113,8 @@ class SampleScreen:
         same = ((sign != 0) & (sign == before)).any(axis=1) & before_flagged
         bad = flagged & ~same
         self._prev_sign = sign[-1].copy() if flagged[-1] else None
-        return bad
+        out: np.ndarray = bad
+        return out
 
     def _features(self, t: np.ndarray, w: np.ndarray, f: np.ndarray, th: np.ndarray) -> np.ndarray:
         c, s = np.cos(th), np.sin(th)

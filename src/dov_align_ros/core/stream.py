@@ -55,7 +55,7 @@ class AlignmentStream:
     def set_site(self, latitude_deg: float, longitude_deg: float, height_m: float) -> None:
         self.pipeline.set_site(latitude_deg, longitude_deg, height_m)
 
-    def set_reference(self, q_bn_xyzw) -> None:
+    def set_reference(self, q_bn_xyzw: Sequence[float] | np.ndarray) -> None:
         self.pipeline.set_reference(q_bn_xyzw)
 
     @property
@@ -111,7 +111,8 @@ class AlignmentStream:
     def _usable(self, rel: Released) -> np.ndarray:
         """Samples with an angle and sane values (the others are counted, not used)."""
         finite, sane = self._values(rel.omega_p, rel.f_p)
-        return ~rel.uncovered & finite & sane
+        usable: np.ndarray = ~rel.uncovered & finite & sane
+        return usable
 
     def _push(self, rel: Released) -> None:
         """Count, screen, check and push the released samples, cut where the pipeline changes phase (see
@@ -127,6 +128,7 @@ class AlignmentStream:
                 return
             g = self._long_gap(rel.stamp_ns[k:k + m], usable[k:k + m])
             if g == 0:
+                assert self._last_usable is not None  # a gap is measured from the last usable stamp
                 step = int(rel.stamp_ns[k]) - int(self._last_usable)
                 self.restart(f"gap of {step * 1e-9:.3f} s in the IMU stamps (longer than max_gap_s)")
                 continue

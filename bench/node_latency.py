@@ -170,6 +170,8 @@ def main(argv: list[str] | None = None) -> int:
         "latency_ms": {"p50": float(np.percentile(lat_ms, 50)) if len(lat_ms) else math.nan,
                        "p99": float(np.percentile(lat_ms, 99)) if len(lat_ms) else math.nan,
                        "max": float(lat_ms.max()) if len(lat_ms) else math.nan},
+        "rejected_by_reason": {k[len("rejected "):]: int(v) for k, v in values.items()
+                               if k.startswith("rejected ")},
         "rss_mb": [[round(t, 1), round(m, 1)] for t, m in rss],
         "node_exit": rc, "busy": args.busy, "input": _input_line(node.output()),
     }
@@ -178,6 +180,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  samples lost: {out['lost_in_node']} in the node (received {received}, used {used}, "
           f"rejected {out['node_rejected']}, gaps {out['gaps']}); {out['lost_end_to_end']} end to end "
           f"(imu/data back: {len(stamps)})")
+    if out["rejected_by_reason"]:
+        print("  rejected by reason: " + ", ".join(f"{k} {v}" for k, v in out["rejected_by_reason"].items()))
     print(f"  node CPU: {100 * out['node_cpu_fraction']:.1f} % of one core")
     lm = out["latency_ms"]
     print(f"  latency IMU stamp -> imu/data received: p50 {lm['p50']:.2f} ms, p99 {lm['p99']:.2f} ms, "

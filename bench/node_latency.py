@@ -14,8 +14,9 @@ imu/data. It prints:
   N ``python3 -c 'while True: pass'`` processes competing for the cores during the run;
 * the node's resident memory (VmRSS) every 10 s of the run, and its growth over the second half (a
   five-minute soak: ``--duration 300 --busy 2``);
-* latency from the IMU stamp (wall clock at send) to the reception of its imu/data in this process
-  (which includes the node -> subscriber hop): p50, p99, max.
+* latency from the IMU stamp (wall clock at send, or with ``--grid-stamps`` the sample's due time on a
+  sensor-clock grid: a starved feeder's send times are no stamps a sensor would give) to the reception
+  of its imu/data in this process (which includes the node -> subscriber hop): p50, p99, max.
 """
 
 from __future__ import annotations
@@ -75,6 +76,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--busy", type=int, default=0, help="busy-loop processes competing during the run")
     ap.add_argument("--input", default="auto", choices=["auto", "waitset", "events", "executor", "callbacks"],
                     help="the node's input transport (DOV_ALIGN_INPUT; default auto)")
+    ap.add_argument("--grid-stamps", action="store_true",
+                    help="stamp each sample on the nominal grid from the start (a sensor clock) instead of "
+                         "the wall clock at send; latency then counts from the sample's due time")
     ap.add_argument("--json", help="also write the figures to this file")
     ap.add_argument("--profile", metavar="FILE", help="run the node under cProfile, writing FILE")
     args = ap.parse_args(argv)
@@ -119,6 +123,7 @@ def main(argv: list[str] | None = None) -> int:
         names = ["turntable"]
         cpu0, wall0 = cpu_seconds(node.pid), time.monotonic()
         period = 1.0 / args.rate
+        t0_ns, period_ns = time.time_ns(), int(round(1e9 / args.rate))
         sent_ns = np.zeros(n, dtype=np.int64)
         rss: list[tuple[float, float]] = []  # (s into the run, MB)
         next_rss = 0.0
@@ -130,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
             dt = due - time.monotonic()
             if dt > 0:
                 time.sleep(dt)
-            s = time.time_ns()
+            s = t0_ns + k * period_ns if args.grid_stamps else time.time_ns()
             sent_ns[k] = s
             feeder.imu(s, omega[k], force[k])
             feeder.joint(s, names, (theta[k],), (0.0,))

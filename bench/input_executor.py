@@ -32,6 +32,8 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "src"))
 sys.path.insert(0, str(REPO / "test"))  # the node-test harness (test scaffolding, not shipped)
 
+from node_latency import cpu_seconds  # noqa: E402  (bench/, beside this file: the node's CPU from /proc)
+
 from harness import (  # noqa: E402
     Feeder,
     NodeProcess,
@@ -45,13 +47,6 @@ from harness import (  # noqa: E402
 
 DRAIN_TIMEOUT_S = 120.0
 SETTLE_S = 2.0  # after the node listens, before the measured window (its start-up is not counted)
-
-
-def cpu_seconds(pid: int) -> float:
-    """utime + stime of a process, s (fields 14 and 15 of /proc/<pid>/stat)."""
-    with open(f"/proc/{pid}/stat", encoding="ascii") as fh:
-        fields = fh.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def one_run(session: RosSession, feeder: Feeder, diags: list, mode: str, domain: int, samples, rate: float,

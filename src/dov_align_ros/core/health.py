@@ -19,6 +19,10 @@ lsq residuals             low-frequency variance > 9x the configured white noise
                           dof on runs too short for 8 batches)
 Kalman innovations        mean NIS per dof > :data:`NIS_LIMIT`                         kalman
 agreement                 kalman differs from a sound lsq by > 4 combined sigma       kalman
+gap bridging              the base's motion across bridged gaps (:mod:`.gap_bridge`)  kalman
+                          turns the attitude by more than the Kalman DOV's 1-sigma
+                          and twice the gyro noise's share, or the velocity by more
+                          than twice the accelerometer noise's share
 finite                    a non-finite attitude or DOV                                that estimate
 ========================  ==========================================================  =====================
 
@@ -42,6 +46,7 @@ from dataclasses import dataclass, field
 
 from .checks import GyroEncoderSummary
 from .enums import Phase
+from .gap_bridge import BridgeSummary
 from .ingest import Counts
 from .result import AlignmentResult
 
@@ -57,6 +62,9 @@ LSQ_CHI2_LIMIT = 9.0
 NIS_LIMIT = 25.0
 AGREE_SIGMAS = 4.0
 KALMAN_ENCODER_SPAN_S = 60.0
+BRIDGE_NOISE_FACTOR = 2.0
+"""A bridging error from the base's motion counts only beyond this many times what the gyro noise gives
+(the empirical RMS of a few seconds of windows scatters by tens of percent about the noise)."""
 PREFERENCE = {"best": ("lsq", "kalman"), "kalman": ("kalman", "lsq"), "lsq": ("lsq", "kalman")}
 
 
@@ -69,6 +77,7 @@ class Evidence:
     gyro_encoder: GyroEncoderSummary
     window_end_s: float  # end of the last gyro/encoder window, s
     global_extra: list[str] = field(default_factory=list)
+    bridging: BridgeSummary = field(default_factory=BridgeSummary)  # the gaps the strapdown bridged
 
 
 @dataclass(frozen=True)
@@ -138,6 +147,19 @@ def judge(res: AlignmentResult, ev: Evidence, dov_estimator: str = "best") -> Ve
     if math.isfinite(res.kalman_nis) and res.kalman_nis > NIS_LIMIT:
         spoil("kalman", f"Kalman innovations inconsistent (NIS per dof {res.kalman_nis:.1f}, "
                         f"limit {NIS_LIMIT:g})")
+    br = ev.bridging
+    k = res.dov.get("kalman")
+    if br.gaps and k is not None:
+        lim = max(min(k.eta_sigma_rad, k.xi_sigma_rad), BRIDGE_NOISE_FACTOR * br.noise_rad)
+        if br.motion_rad > lim:
+            spoil("kalman", f"{br.gaps} gap(s) bridged while the base moved: the strapdown's attitude across "
+                            f"them is uncertain by {math.degrees(br.motion_rad) * 3600:.2f}\" (limit "
+                            f"{math.degrees(lim) * 3600:.2f}\", the 1-sigma or twice the gyro noise's share)")
+        if br.velocity_mps > BRIDGE_NOISE_FACTOR * br.velocity_noise_mps:
+            spoil("kalman", f"{br.gaps} gap(s) bridged while the base accelerated: the velocity across "
+                            f"them is uncertain by {br.velocity_mps * 1e3:.3g} mm/s (limit "
+                            f"{BRIDGE_NOISE_FACTOR * br.velocity_noise_mps * 1e3:.3g} mm/s, twice the "
+                            "accelerometer noise's share)")
     for name, est in res.dov.items():
         if not all(map(math.isfinite, (est.eta_rad, est.xi_rad, est.eta_sigma_rad, est.xi_sigma_rad))):
             spoil(name, "non-finite estimate")

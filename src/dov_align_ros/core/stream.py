@@ -14,18 +14,22 @@ Nothing here depends on how messages are grouped or interleaved; every count goe
 from __future__ import annotations
 
 import copy
+import dataclasses
+import math
 from collections.abc import Sequence
 
 import numpy as np
 
 from .checks import GyroEncoderCheck
 from .config import AlignmentConfig
+from .enums import Phase
+from .gap_bridge import GapBridgeCheck
 from .health import Evidence, assess
 from .ingest import Counts, Ingest, Released
 from .pipeline import AlignmentPipeline
 from .result import AlignmentResult
 from .screen import SampleScreen
-from .units import DPH, DPSH, UG
+from .units import ARCSEC, DPH, DPSH, UG
 
 __all__ = ["AlignmentStream"]
 
@@ -44,6 +48,7 @@ class AlignmentStream:
         vrw, arw = cfg.accel_vrw_ug_rthz * UG, cfg.gyro_arw_dpsh * DPSH
         self.screen = SampleScreen(vrw, arw)
         self.gyro_encoder = GyroEncoderCheck(arw, cfg.gyro_drift_sigma_dph * DPH)
+        self.gap_bridge = GapBridgeCheck(arw, vrw, cfg.gap_factor)
         self._max_gap_ns = int(round(cfg.max_gap_s * 1e9))
         self._last_pushed: int | None = None  # stamp of the last sample pushed into this alignment
         self._last_usable: int | None = None  # of the last one with an angle and sane values
@@ -183,7 +188,11 @@ class AlignmentStream:
                 return
         self._count_gaps(stamps)
         self.gyro_encoder.add(stamps, w[:, 2], th)
+        if self.pipeline.phase != Phase.DONE:  # (what comes after the end is not used)
+            self.gap_bridge.add(stamps, w, f, th, self.ingest.nominal_ns)
         self.pipeline.push(stamps, w, f, th)
+        if self.pipeline.phase == Phase.DONE:
+            self.gap_bridge.close()
 
     def _tally(self, c: Counts, rel: Released, a: int, b: int) -> None:
         """Into ``c``: what the front end said about samples ``a:b`` of ``rel``, and those of them with
@@ -223,6 +232,7 @@ class AlignmentStream:
             self.counts.absorb(self._deferred)
             self._deferred = Counts()
         self.pipeline.finish()
+        self.gap_bridge.close()
         return self.result()
 
     def restart(self, reason: str = "restart") -> None:
@@ -231,6 +241,7 @@ class AlignmentStream:
         self.pipeline.restart()
         self.screen.reset()
         self.gyro_encoder.reset()
+        self.gap_bridge.reset()
         self._last_pushed = self._last_usable = None  # (what is deferred goes to the new alignment)
         self.skipped_after_done = 0
         self.last_restart_reason = reason
@@ -246,11 +257,21 @@ class AlignmentStream:
         if res.phase == "done":
             ge = copy.deepcopy(ge)
             self.gyro_encoder.close_into(ge)  # the last, partial window counts at the end
-        assess(res, Evidence(res.stats, ge, window_end_s=ge.last_end_s), self.cfg.dov_estimator)
+        bridging = self.gap_bridge.summary()
+        widen = bridging.lsq_sigma_rad()
+        if widen > 0.0 and "lsq" in res.dov:  # the impulse the gaps took out of the sums (core.gap_bridge)
+            e = res.dov["lsq"]
+            wide = dataclasses.replace(e, eta_sigma_rad=math.hypot(e.eta_sigma_rad, widen),
+                                       xi_sigma_rad=math.hypot(e.xi_sigma_rad, widen))
+            res.dov = {**res.dov, "lsq": wide}
+        assess(res, Evidence(res.stats, ge, window_end_s=ge.last_end_s, bridging=bridging),
+               self.cfg.dov_estimator)
         res.checks = {
             "gyro_encoder_windows": ge.windows, "gyro_encoder_bad": ge.bad,
             "gyro_encoder_bad_turning": ge.bad_turning, "lsq_chi2_dof": res.lsq_chi2_dof,
             "lsq_lf_ratio": res.lsq_lf_ratio,
             "kalman_nis": res.kalman_nis, "heading_lsq_chi2_dof": res.heading_lsq_chi2_dof,
+            "gaps_bridged": bridging.gaps, "bridging_error_arcsec": bridging.motion_rad / ARCSEC,
+            "bridging_velocity_mps": bridging.velocity_mps, "gap_lsq_sigma_arcsec": widen / ARCSEC,
         }
         return res

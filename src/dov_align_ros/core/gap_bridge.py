@@ -1,0 +1,311 @@
+"""How far the strapdown's attitude may be off across the gaps it bridged (beyond the paper: a base that
+moves while samples are missing).
+
+Over a gap of length ``T`` between two used samples ``a`` and ``b`` the strapdown (:mod:`.strapdown`)
+integrates the trapezoid of the two bounding rates, ``(w_a + w_b) T / 2``. The true rotation is the
+integral of the rate over the gap, so the attitude after it is off by
+
+    e = int_a^b w dt - (w_a + w_b) T / 2,
+
+``-w'' T^3 / 12`` for a smooth rate: nothing on a still base or a table turning at a steady rate,
+hundreds of arcseconds for a 1-s gap in degrees of sway, tens of arcseconds for a single lost sample
+under angular vibration at tens of hertz. The gyros cannot say what happened inside the gap, but the
+samples either side of it can say what bridging a gap of that length does to this motion: every window
+of ``T`` in the :func:`context_s` seconds before and after the gap is bridged in the same way against
+the trapezoid of all its samples, and the RMS of those errors (norm of the vector) is the gap's
+**bridging error** ``e_emp``. White rate noise alone gives, per axis,
+
+    sigma_w^2 ((n - 1) dt^2 + (T - dt)^2 / 2),   sigma_w = ARW / sqrt(dt),  n = T / dt,
+
+(the configured ARW, the nominal period ``dt``) for the three axes together ``e_noise``; what the base's
+motion adds is ``e_emp^2 - e_noise^2``, summed over the gaps and clipped at zero only as a sum, so
+the scatter of the empirical RMS about the noise (tens of percent for a short context) averages out over
+many gaps instead of adding up: ``e_motion = sqrt(max(0, sum(e_emp^2 - e_noise^2)))``.
+
+The accelerometers' specific force is bridged the same way (the Kalman filter's velocity, eq. 70's
+measurement, integrates it): its **velocity bridging error** ``v_emp`` against ``v_noise`` from the
+configured VRW. A sample sum (the least squares) bridges nothing but misses the gap's samples: under
+linear vibration their integral does not cancel (a 1-s gap in 0.05 g at 10 Hz: up to ``A / (pi f)``,
+0.015 m/s). Its size, the **missing impulse** ``J``, is the RMS integral of the horizontal (x/y) force
+about its trend over the same windows, less white noise's ``VRW sqrt(2 T)``. The fit's horizontal force
+is twice the mean of ``f cos(theta)`` over the ``T_data`` seconds, so the DOV moves by up to
+``2 J / (g T_data)``.
+
+What each estimator does with it (measured, docs/moving-base.md "A gap during motion"):
+- the Kalman filter runs on the strapdown's attitude and velocity: an attitude bridging error is a jump
+  of its misalignment that it takes for the horizontal error the DOV comes from (a 0.5-s gap in the
+  PSINS demo's sway: the Kalman DOV 17 sigma off, reported valid before this check), a velocity one a
+  jump it takes for tilt (a 1-s gap in 0.05 g vibration: 31" off). :func:`.health.judge` spoils it when
+  the attitude error exceeds its 1-sigma and twice the gyro noise's share, or the velocity error twice
+  the accelerometer noise's share;
+- the moving-base lsq refers the specific force and the reference to the same tracked attitude, so an
+  attitude jump cancels between them to first order and what remains shows in its residuals, which its
+  own check judges; the missing impulse widens its 1-sigma (in quadrature, :class:`.stream.AlignmentStream`),
+  since it is a zero-mean disturbance of known size, not a model error.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .units import G_STANDARD
+
+__all__ = ["BridgeSummary", "GapBridgeCheck", "bridging_errors", "context_s", "missing_impulses",
+           "noise_floor"]
+
+CONTEXT_MIN_S = 2.0
+CONTEXT_GAPS = 5.0
+"""Seconds of data each side of a gap that judge it: ``max(CONTEXT_MIN_S, CONTEXT_GAPS T)``, at most
+:data:`CONTEXT_MAX_S`."""
+CONTEXT_MAX_S = 5.0
+
+
+def context_s(T: float) -> float:
+    """Seconds of data each side of a gap of ``T`` s that judge its bridging."""
+    return min(CONTEXT_MAX_S, max(CONTEXT_MIN_S, CONTEXT_GAPS * T))
+
+
+def _context_end(t_a: float, t_b: float) -> float:
+    return t_b + context_s(t_b - t_a)
+
+
+def _windows_valid(t: NDArray[np.float64], n: int, max_step: float) -> NDArray[np.bool_]:
+    """Of the windows ``[i, i + n]`` of ``t``, those that contain no step longer than ``max_step``."""
+    bad = np.concatenate([[0], np.cumsum(np.diff(t) > max_step)])
+    return np.asarray(bad[n:] == bad[:-n])
+
+
+def _window_integrals(t: NDArray[np.float64], x: NDArray[np.float64], n: int) -> NDArray[np.float64]:
+    """Trapezoid integrals of ``x`` (N, m) over every window of ``n`` sample intervals."""
+    incr = 0.5 * (x[1:] + x[:-1]) * np.diff(t)[:, None]
+    integral = np.concatenate([np.zeros((1, x.shape[1])), np.cumsum(incr, axis=0)])
+    return np.asarray(integral[n:] - integral[:-n])
+
+
+def bridging_errors(t: NDArray[np.float64], w: NDArray[np.float64], n: int,
+                    max_step: float = math.inf) -> NDArray[np.float64]:
+    """Norms of the bridging errors of every window of ``n`` sample intervals of samples ``t`` (s),
+    ``w`` (N, m): the trapezoid of the window's samples minus that of its two end samples alone. Windows
+    with a step longer than ``max_step`` in them are left out. Empty if there is no window."""
+    if n < 1 or len(t) < n + 1:
+        return np.zeros(0)
+    e = _window_integrals(t, w, n) - 0.5 * (w[n:] + w[:-n]) * (t[n:] - t[:-n])[:, None]
+    e = e[_windows_valid(t, n, max_step)]
+    return np.asarray(np.sqrt(np.einsum("ij,ij->i", e, e)), dtype=np.float64)
+
+
+def missing_impulses(t: NDArray[np.float64], f: NDArray[np.float64], n: int,
+                     max_step: float = math.inf) -> NDArray[np.float64]:
+    """Norms of the integrals of ``f`` (N, m) about its straight-line fit over every window of ``n``
+    sample intervals (without a step longer than ``max_step``): what a gap of that length takes out of a
+    sample sum. (A bias turning with the table leaves a curvature of ``b (omega tau)^2 / 2`` about the line
+    over the seconds of a context: 0.006" of DOV for 100 ug at 12 deg/s and a 1-s gap.)"""
+    if n < 1 or len(t) < n + 1:
+        return np.zeros(0)
+    tc = t - t.mean()
+    r = f - f.mean(axis=0)
+    ss = float(tc @ tc)
+    if ss > 0.0:
+        r = r - np.outer(tc, (tc @ r) / ss)
+    d = _window_integrals(t, r, n)[_windows_valid(t, n, max_step)]
+    return np.asarray(np.sqrt(np.einsum("ij,ij->i", d, d)), dtype=np.float64)
+
+
+def noise_floor(T: float, dt: float, arw_rad_rts: float) -> float:
+    """The RMS bridging error (norm over three axes, rad) that white rate noise of ``arw_rad_rts``
+    leaves across a gap of ``T`` s at the sample period ``dt`` s (module docstring)."""
+    if dt <= 0.0 or T <= 0.0:
+        return 0.0
+    n = max(1.0, T / dt)
+    var_axis = arw_rad_rts**2 / dt * ((n - 1.0) * dt * dt + 0.5 * (T - dt) ** 2)
+    return math.sqrt(3.0 * var_axis)
+
+
+@dataclass
+class BridgeSummary:
+    """The gaps bridged so far and what bridging them did (root sum of squares over the gaps)."""
+
+    gaps: int = 0
+    motion_rad: float = 0.0  # attitude: what the base's motion adds (gyros)
+    noise_rad: float = 0.0  # attitude: what white rate noise alone would give
+    velocity_mps: float = 0.0  # velocity in the strapdown's frame: what the motion adds (accelerometers)
+    velocity_noise_mps: float = 0.0  # velocity: what white accelerometer noise alone would give
+    impulse_mps: float = 0.0  # horizontal specific force missing from the sample sums (x/y, motion part)
+    span_s: float = 0.0  # seconds of data the alignment has had
+    worst: tuple[float, float, float] | None = None  # (time s, duration s, attitude error rad), worst gap
+
+    def lsq_sigma_rad(self) -> float:
+        """What the missing impulse does to a least-squares DOV on the table (module docstring): the
+        fit's horizontal force is twice the sample mean of ``f cos(theta)``, so ``2 J / (g T)``."""
+        if self.span_s <= 0.0:
+            return 0.0
+        return 2.0 * self.impulse_mps / (G_STANDARD * self.span_s)
+
+
+@dataclass
+class _Judged:
+    """Sums over the gaps judged: of ``rms^2 - noise^2`` per figure (not clipped per gap, so the noise's
+    scatter averages out over many gaps), of ``noise^2``, and the worst gap."""
+
+    rot2: float = 0.0
+    noise2: float = 0.0
+    vel2: float = 0.0
+    vel_noise2: float = 0.0
+    imp2: float = 0.0
+    count: int = 0
+    worst: tuple[float, float, float] | None = None
+
+
+class _Prefix:
+    """Running sums over the recent samples, from which every gap's windows follow by differences: the
+    trapezoid integrals of the rates and of the force, and the sums a straight-line fit of the force
+    needs (the same figures as :func:`bridging_errors` and :func:`missing_impulses` per context)."""
+
+    def __init__(self, t: NDArray[np.float64], w: NDArray[np.float64], f: NDArray[np.float64],
+                 max_step: float):
+        self.t, self.w, self.f = t, w, f
+        dt = np.diff(t)[:, None]
+        self.I_w = np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * (w[1:] + w[:-1]) * dt, axis=0)])
+        self.I_f = np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * (f[1:] + f[:-1]) * dt, axis=0)])
+        self.bad = np.concatenate([[0], np.cumsum(dt[:, 0] > max_step)])
+        self.t0 = float(t[0]) if len(t) else 0.0
+        tl = t - self.t0  # (sums of t^2 from a nearby origin keep their digits)
+        tf = np.column_stack([np.ones(len(t)), tl, tl * tl, f[:, :2], tl[:, None] * f[:, :2]])
+        self.S = np.concatenate([np.zeros((1, 7)), np.cumsum(tf, axis=0)])  # sums of 1, t, t^2, f_xy, t f_xy
+
+    def errors(self, t_a: float, t_b: float, k: float, n: int
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Norms, over the windows of ``n`` intervals within ``k`` s of the gap ``(t_a, t_b)`` that hold no
+        long step: the rates' and the force's bridging errors and the horizontal force's integral about
+        its straight-line fit over that context."""
+        t = self.t
+        i0 = int(np.searchsorted(t, t_a - k - 1e-9))
+        i1 = int(np.searchsorted(t, t_b + k + 1e-9, side="right"))
+        if i1 - i0 < n + 1:
+            return np.zeros(0), np.zeros(0), np.zeros(0)
+        a, b = slice(i0, i1 - n), slice(i0 + n, i1)  # window starts and ends (views, no copies)
+        ok = self.bad[b] == self.bad[a]
+        span = (t[b] - t[a])[:, None]
+        e_w = self.I_w[b] - self.I_w[a] - 0.5 * (self.w[b] + self.w[a]) * span
+        e_f = self.I_f[b] - self.I_f[a] - 0.5 * (self.f[b] + self.f[a]) * span
+        # the horizontal force's straight-line fit over the context, from the running sums
+        m, s_t, s_tt, s_f, s_tf = np.split(self.S[i1] - self.S[i0], [1, 2, 3, 5])
+        t_bar = s_t[0] / m[0]
+        f_bar = s_f / m[0]
+        ss = s_tt[0] - m[0] * t_bar * t_bar
+        slope = (s_tf - t_bar * s_f) / ss if ss > 0.0 else np.zeros(2)
+        c = t_bar + self.t0
+        line = f_bar[None] * span + slope[None] * (0.5 * ((t[b] - c) ** 2 - (t[a] - c) ** 2))[:, None]
+        e_j = self.I_f[b, :2] - self.I_f[a, :2] - line
+        if not ok.all():
+            e_w, e_f, e_j = e_w[ok], e_f[ok], e_j[ok]
+        return _norms(e_w), _norms(e_f), _norms(e_j)
+
+
+def _norms(e: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.asarray(np.sqrt(np.einsum("ij,ij->i", e, e)), dtype=np.float64)
+
+
+class GapBridgeCheck:
+    """Fed the samples the alignment uses (stamps ns, rates rad/s) in order; judges every gap longer
+    than ``gap_factor`` nominal periods once the context after it is in (the rest at :meth:`summary`)."""
+
+    def __init__(self, arw_rad_rts: float, vrw_mps_rts: float, gap_factor: float):
+        self.arw = float(arw_rad_rts)
+        self.vrw = float(vrw_mps_rts)
+        self.gap_factor = float(gap_factor)
+        self.reset()
+
+    def reset(self) -> None:
+        self._t0: int | None = None
+        # recent samples: t (s), rates (N, 3), specific force in b (N, 3)
+        self._chunks: deque[tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]] = deque()
+        self._pending: deque[tuple[float, float]] = deque()  # (t_a, t_b) of gaps not judged yet
+        self._done = _Judged()
+        self._dt = math.nan
+        self._span = 0.0
+
+    def add(self, stamp_ns: NDArray[np.int64], w: NDArray[np.float64], f: NDArray[np.float64],
+            theta: NDArray[np.float64], nominal_ns: int | None) -> None:
+        """Samples in stamp order (the ones after the last call's): rates ``w`` rad/s and specific force
+        ``f`` m/s^2 (N, 3) in p, the table angle ``theta`` rad; ``nominal_ns`` the sample period. The
+        force is judged in the base frame, ``Rz(theta) f``, where a still base's is constant."""
+        if not len(stamp_ns) or nominal_ns is None:
+            return
+        if self._t0 is None:
+            self._t0 = int(stamp_ns[0])
+        self._dt = nominal_ns * 1e-9
+        t = np.asarray((stamp_ns - self._t0) * 1e-9, dtype=np.float64)
+        w = np.asarray(w, dtype=np.float64)
+        f = np.asarray(f, dtype=np.float64)
+        th = np.asarray(theta, dtype=np.float64)
+        c, sn = np.cos(th), np.sin(th)
+        f = np.column_stack([c * f[:, 0] - sn * f[:, 1], sn * f[:, 0] + c * f[:, 1], f[:, 2]])
+        self._span = float(t[-1])
+        tt = t if not self._chunks else np.concatenate([[self._chunks[-1][0][-1]], t])
+        steps = np.diff(tt)
+        for c in np.flatnonzero(steps > self.gap_factor * self._dt).tolist():
+            self._pending.append((float(tt[c]), float(tt[c + 1])))
+        self._chunks.append((t, w, f))
+        if self._pending and _context_end(*self._pending[0]) <= t[-1]:
+            recent = self._recent()
+            while self._pending and _context_end(*self._pending[0]) <= t[-1]:
+                self._score(*self._pending.popleft(), self._done, recent)
+        keep_from = t[-1] - 2.0 * CONTEXT_MAX_S
+        if self._pending:
+            keep_from = min(keep_from, self._pending[0][0] - CONTEXT_MAX_S)
+        while len(self._chunks) > 1 and self._chunks[0][0][-1] < keep_from:
+            self._chunks.popleft()
+
+    def _recent(self) -> _Prefix:
+        c = self._chunks
+        if len(c) == 1:
+            return _Prefix(*c[0], self.gap_factor * self._dt)
+        return _Prefix(np.concatenate([x[0] for x in c]), np.concatenate([x[1] for x in c]),
+                       np.concatenate([x[2] for x in c]), self.gap_factor * self._dt)
+
+    def _score(self, t_a: float, t_b: float, into: _Judged, recent: _Prefix) -> None:
+        """Judge the gap ``(t_a, t_b)`` on the ``recent`` samples within its context into ``into``."""
+        T = t_b - t_a
+        n = max(1, int(round(T / self._dt)))
+        noise = noise_floor(T, self._dt, self.arw)
+        vel_noise = noise_floor(T, self._dt, self.vrw)
+        e_w, e_f, e_j = recent.errors(t_a, t_b, context_s(T), n)
+        rot2 = _excess(e_w, noise)
+        into.count += 1
+        into.rot2 += rot2
+        into.noise2 += noise * noise
+        into.vel2 += _excess(e_f, vel_noise)
+        into.vel_noise2 += vel_noise * vel_noise
+        into.imp2 += _excess(e_j, math.sqrt(2.0 * T) * self.vrw)
+        rot = math.sqrt(max(0.0, rot2))
+        if into.worst is None or rot > into.worst[2]:
+            into.worst = (t_a, T, rot)
+
+    def close(self) -> None:
+        """End of the alignment's data: judge the waiting gaps with the context there is."""
+        if self._pending:
+            recent = self._recent()
+            while self._pending:
+                self._score(*self._pending.popleft(), self._done, recent)
+
+    def summary(self) -> BridgeSummary:
+        """The gaps judged so far (a gap is judged once the context after it is in, or at :meth:`close`);
+        reads the state, changes it not."""
+        j = self._done
+
+        def root(x: float) -> float:
+            return math.sqrt(max(0.0, x))
+
+        return BridgeSummary(j.count, root(j.rot2), root(j.noise2), root(j.vel2), root(j.vel_noise2),
+                             root(j.imp2), self._span, j.worst)
+
+
+def _excess(e: NDArray[np.float64], noise: float) -> float:
+    """Mean square of ``e`` less the noise's share (0 without any window: no context to judge by)."""
+    return float(np.mean(e * e)) - noise * noise if len(e) else 0.0

@@ -26,12 +26,21 @@ them all: ``P = polar(sum_j Lambda_j^T sum_{k in segment j} G_k)``, ``R = A P``.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .rotations import dcm_to_rotvec, dcm_to_rotvec_many, orthonormalize, orthonormalize_many, skew
+from .rotations import (
+    dcm_to_rotvec,
+    dcm_to_rotvec_many,
+    orthonormalize,
+    orthonormalize_many,
+    rotvec_to_dcm,
+    skew,
+)
+from .sway_steps import SwayStep, find_sway_steps
 
 __all__ = ["BUMP_MIN_RAD", "BUMP_SIGMAS", "GAP_S", "WINDOW_S", "BaseReference", "Bump", "MotionFigures"]
 
@@ -61,9 +70,16 @@ class Bump:
     Q_before: NDArray[np.float64]
     Q_after: NDArray[np.float64]
     step_rad: float
+    step_rv: NDArray[np.float64] | None = None  # the lasting step of a bump found under sway (i_p0)
 
     def rotation(self, Om: NDArray[np.float64]) -> NDArray[np.float64]:
-        """``Lambda = G(t_after) G(t_before)^T`` with ``G = exp(-t Omega) Q``."""
+        """``Lambda = G(t_after) G(t_before)^T`` with ``G = exp(-t Omega) Q``; for a bump found under
+        sway (:mod:`.sway_steps`) the fitted lasting step instead, ``E R(step) E^T`` with
+        ``E = exp(-t_before Omega)``: across the ramp the gyros also tracked the sway, which is no bump."""
+        if self.step_rv is not None:
+            E = _earth_removed(self.t_before_s, np.eye(3), Om)
+            S: NDArray[np.float64] = E @ rotvec_to_dcm(self.step_rv) @ E.T
+            return S
         L: NDArray[np.float64] = _earth_removed(self.t_after_s, self.Q_after, Om) @ _earth_removed(
             self.t_before_s, self.Q_before, Om).T
         return L
@@ -137,6 +153,8 @@ class BaseReference:
         self._bumps: list[Bump] = []
         self._bumps_at: tuple[int, float] | None = None  # (seconds, offset) the bump list was found from
         self._bump_limit = math.nan  # median detection threshold of the last search (rad)
+        self._closed = False  # end of data: bumps are then looked for under a modelled sway too
+        self._sway: SwayStep | None = None  # the sway model of the first bump found under sway
         # (offset, seconds, rotvecs)
         self._rv_cache: tuple[float, int, list[NDArray[np.float64]]] | None = None
         # second -> _step_at, once its windows are complete (for _rv_cache's offset)
@@ -206,9 +224,12 @@ class BaseReference:
         self._sec_t.append(t_mean)
 
     def close(self) -> None:
-        """End of data: the last partial second and tenth count."""
+        """End of data: the last partial second and tenth count, and the bumps are looked for again
+        with the sway modelled (:mod:`.sway_steps`; once, where the local fits ran every second)."""
         self._close_tenth()
         self._close_second()
+        self._closed = True
+        self._bumps_at = None
 
     @property
     def seconds(self) -> int:
@@ -257,6 +278,10 @@ class BaseReference:
         m = len(rv)
         if m < 2 * GAP_S + 5:
             return []
+        if self._closed:
+            found = self._find_bumps_in_sway(rv, offset_s)
+            if found is not None:
+                return found
         steps = np.zeros((m, 3))
         white = np.full(m, np.inf)
         lines: dict[int, _Line] = {}
@@ -285,6 +310,22 @@ class BaseReference:
             last = c
         return out
 
+    def _find_bumps_in_sway(self, rv: list[NDArray[np.float64]], offset_s: float) -> list[Bump] | None:
+        """Bumps under a modelled sway (None when the trace shows no sway: the local fits apply)."""
+        t = np.array(self._sec_t)
+        steps, limit, freqs = find_sway_steps(t, np.array(rv), BUMP_MIN_RAD, BUMP_SIGMAS, margin=GAP_S + 1)
+        if not len(freqs):
+            return None
+        self._bump_limit = limit
+        self._sway = steps[0] if steps else None
+        out = []
+        for st in steps:
+            def baseline(tt: NDArray[np.float64], st_: SwayStep = st) -> NDArray[np.float64]:
+                return st_.baseline_at(tt)
+            b = self._locate(st.c, st.step, baseline, offset_s)
+            out.append(Bump(b.t_before_s, b.t_after_s, b.Q_before, b.Q_after, b.step_rad, st.step.copy()))
+        return out
+
     def _step_at(self, c: int, rv: list[NDArray[np.float64]]) -> _Step:
         """(step, its white-noise 1-sigma, the line before it as (t_mean, intercept, slope)): line + step
         at second ``c`` fitted to the windows either side."""
@@ -303,7 +344,8 @@ class BaseReference:
         sigma = math.sqrt(float((res**2).sum()) / (3 * max(1, len(idx) - 3)))
         return coef[2], sigma * math.sqrt(float(np.linalg.inv(H.T @ H)[2, 2])), (t_mean, coef[0], coef[1])
 
-    def _locate(self, c: int, step: NDArray[np.float64], line: _Line, offset_s: float) -> Bump:
+    def _locate(self, c: int, step: NDArray[np.float64],
+                line: _Line | Callable[[NDArray[np.float64]], NDArray[np.float64]], offset_s: float) -> Bump:
         """The ramp on the 0.1-s means within ``c -+ (GAP_S + 1)``: from the last one before the
         attitude leaves the fitted line (10 % of the step along it) to the first one past 90 %, each
         widened by :data:`RAMP_MARGIN` means."""
@@ -321,8 +363,12 @@ class BaseReference:
         Qs = [self._mean_Q(self._ten_S[i], self._ten_nn[i], offset_s) for i in sel]
         P0 = self._first()
         rv = np.array([dcm_to_rotvec(Q @ P0.T) for Q in Qs])
-        t_mean, c0, c1 = line
-        prog = (rv - c0[None] - (t - t_mean)[:, None] * c1[None]) @ u / size
+        if callable(line):
+            base = line(t)
+        else:
+            t_mean, c0, c1 = line
+            base = c0[None] + (t - t_mean)[:, None] * c1[None]
+        prog = (rv - base) @ u / size
         above = np.flatnonzero(prog > 0.9)
         first_above = int(above[0]) if len(above) else len(t) - 1
         below = np.flatnonzero(prog[:first_above] < 0.1)
@@ -362,7 +408,18 @@ class BaseReference:
                 total += L.T @ expand(np.sum(self._sec[lo:hi], axis=0))
         if n_open:  # the second not yet closed belongs to the last segment
             total += Ls[-1].T @ expand(S_open)
-        return orthonormalize(total)
+        P = orthonormalize(total)
+        bumps = self.bumps(offset_s)
+        if bumps and bumps[0].step_rv is not None and self._sway is not None and self._sec_t:
+            # The reference is the mean before the first bump (the spec). The carried data after it
+            # still sway, so their mean differs from that by the sway's mean over the two spans; the
+            # sway model gives that difference without the gyros' drift (which a mean over the first
+            # span alone would bring in).
+            t0, t1 = self._sec_t[0] - 0.5, self._sec_t[-1] + 0.5
+            d = self._sway.mean_over(t0, bumps[0].t_before_s) - self._sway.mean_over(t0, t1)
+            E = _earth_removed(0.5 * (t0 + bumps[0].t_before_s), np.eye(3), Om)
+            P = orthonormalize(E @ rotvec_to_dcm(d) @ E.T @ P)
+        return P
 
     def figures(self, omega_ip0: NDArray[np.float64], offset_s: float = 0.0) -> MotionFigures:
         """Motion figures about the reference (see :class:`MotionFigures`)."""

@@ -10,8 +10,9 @@ is modelled over the whole run as
     rv(t) = c0 + c1 t + sum_k (a_k cos(2 pi f_k t) + b_k sin(2 pi f_k t)) + sum_j s_j H(t - t_j),
 
 the sway frequencies ``f_k`` found as the peaks of the trace's periodogram (periods between
-:data:`MIN_PERIOD_S` and :data:`MAX_PERIOD_S`, each at least :data:`PEAK_RATIO` times the median power),
-re-found once the steps are taken out. Steps are added greedily: for every candidate second the step's
+:data:`MIN_PERIOD_S` and :data:`MAX_PERIOD_S`, each at least :data:`PEAK_RATIO` times the spectrum's
+level from half to twice its frequency, so that a random walk's red spectrum is no sway), re-found once
+the steps are taken out. Steps are added greedily: for every candidate second the step's
 least-squares size and its 1-sigma from the residuals are computed (all candidates at once through the
 projection onto the model's complement), and the largest step beyond ``max(min_rad, sigmas x sigma)``
 is kept; then the next, up to :data:`MAX_STEPS`. A sway whose amplitude or period drifts leaves residuals
@@ -31,7 +32,7 @@ __all__ = ["MAX_PERIOD_S", "MIN_PERIOD_S", "PEAK_RATIO", "SwayStep", "find_sway_
 MIN_PERIOD_S = 2.5
 MAX_PERIOD_S = 40.0
 PEAK_RATIO = 50.0
-"""A periodogram peak counts as sway when its power is this many times the median power."""
+"""A periodogram peak counts as sway when its power is this many times the spectrum's level about it."""
 MAX_FREQS = 4
 MAX_STEPS = 5
 PAD = 8
@@ -106,10 +107,9 @@ def sway_frequencies(t: NDArray[np.float64], y: NDArray[np.float64], max_k: int 
         coef, *_ = np.linalg.lstsq(H, y, rcond=None)
         r = y - H @ coef
         power = (np.abs(np.fft.rfft(r, n=n, axis=0)) ** 2).sum(axis=1)
-        med = float(np.median(power[1:]))
         p = np.where(band, power, 0.0)
         k = int(np.argmax(p))
-        if p[k] <= PEAK_RATIO * med or p[k] <= 0.0:
+        if p[k] <= 0.0 or p[k] <= PEAK_RATIO * _background(power, k, PAD):
             break
         off = 0.0
         if 0 < k < len(p) - 1 and p[k - 1] > 0 and p[k + 1] > 0:  # parabolic refinement of the peak
@@ -118,6 +118,15 @@ def sway_frequencies(t: NDArray[np.float64], y: NDArray[np.float64], max_k: int 
             off = 0.5 * (a - c) / den if den < 0 else 0.0
         found = _refine(t, y, np.append(found, freq[k] + off * bin_hz), 2.0 * bin_hz)
     return found
+
+
+def _background(power: NDArray[np.float64], k: int, cell: int) -> float:
+    """The periodogram's level about bin ``k``: the median over half to twice its frequency, the peak's
+    own cells (and first sidelobes) left out. A random walk's (or any smooth) spectrum is its own
+    background; a sinusoid stands above it."""
+    lo, hi = max(1, k // 2), min(len(power), 2 * k + 1)
+    near = np.r_[lo:max(lo, k - 3 * cell), min(hi, k + 3 * cell + 1):hi]
+    return float(np.median(power[near])) if len(near) >= 4 else float(np.median(power[1:]))
 
 
 def _rss(t: NDArray[np.float64], y: NDArray[np.float64], freqs: NDArray[np.float64]) -> float:

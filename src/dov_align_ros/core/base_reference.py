@@ -18,6 +18,15 @@ bumps far beyond the sway's own wander are told apart. The ramp is then located 
 ``Lambda = G(t_after) G(t_before)^T`` (Earth's rotation removed once ``Omega`` is known): a 1-s span
 of gyro random walk, not the seconds-long windows of the detector.
 
+**Bumps under sway** (at the end of data, :meth:`BaseReference.close`): when the whole trace shows sway
+(:mod:`.sway_steps`: periodogram peaks above their surroundings), the bumps are found again with the sway
+modelled as sinusoids over the whole run, so the threshold is the noise's, not the sway's wander (a 30"
+bump under a 36" sway: found; the local fits' limit there was 177"). Such a bump's ``Lambda`` is the
+fitted lasting step (across the ramp the gyros also tracked the sway, which is no bump), and the
+reference, the mean before the first bump, is the mean of all the carried data corrected by the sway
+model's mean over the two spans (a mean over the first span alone would bring in the gyros' drift).
+Provisional results before the end use the local fits.
+
 **Reference.** Data after a bump are carried back to the attitude before it by ``Lambda^T`` (the
 spec: "later data are carried over to it by the gyros"), and the reference is the chordal mean of
 them all: ``P = polar(sum_j Lambda_j^T sum_{k in segment j} G_k)``, ``R = A P``.

@@ -138,3 +138,89 @@ def test_reference_and_fix_readers_agree_with_rosbags():
             except cdr.CdrError:
                 continue
             raise AssertionError(f"accepted {len(bad)} bytes")
+
+
+def _plain_stream(n: int):
+    """(datas, is_imu, recv): both streams at 100 Hz, the table turning through many wraps of the raw
+    angle (with a rest and a rate change), and a few irregular messages: a duplicate, a stamp back, a
+    forward jump, a zero stamp, a non-finite angle, a joint of another name, an Imu cut short."""
+    datas, kinds = [], []
+    rate = 0.9
+    theta = 0.0
+    for k in range(n):
+        t = T0 + k * 10_000_000 + 37 * (k % 3)
+        w, f = RNG.normal(size=3) * 1e-3, RNG.normal(size=3) + [0, 0, 9.8]
+        stamp = t
+        if k == 1203:
+            stamp = T0 + 1202 * 10_000_000 + 37 * (1202 % 3)  # duplicate
+        elif k == 1500:
+            stamp = t - 200_000_000  # back: out_of_order
+        elif k == 1800:
+            stamp = t + 3_000_000_000  # forward jump (an outlier)
+        elif k == 2100:
+            stamp = 0
+        frame = "imu_b" if 1412 <= k < 2428 else "imu_link"  # changes where a batch begins (below)
+        imu = m.serialize(m.imu_msg(stamp, w, f, frame))
+        datas.append(imu if k != 2400 else imu[:90])
+        kinds.append(True)
+        if 600 <= k < 900:
+            rate = 0.0
+        elif k >= 900:
+            rate = -2.1
+        theta += rate * 0.01
+        raw = math.remainder(theta, 2 * math.pi)
+        if k == 1300:
+            raw = math.nan
+        names, pos = (["turntable"], [raw]) if k != 1700 else (["a", "b"], [raw, 0.0])
+        datas.append(m.serialize(m.joint_state_msg(t + 1_000_000, names, pos, [rate] * len(pos), "")))
+        kinds.append(False)
+    recv = [T0 + 5 * k for k in range(len(datas))]
+    return datas, kinds, recv
+
+
+def test_ingest_plain_batches_fast_path_is_one_by_one(monkeypatch):
+    """Plain batches take the batch path (``Ingest._imu_plain``, ``_joint_plain``), the irregular ones the
+    per-message path; the state, counts and released samples are those of one message at a time."""
+    datas, kinds, recv = _plain_stream(3000)
+    one, batch = Ingest(), Ingest()
+    taken = {"imu": 0, "joint": 0}
+    imu_plain, joint_plain = Ingest._imu_plain, Ingest._joint_plain
+
+    def count_imu(self, *a):
+        taken["imu"] += 1
+        return imu_plain(self, *a)
+
+    def count_joint(self, *a):
+        taken["joint"] += 1
+        return joint_plain(self, *a)
+
+    monkeypatch.setattr(Ingest, "_imu_plain", count_imu)
+    monkeypatch.setattr(Ingest, "_joint_plain", count_joint)
+    r1, r2 = [], []
+    a, size = 0, 1
+    while a < len(datas):
+        b = min(len(datas), a + size)
+        for k in range(a, b):
+            (one.add_imu_cdr if kinds[k] else one.add_joint_cdr)(datas[k], recv[k])
+        batch.add_cdr_batch(datas[a:b], recv[a:b], kinds[a:b])
+        r1 += one.release()
+        r2 += batch.release()
+        a, size = b, size % 97 + 13
+    r1 += one.release(flush=True)
+    r2 += batch.release(flush=True)
+    assert taken["imu"] > 20 and taken["joint"] > 20
+    assert one.counts.as_dict() == batch.counts.as_dict()
+    assert sum(int(r.frame_change.sum()) for r in r1) == 2
+    assert set(one.counts.joint_rejected_by_reason) == {"nonfinite", "joint_name"}
+    assert {why for r in r1 for rej in r.rejected for why in rej} >= {"duplicate", "malformed", "zero_stamp"}
+    assert one.last_malformed == batch.last_malformed
+    for name in ("t", "theta", "first"):
+        assert [getattr(x, name) for x in one._tracks] == [getattr(x, name) for x in batch._tracks]
+    assert (one.frame, one._last_imu, one.nominal_ns, one._imu_seq.last, one._joint_seq.last) == \
+        (batch.frame, batch._last_imu, batch.nominal_ns, batch._imu_seq.last, batch._joint_seq.last)
+    assert len(r1) == len(r2) and sum(len(r) for r in r1) > 2900
+    for x, y in zip(r1, r2):
+        for name in ("stamp_ns", "omega_p", "f_p", "theta", "no_encoder", "uncovered", "lost",
+                     "frame_change"):
+            assert np.array_equal(getattr(x, name), getattr(y, name), equal_nan=True), name
+        assert x.rejected == y.rejected and x.restart == y.restart and x.payload == y.payload

@@ -313,6 +313,31 @@ class _JointTrack:
         self.t.append(t)
         self.theta.append(raw)
 
+    def extend(self, ts: list[int], raws: list[float]) -> None:
+        """:meth:`add` of each ``(t, raw)`` in turn (the same arithmetic, without the call per sample)."""
+        tl, thl = self.t, self.theta
+        two_pi = 2.0 * math.pi
+        k = 0
+        if not tl and ts:
+            self.add(ts[0], raws[0])
+            k = 1
+        if k < len(ts) and len(tl) == 1:
+            self.add(ts[k], raws[k])
+            k += 1
+        if k >= len(ts):
+            return
+        t1, t2 = tl[-2], tl[-1]
+        th1, th2 = thl[-2], thl[-1]
+        for t, raw in zip(ts[k:], raws[k:]):
+            predicted = th2
+            if t2 > t1:
+                rate = (th2 - th1) / (t2 - t1)
+                predicted += rate * (t - t2)
+            raw += two_pi * round((predicted - raw) / two_pi)
+            tl.append(t)
+            thl.append(raw)
+            t1, t2, th1, th2 = t2, t, th2, raw
+
     def trim(self, before: int) -> None:
         """Forget samples no later release needs (keeps the bracket of ``before``)."""
         k = bisect.bisect_right(self.t, before) - 1
@@ -384,15 +409,19 @@ class Ingest:
         layout takes the per-message path (and is counted ``malformed`` there when it does not decode)."""
         imu = [k for k, flag in enumerate(is_imu) if flag]
         joint = [k for k, flag in enumerate(is_imu) if not flag]
+        imu_got = cdr.decode_imu_batch([datas[k] for k in imu]) if imu else None
+        joint_got = cdr.decode_joint_state_batch([datas[k] for k in joint]) if joint else None
+        if self._batch_fast(imu_got, joint_got):
+            return
         decoded: list[Any] = [None] * len(datas)
-        if imu:
-            fit, st, frame, w, f = cdr.decode_imu_batch([datas[k] for k in imu])
+        if imu_got is not None:
+            fit, st, frame, w, f = imu_got
             rows = iter(zip(st.tolist(), w.tolist(), f.tolist()))
             for k, ok in zip(imu, fit.tolist()):
                 if ok:
                     decoded[k] = (*next(rows), frame)
-        if joint:
-            fit, st, names, pos, _ = cdr.decode_joint_state_batch([datas[k] for k in joint])
+        if joint_got is not None:
+            fit, st, names, pos, _ = joint_got
             joint_rows = iter(zip(st.tolist(), pos.tolist()))
             for k, ok in zip(joint, fit.tolist()):
                 if ok:
@@ -404,6 +433,85 @@ class Ingest:
                 self.add_imu(got[0], got[1], got[2], got[3], recv_ns[k])
             else:
                 self.add_joint(got[0], got[2], got[1], recv_ns[k])
+
+    def _batch_fast(self, imu: tuple[Any, ...] | None, joint: tuple[Any, ...] | None) -> bool:
+        """The batch at once, when it is plain: every message decoded, every stamp non-zero and one
+        normal step (:meth:`StampSequence._normal`) after the last accepted one of its stream, with no
+        candidate pending, and (turntable) the angle picked by name and finite. Then the state ends as
+        :meth:`add_imu` / :meth:`add_joint` one by one would leave it (the two streams share nothing
+        there, so their messages need not be taken in arrival order); returns False, having changed
+        nothing, for anything else."""
+        plan_imu = self._plain_stamps(self._imu_seq, imu[0], imu[1]) if imu is not None else True
+        if plan_imu is False:
+            return False
+        if joint is not None:
+            fit, st, names, pos, _ = joint
+            if self._plain_stamps(self._joint_seq, fit, st) is False:
+                return False
+            names = list(names)
+            n_pos = pos.shape[1] if pos.ndim == 2 else 0
+            if self.joint in names:
+                i = names.index(self.joint)
+            elif len(names) <= 1 and n_pos == 1:
+                i = 0
+            else:
+                return False
+            if i >= n_pos:
+                return False
+            thetas = pos[:, i]
+            if not np.isfinite(thetas).all():
+                return False
+        if imu is not None:
+            self._imu_plain(imu[1], imu[2], imu[3], imu[4])
+        if joint is not None:
+            self._joint_plain(joint[1], thetas)
+        return True
+
+    @staticmethod
+    def _plain_stamps(seq: StampSequence, fit: np.ndarray, st: np.ndarray) -> bool:
+        if not len(fit) or not fit.all() or seq.cand or not st.all():
+            return False
+        steps = np.diff(st) if seq.last is None else np.diff(st, prepend=seq.last)
+        return bool(((steps > 0) & (steps <= seq.max_gap_ns)).all())
+
+    def _imu_plain(self, st: np.ndarray, frame: str, w: np.ndarray, f: np.ndarray) -> None:
+        """:meth:`add_imu` of plain messages (see :meth:`_batch_fast`)."""
+        n = len(st)
+        ts: list[int] = st.tolist()
+        self.counts.imu_messages += n
+        self._stamped[0] = True
+        self._imu_seq.last = ts[-1]
+        period = self._period
+        if period.ns is None:
+            prev = self._last_imu
+            for t in ts:
+                if prev is not None:
+                    period.add_step(t - prev)
+                    if period.ns is not None:
+                        break
+                prev = t
+        self._last_imu = ts[-1]
+        changed = self.frame is not None and frame != self.frame
+        self.frame = frame
+        self._buf_ep.extend([self._imu_epoch] * n)
+        self._buf_t.extend(ts)
+        self._buf_w.extend(map(tuple, w.tolist()))
+        self._buf_f.extend(map(tuple, f.tolist()))
+        self._buf_frame.append(changed)
+        self._buf_frame.extend([False] * (n - 1))
+        self._buf_wall.extend([0.0] * n)
+        self._buf_rej.append(tuple(self._rej_pending))
+        self._buf_rej.extend([()] * (n - 1))
+        self._buf_payload.extend([None] * n)
+        self._rej_pending = []
+
+    def _joint_plain(self, st: np.ndarray, thetas: np.ndarray) -> None:
+        """:meth:`add_joint` of plain messages (see :meth:`_batch_fast`)."""
+        ts: list[int] = st.tolist()
+        self.counts.joint_messages += len(ts)
+        self._stamped[1] = True
+        self._joint_seq.last = ts[-1]
+        self._tracks[self._joint_epoch].extend(ts, thetas.tolist())
 
     def _decode(self, decode: Callable[[bytes | memoryview], Any], data: bytes | memoryview, what: str,
                 reject: Callable[[str], None]) -> Any:

@@ -71,6 +71,42 @@ def test_pair_does_not_depend_on_blocks():
                                rtol=1e-6, atol=1e-12)
 
 
+def test_add_step_is_add_with_one_end_bit_for_bit():
+    """``add_step`` (one step's samples, the pipeline's call) leaves every sum and the state exactly as
+    ``add(..., [len - 1])``, over steps of varying length, a twin started mid-way (``copy_state``), a
+    strided rate column and a step that does not move forward in time."""
+    t, wz, th = synthetic(3e-3, 40e-6, 2e-5, total_s=20.0)
+    w3 = np.column_stack([wz, -wz, wz])  # the pipeline passes a column of (N, 3)
+    rng = np.random.default_rng(11)
+    ref, new = GyroEncoderPair(ARW), GyroEncoderPair(ARW)
+    for pair in (ref, new):
+        pair.add(t[:1], wz[:1], th[:1], np.zeros(0, dtype=int))
+    twins = None
+    a, k = 1, 0
+    while a < len(t):
+        b = min(len(t), a + int(rng.integers(1, 25)))
+        tt = t[a:b].copy()
+        if k == 40:
+            tt[:] = t[a - 1]  # no time passes in this step
+        ref.add(tt, w3[a:b, 0], th[a:b], np.array([b - a - 1]))
+        new.add_step(tt, w3[a:b, 0], th[a:b])
+        if k == 30:
+            twins = (GyroEncoderPair(ARW), GyroEncoderPair(ARW))
+            twins[0].copy_state(ref)
+            twins[1].copy_state(new)
+        elif twins is not None:
+            twins[0].add(tt, w3[a:b, 0], th[a:b], np.array([b - a - 1]))
+            twins[1].add_step(tt, w3[a:b, 0], th[a:b])
+        a, k = b, k + 1
+    assert twins is not None and ref.n > 100 and twins[0].n > 50 and ref.n < k
+    for x, y in (ref, new), twins:
+        assert x.XtX.tobytes() == y.XtX.tobytes() and x.Xty.tobytes() == y.Xty.tobytes()
+        assert (x.yty, x.sum_dt, x.n, x._A, x._last) == (y.yty, y.sum_dt, y.n, y._A, y._last)
+        assert x._carry.tobytes() == y._carry.tobytes() and x._node.tobytes() == y._node.tobytes()
+        cx, cy = x.solve(), y.solve()
+        assert cx.as_dict() == cy.as_dict() and cx.cov.tobytes() == cy.cov.tobytes()
+
+
 def test_offset_is_not_observable_at_constant_rate():
     cal = feed(GyroEncoderPair(ARW), *synthetic(3e-3, 0.0, 1e-5, rest_s=-10.0))  # rotating throughout
     assert not cal.offset_observable and not cal.scale_observable

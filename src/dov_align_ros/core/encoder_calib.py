@@ -48,6 +48,7 @@ OBSERVABLE_RATIO = 0.01
 """A parameter counts as observable when its posterior 1-sigma is below this fraction of its prior."""
 SIGNIFICANCE = 3.0
 """An observable offset is compensated only when it exceeds this many sigma."""
+_FIRST = np.zeros(1, dtype=np.intp)  # reduceat's one segment from the start
 
 
 @dataclass(frozen=True)
@@ -158,6 +159,49 @@ class GyroEncoderPair:
         self.yty += float(y @ y)
         self.sum_dt += float(X[:, 2].sum())
         self.n += len(y)
+
+    def add_step(self, t: NDArray[np.float64], omega_z: NDArray[np.float64], theta: NDArray[np.float64]
+                 ) -> None:
+        """``add(t, omega_z, theta, [len(t) - 1])``: one step's samples, the last ending it. The same
+        arithmetic on the same arrays, without the generality (several ends, a carry, the first node);
+        those cases, and a step that does not move forward in time, take :meth:`add`."""
+        n = len(t)
+        node0 = self._node
+        if not n or node0 is None or self._last is None:
+            self.add(t, omega_z, theta, np.array([n - 1]))
+            return
+        last = self._last
+        tt = np.empty(n + 1)
+        tt[0] = last[0]
+        tt[1:] = t
+        ww = np.empty(n + 1)
+        ww[0] = last[1]
+        ww[1:] = omega_z
+        A = self._A + np.cumsum(0.5 * (ww[1:] + ww[:-1]) * (tt[1:] - tt[:-1]))
+        vals = np.empty((n, 5))
+        vals[:, 0] = A - theta
+        vals[:, 1] = theta
+        vals[:, 2] = omega_z
+        vals[:, 3] = t
+        vals[:, 4] = 1.0
+        sums = np.add.reduceat(vals, _FIRST, axis=0)[0]
+        sums += self._carry
+        node = sums[:4] / sums[4]
+        d = node - node0
+        x = d[1:4]
+        if not x[2] > 0.0:
+            self.add(t, omega_z, theta, np.array([n - 1]))
+            return
+        self._A = float(A[-1])
+        self._last = (t[-1], omega_z[-1], theta[-1])
+        self._carry = np.zeros(5)
+        self._node = node
+        y = d[0]
+        self.XtX += x[:, None] * x
+        self.Xty += x * y
+        self.yty += float(y * y)
+        self.sum_dt += float(x[2])
+        self.n += 1
 
     def solve(self) -> EncoderCalibration | None:
         """The estimate over everything so far (None before 10 steps)."""
@@ -302,9 +346,9 @@ class EncoderCompensation:
     def add_chunk(self, t: NDArray[np.float64], omega_z: NDArray[np.float64], theta: NDArray[np.float64]
                   ) -> None:
         """One filter step's samples (its last sample ends the step), for the pair."""
-        self.pair.add(t, omega_z, theta, np.array([len(t) - 1]))
+        self.pair.add_step(t, omega_z, theta)
         if self.pair_post is not None:
-            self.pair_post.add(t, omega_z, theta, np.array([len(t) - 1]))
+            self.pair_post.add_step(t, omega_z, theta)
 
     def solve(self) -> EncoderCalibration | None:
         self.calibration = self.pair.solve()

@@ -107,6 +107,49 @@ def test_add_step_is_add_with_one_end_bit_for_bit():
         assert cx.as_dict() == cy.as_dict() and cx.cov.tobytes() == cy.cov.tobytes()
 
 
+def test_add_steps_is_add_step_of_each_bit_for_bit():
+    """``add_steps`` (a block of steps at once) leaves the pair exactly as ``add_step`` of each in turn:
+    blocks from the first step on (no node yet), of one step, of steps up to 300 samples, with a step
+    in which no time passes (the one-by-one path) and a twin opened between blocks."""
+    t, wz, th = synthetic(3e-3, 40e-6, 2e-5, total_s=60.0)
+    t = t.copy()
+    t[2001:2011] = t[2000]  # a step in which no time passes
+    rng = np.random.default_rng(12)
+    one, block = GyroEncoderPair(ARW), GyroEncoderPair(ARW)
+    for pair in (one, block):
+        pair.add(t[:1], wz[:1], th[:1], np.zeros(0, dtype=int))
+    twins: list[GyroEncoderPair] = []
+    a, blocks = 1, 0
+    while a < len(t):
+        lens = rng.integers(1, 300 if blocks % 7 == 3 else 25, size=int(rng.integers(1, 30)))
+        ends = np.cumsum(lens) - 1
+        ends = ends[ends < len(t) - a]
+        if not len(ends):
+            ends = np.array([len(t) - a - 1])
+        if a < 2001 <= a + ends[-1]:  # the timeless step is one step of its own
+            ends = np.unique(np.concatenate([ends[ends < 2000 - a], [1999 - a, 2010 - a],
+                                             ends[ends > 2010 - a]]))
+            ends = ends[ends >= 0]
+        b = a + int(ends[-1]) + 1
+        pairs = [(one, block)] + ([tuple(twins)] if twins else [])
+        for x, y in pairs:
+            y.add_steps(t[a:b], wz[a:b], th[a:b], ends)
+            k = a
+            for e in ends:
+                x.add_step(t[k:a + e + 1], wz[k:a + e + 1], th[k:a + e + 1])
+                k = a + e + 1
+        if blocks == 5:
+            twins = [GyroEncoderPair(ARW), GyroEncoderPair(ARW)]
+            twins[0].copy_state(one)
+            twins[1].copy_state(block)
+        a, blocks = b, blocks + 1
+    assert one.n > 200 and twins[0].n > 100 and blocks > 15
+    for x, y in (one, block), twins:
+        assert x.XtX.tobytes() == y.XtX.tobytes() and x.Xty.tobytes() == y.Xty.tobytes()
+        assert (x.yty, x.sum_dt, x.n, x._A, x._last) == (y.yty, y.sum_dt, y.n, y._A, y._last)
+        assert x._carry.tobytes() == y._carry.tobytes() and x._node.tobytes() == y._node.tobytes()
+
+
 def test_offset_is_not_observable_at_constant_rate():
     cal = feed(GyroEncoderPair(ARW), *synthetic(3e-3, 0.0, 1e-5, rest_s=-10.0))  # rotating throughout
     assert not cal.offset_observable and not cal.scale_observable

@@ -203,6 +203,96 @@ class GyroEncoderPair:
         self.sum_dt += float(x[2])
         self.n += 1
 
+    def add_steps(self, t: NDArray[np.float64], omega_z: NDArray[np.float64], theta: NDArray[np.float64],
+                  ends: NDArray[np.intp]) -> None:
+        """:meth:`add_step` of each step in turn, the steps consecutive and ending at ``ends`` (the last
+        one at ``len(t) - 1``), bit for bit: every value is the same float operation on the same
+        operands (the trapezoid and a step's means elementwise or per step, each running sum added to in
+        the same order, by cumulative sums, which add in sequence); a first step (no node yet), an empty
+        one or one that does not move forward in time takes the one-step path."""
+        m = len(ends)
+        if m and (self._node is None or self._last is None):
+            e = int(ends[0]) + 1
+            self.add_step(t[:e], omega_z[:e], theta[:e])
+            t, omega_z, theta, ends = t[e:], omega_z[e:], theta[e:], ends[1:] - e
+            m -= 1
+        if m < 2:
+            if m:
+                self.add_step(t, omega_z, theta)
+            return
+        starts = np.empty(m, dtype=np.intp)
+        starts[0] = 0
+        starts[1:] = ends[:-1] + 1
+        lens = ends - starts + 1
+        node0, last = self._node, self._last
+        assert node0 is not None and last is not None
+        if not lens.all():
+            self._add_steps_one_by_one(t, omega_z, theta, ends)
+            return
+        n = len(t)
+        tt = np.empty(n + 1)
+        tt[0] = last[0]
+        tt[1:] = t
+        ww = np.empty(n + 1)
+        ww[0] = last[1]
+        ww[1:] = omega_z
+        inc = 0.5 * (ww[1:] + ww[:-1]) * (tt[1:] - tt[:-1])
+        # each step's running integral from its start, one row a step (cumsum adds along a row in order)
+        row = np.repeat(np.arange(m), lens)
+        col = np.arange(n) - starts[row]
+        grid = np.zeros((m, int(lens.max())))
+        grid[row, col] = inc
+        run = np.cumsum(grid, axis=1)
+        bases = np.empty(m + 1)
+        bases[0] = self._A
+        bases[1:] = run[np.arange(m), lens - 1]
+        bases = np.cumsum(bases)  # the integral at each step's start: the previous step's end
+        A = bases[row] + run[row, col]
+        vals = np.empty((n, 5))
+        vals[:, 0] = A - theta
+        vals[:, 1] = theta
+        vals[:, 2] = omega_z
+        vals[:, 3] = t
+        vals[:, 4] = 1.0
+        sums = np.add.reduceat(vals, starts, axis=0)
+        sums[0] += self._carry
+        sums[1:] += np.zeros(5)  # what add_step adds to each (its carry is zero after a step)
+        nodes = sums[:, :4] / sums[:, 4:5]
+        d = np.empty((m, 4))
+        d[0] = nodes[0] - node0
+        d[1:] = nodes[1:] - nodes[:-1]
+        x = d[:, 1:4]
+        if not (x[:, 2] > 0.0).all():
+            self._add_steps_one_by_one(t, omega_z, theta, ends)
+            return
+        y = d[:, 0]
+        XtX = np.empty((m + 1, 3, 3))
+        XtX[0] = self.XtX
+        XtX[1:] = x[:, :, None] * x[:, None, :]
+        Xty = np.empty((m + 1, 3))
+        Xty[0] = self.Xty
+        Xty[1:] = x * y[:, None]
+        acc = np.empty((m + 1, 2))
+        acc[0] = (self.yty, self.sum_dt)
+        acc[1:, 0] = y * y
+        acc[1:, 1] = x[:, 2]
+        self.XtX = np.cumsum(XtX, axis=0)[-1]
+        self.Xty = np.cumsum(Xty, axis=0)[-1]
+        yty, sum_dt = np.cumsum(acc, axis=0)[-1].tolist()
+        self.yty, self.sum_dt = yty, sum_dt
+        self.n += m
+        self._A = float(bases[-1])
+        self._last = (t[-1], omega_z[-1], theta[-1])
+        self._carry = np.zeros(5)
+        self._node = nodes[-1].copy()
+
+    def _add_steps_one_by_one(self, t: NDArray[np.float64], omega_z: NDArray[np.float64],
+                              theta: NDArray[np.float64], ends: NDArray[np.intp]) -> None:
+        a = 0
+        for e in ends.tolist():
+            self.add_step(t[a:e + 1], omega_z[a:e + 1], theta[a:e + 1])
+            a = e + 1
+
     def solve(self) -> EncoderCalibration | None:
         """The estimate over everything so far (None before 10 steps)."""
         if self.n < 10:
@@ -318,21 +408,41 @@ def eps_z_initial(x: NDArray[np.float64], P: NDArray[np.float64], u_n: NDArray[n
 
 
 class EncoderCompensation:
-    """What the pipeline keeps for the pair: the calibration sums and the lsq derivative sums."""
+    """What the pipeline keeps for the pair: the calibration sums and the lsq derivative sums.
+
+    A block's filter steps come one by one (:meth:`queue_steps`, then :meth:`next_step` for each) and are
+    added to the pair when it is read (:attr:`pair`, :attr:`pair_post`, :meth:`solve`, ...) or at the
+    block's end (:meth:`end_steps`), all at once (:meth:`GyroEncoderPair.add_steps`): the same sums as
+    one step at a time."""
 
     def __init__(self, gyro_arw_rad_rts: float) -> None:
-        self.pair = GyroEncoderPair(gyro_arw_rad_rts)
+        self._pair = GyroEncoderPair(gyro_arw_rad_rts)
         self.offset_rows = TaperedSums(18)  # derivative terms, with the lsq's tapered ends
         self.calibration: EncoderCalibration | None = None
-        self.pair_post: GyroEncoderPair | None = None  # the same, from the end of the coarse alignment on
+        self._pair_post: GyroEncoderPair | None = None  # the same, from the end of the coarse alignment on
         self.post_mark: tuple[float, float] | None = None  # (t, theta) where pair_post starts
+        self._queue: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.intp]] \
+            | None = None
+        self._queued = 0  # steps of the queued block announced (next_step)
+        self._fed = 0  # of those, added to the pair
+
+    @property
+    def pair(self) -> GyroEncoderPair:
+        self.flush()
+        return self._pair
+
+    @property
+    def pair_post(self) -> GyroEncoderPair | None:
+        self.flush()
+        return self._pair_post
 
     def start_post(self) -> None:
         """Open a second accumulator from the last sample on (data independent of what came before)."""
-        post = GyroEncoderPair(self.pair._arw)
-        post.copy_state(self.pair)
-        self.pair_post = post
-        self.post_mark = None if self.pair._last is None else (self.pair._last[0], self.pair._last[2])
+        pair = self.pair
+        post = GyroEncoderPair(pair._arw)
+        post.copy_state(pair)
+        self._pair_post = post
+        self.post_mark = None if pair._last is None else (pair._last[0], pair._last[2])
 
     def add_first(self, t: float, omega_z: float, theta: float) -> None:
         self.pair.add(np.array([t]), np.array([omega_z]), np.array([theta]), np.zeros(0, dtype=int))
@@ -347,8 +457,40 @@ class EncoderCompensation:
                   ) -> None:
         """One filter step's samples (its last sample ends the step), for the pair."""
         self.pair.add_step(t, omega_z, theta)
-        if self.pair_post is not None:
-            self.pair_post.add_step(t, omega_z, theta)
+        if self._pair_post is not None:
+            self._pair_post.add_step(t, omega_z, theta)
+
+    def queue_steps(self, t: NDArray[np.float64], omega_z: NDArray[np.float64], theta: NDArray[np.float64],
+                    ends: NDArray[np.intp]) -> None:
+        """A block of consecutive filter steps (ending at ``ends``), each to be announced by
+        :meth:`next_step` before anything reads the pair; as :meth:`add_chunk` of each in turn."""
+        self.end_steps()
+        self._queue = (t, omega_z, theta, np.asarray(ends, dtype=np.intp))
+        self._queued = self._fed = 0
+
+    def next_step(self) -> None:
+        """The next step of the queued block ends now (:meth:`add_chunk` of it, when next needed)."""
+        self._queued += 1
+
+    def flush(self) -> None:
+        """Add the announced steps not yet added."""
+        q = self._queue
+        if q is None or self._queued == self._fed:
+            return
+        t, wz, th, ends = q
+        a = 0 if self._fed == 0 else int(ends[self._fed - 1]) + 1
+        b = int(ends[self._queued - 1]) + 1
+        e = ends[self._fed:self._queued] - a
+        self._pair.add_steps(t[a:b], wz[a:b], th[a:b], e)
+        if self._pair_post is not None:
+            self._pair_post.add_steps(t[a:b], wz[a:b], th[a:b], e)
+        self._fed = self._queued
+
+    def end_steps(self) -> None:
+        """The queued block is over: add what was announced, forget the rest."""
+        self.flush()
+        self._queue = None
+        self._queued = self._fed = 0
 
     def solve(self) -> EncoderCalibration | None:
         self.calibration = self.pair.solve()

@@ -326,6 +326,18 @@ class AlignmentPipeline:
         comp = st.comp
         if comp is not None:
             comp.add_samples(t, th, f, w[:, 2], step)
+            comp.queue_steps(t, w[:, 2], th, ends)
+        try:
+            self._steps(t, S, C_sum, C, th, Q_sum, Qthd_sum, counts, omega_b, f_ip0, gyro_sums, ends, t_prev)
+        finally:
+            if comp is not None:
+                comp.end_steps()
+
+    def _steps(self, t: Rows, S: Rows, C_sum: Rows, C: Rows, th: Rows, Q_sum: Rows, Qthd_sum: Rows,
+               counts: Rows, omega_b: Rows, f_ip0: Rows, gyro_sums: Rows, ends: Stamps, t_prev: float
+               ) -> None:
+        """The per-step stages of a block, in order."""
+        st, comp = self._st, self._st.comp
         prev = t_prev
         for j, k1 in enumerate(ends.tolist()):
             chunk = Chunk(prev, float(t[k1]), S[j], C_sum[j] / counts[j], C[k1], float(th[k1]), Q_sum[j],
@@ -334,8 +346,7 @@ class AlignmentPipeline:
             st.last = LastSample(chunk.t_end, chunk.C_last, f_ip0[k1], chunk.theta_end)
             st.gyro_lsq.add_sums(gyro_sums[j])
             if comp is not None:
-                k0 = starts[j]
-                comp.add_chunk(t[k0:k1 + 1], w[k0:k1 + 1, 2], th[k0:k1 + 1])
+                comp.next_step()
             self._stage(chunk)
             if self._done():
                 dropped = len(t) - 1 - k1

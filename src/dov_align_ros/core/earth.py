@@ -17,6 +17,9 @@ from .rotations import skew
 OMEGA_IE = 7.292115e-5
 """Earth rotation rate, rad/s (WGS-84)."""
 
+_EYE3 = np.eye(3)
+_EYE3.setflags(write=False)  # added to, never changed
+
 
 def normal_gravity_eq2(lat_rad: float, h_m: float) -> float:
     """Normal gravity, paper eq. 2 (m/s^2)."""
@@ -67,7 +70,7 @@ class EarthFrameRotation:
 
     def C_n_in0(self, t: float) -> NDArray[np.float64]:
         wt = self.w * t
-        return np.eye(3) + math.sin(wt) / self.w * self.K + (1.0 - math.cos(wt)) / self.w**2 * self.K2
+        return _EYE3 + math.sin(wt) / self.w * self.K + (1.0 - math.cos(wt)) / self.w**2 * self.K2
 
     def C_in0_n(self, t: float) -> NDArray[np.float64]:
         """``C_{i_n0}^n(t)`` (paper eq. 5)."""

@@ -30,6 +30,7 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.linalg import _umath_linalg
 from numpy.typing import NDArray
 
 from .rotations import skew
@@ -70,6 +71,17 @@ class FilterNoise:
     zupt_sigma_mps: float
 
 
+def _solve(S: NDArray[np.float64], B: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``np.linalg.solve(S, B)`` of float64 arrays: the same LAPACK routine (its gufunc), without the
+    wrapper's conversions and error state, which cost more than the 2x2 solve; a result that is not
+    finite (``S`` singular) is left to ``np.linalg.solve``, which raises."""
+    gufunc = _umath_linalg.solve1 if B.ndim == 1 else _umath_linalg.solve
+    r: NDArray[np.float64] = gufunc(S, B, signature="dd->d")
+    if not np.isfinite(r).all():
+        r = np.asarray(np.linalg.solve(S, B), dtype=np.float64)
+    return r
+
+
 class FineAlignmentFilter:
     """Discrete filter: propagate over one step with :meth:`predict`, then :meth:`update`."""
 
@@ -85,6 +97,8 @@ class FineAlignmentFilter:
         self.nis_count = 0
         self._W_ie = -skew(omega_ie_n)
         self._R = np.eye(2) * noise.zupt_sigma_mps**2
+        self._r0 = np.diag(self._R)
+        self._r0_limit = ADAPT_FACTOR * self._r0
         # (innovation^2, H P H^T) per update
         self._innov: deque[tuple[NDArray[np.float64], NDArray[np.float64]]] = deque()
         self._innov_sum = np.zeros(2)  # running sum of innovation^2 - H P H^T over them
@@ -140,11 +154,11 @@ class FineAlignmentFilter:
         innovation = v_en - self.x[3:5]
         R = self._adapted_R()
         S = self.P[3:5, 3:5] + R
-        K = np.linalg.solve(S, PHt.T).T
+        K = _solve(S, PHt.T).T
         # Normalised innovation squared (2 degrees of freedom): the filter's consistency check.
-        self.nis_sum += float(innovation @ np.linalg.solve(S, innovation))
+        self.nis_sum += float(innovation @ _solve(S, innovation))
         self.nis_count += 1
-        item = (innovation * innovation, np.diag(self.P[3:5, 3:5]).copy())
+        item = (innovation * innovation, self.P.diagonal()[3:5].copy())
         self._innov.append(item)
         self._innov_sum = self._innov_sum + (item[0] - item[1])
         if len(self._innov) > ADAPT_STEPS:
@@ -159,10 +173,10 @@ class FineAlignmentFilter:
         if len(self._innov) < ADAPT_STEPS:
             return self._R
         excess = self._innov_sum / ADAPT_STEPS  # mean innovation^2 minus mean H P H^T
-        r0 = np.diag(self._R)
-        if not np.any(excess > ADAPT_FACTOR * r0):
+        over = excess > self._r0_limit
+        if not over.any():
             return self._R
-        return np.diag(np.where(excess > ADAPT_FACTOR * r0, excess, r0))
+        return np.diag(np.where(over, excess, self._r0))
 
     def take_feedback(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Return ``(phi, dV)`` for the strapdown and reset them in the state (closed loop)."""

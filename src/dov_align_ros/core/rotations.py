@@ -30,6 +30,9 @@ __all__ = [
     "rotvec_to_dcm", "skew", "triad",
 ]
 
+_EYE3 = np.eye(3)
+_EYE3.setflags(write=False)  # added to, never changed
+
 
 def skew(v: np.ndarray) -> NDArray[np.float64]:
     """``[v x]``: the matrix with ``skew(v) @ u == cross(v, u)``."""
@@ -109,11 +112,12 @@ def dcm_to_quat(C: np.ndarray) -> NDArray[np.float64]:
 
 def rotvec_to_dcm(phi: np.ndarray) -> NDArray[np.float64]:
     """Rodrigues: ``exp([phi x])``."""
-    a = float(np.linalg.norm(phi))
+    v = np.asarray(phi, dtype=float).ravel(order="K")
+    a = math.sqrt(float(v.dot(v)))  # np.linalg.norm(phi), as it computes it
     K = skew(phi)
     if a < 1e-8:
-        return np.eye(3) + K + 0.5 * K @ K
-    return np.eye(3) + math.sin(a) / a * K + (1.0 - math.cos(a)) / (a * a) * K @ K
+        return _EYE3 + K + 0.5 * K @ K
+    return _EYE3 + math.sin(a) / a * K + (1.0 - math.cos(a)) / (a * a) * K @ K
 
 
 def orthonormalize(C: np.ndarray) -> NDArray[np.float64]:

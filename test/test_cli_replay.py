@@ -172,3 +172,19 @@ def test_joint_choice(tmp_path):
                        RecorderLayout(joint_names=("yaw_axis",), turntable_every=1, extra_topics=False))
     one = replay_bag(tmp_path / "one", ReplayOptions(config=CFG))  # a single joint: used whatever its name
     assert one.result.dov == good.result.dov and "lsq" in good.result.dov
+
+
+def test_rounds_of_pairing_do_not_change_the_result(bag, tmp_path, monkeypatch):
+    """Without ``history`` the replay pairs in rounds of ``RELEASE_EVERY_PLAIN`` messages, with it of
+    ``RELEASE_EVERY``: the JSON document is the same, byte for byte, and so with rounds of 37 messages."""
+    from dov_align_ros.offline import replay as rp
+    from dov_align_ros.offline.report import json_document
+
+    assert rp.RELEASE_EVERY < rp.RELEASE_EVERY_PLAIN < 8000  # the bag's messages: several rounds either way
+    opts = {"params_file": str(params_file(tmp_path)), "progress": False}
+    docs = [json.dumps(json_document(replay_bag(bag, ReplayOptions(history=h, **opts)), None))
+            for h in (False, True)]
+    monkeypatch.setattr(rp, "RELEASE_EVERY_PLAIN", 37)
+    docs.append(json.dumps(json_document(replay_bag(bag, ReplayOptions(**opts)), None)))
+    assert docs[0] == docs[1] == docs[2]
+    assert json.loads(docs[0])["samples"]["used"] == 3000

@@ -30,7 +30,8 @@ from .params_file import REPLAY_NODE_PARAMS, SILENT_NODE_PARAMS, ParamsFile, loa
 from .reader import BagReader, TopicInfo, find_topic
 
 __all__ = [
-    "DEFAULT_TOPICS", "HISTORY_PERIOD_NS", "RELEASE_EVERY", "REPLAY_NODE_PARAMS", "SILENT_NODE_PARAMS",
+    "DEFAULT_TOPICS", "HISTORY_PERIOD_NS", "RELEASE_EVERY", "RELEASE_EVERY_PLAIN", "REPLAY_NODE_PARAMS",
+    "SILENT_NODE_PARAMS",
     "HistoryPoint", "load_params_file", "ParamsFile", "replay_bag", "ReplayOptions", "ReplayOutcome",
 ]
 
@@ -43,7 +44,10 @@ DEFAULT_TOPICS = {
     "fix": "fix",
 }
 RELEASE_EVERY = 500
-"""Messages between two rounds of pairing (how often is speed only: the result is the same)."""
+"""Messages between two rounds of pairing with ``history`` (how often is speed only: the result is the
+same; the history takes a snapshot per second of data at most once a round)."""
+RELEASE_EVERY_PLAIN = 5000
+"""The same without ``history``: fewer, larger rounds (the per-block work is vectorised over the block)."""
 
 
 # ------------------------------------------------------------------------------------------------
@@ -244,6 +248,7 @@ def replay_bag(path: str | Path, opts: ReplayOptions | None = None,
         datas: list[bytes] = []
         stamps: list[int] = []
         is_imu: list[bool] = []
+        every = RELEASE_EVERY if opts.history else RELEASE_EVERY_PLAIN
 
         def feed() -> None:
             # the node's decode path (core.cdr via core.stream, a batch at a time): a message that does
@@ -260,7 +265,7 @@ def replay_bag(path: str | Path, opts: ReplayOptions | None = None,
                 datas.append(data)
                 stamps.append(t_bag)
                 is_imu.append(topic is imu)
-                if len(datas) >= RELEASE_EVERY:  # releasing is deterministic: how often is speed only
+                if len(datas) >= every:  # releasing is deterministic: how often is speed only
                     feed()
                     feeder.process()
             feed()

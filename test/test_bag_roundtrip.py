@@ -121,6 +121,18 @@ def test_simulate_writes_the_spec_topics(short_bags, storage):
     assert sidecar["motion"]["active"] is False and sidecar["motion"]["bumps"] == []
 
 
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_batches_are_the_messages_in_lists(short_bags, storage):
+    """``BagReader.batches`` (replay's read) gives :meth:`messages`' sequence in lists of the size asked."""
+    with BagReader(short_bags["bags"][storage]) as bag:
+        want = [(t.name, ts, bytes(d)) for t, ts, d in bag.messages(bag.topics())]
+    with BagReader(short_bags["bags"][storage]) as bag:
+        lists = list(bag.batches(bag.topics(), 37))
+    got = [(t.name, ts, bytes(d)) for tops, tss, ds in lists for t, ts, d in zip(tops, tss, ds)]
+    assert got == want and len(want) > 1000
+    assert [len(x[0]) for x in lists[:-1]] == [37] * (len(lists) - 1) and 0 < len(lists[-1][0]) <= 37
+
+
 def test_a_moving_base_bag_carries_the_reference_attitude_and_the_motion_summary(tmp_path):
     """The reference written (topic and sidecar) is the base's mean attitude before the bump, not the
     configured centre; the sidecar's `motion` is the simulator's summary."""

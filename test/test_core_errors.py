@@ -51,3 +51,8 @@ def test_damaged_bag_is_a_bag_error_with_its_cause(tmp_path, suffix):
             for _ in bag.messages(bag.topics()):
                 pass
     assert info.value.__cause__ is not None
+    with pytest.raises(BagError) as info:
+        with BagReader(path) as bag:
+            for _ in bag.batches(bag.topics(), 100):
+                pass
+    assert info.value.__cause__ is not None

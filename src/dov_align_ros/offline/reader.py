@@ -17,6 +17,7 @@ import sqlite3
 import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
+from itertools import islice
 from pathlib import Path
 
 import yaml
@@ -187,6 +188,34 @@ class BagReader:
             out.append(TopicInfo(name, msgtype, sum(c.msgcount for c in conns), tuple(qos), tuple(conns)))
         return out
 
+    def batches(self, topics: Iterable[TopicInfo], size: int
+                ) -> Iterator[tuple[list[TopicInfo], list[int], list[bytes]]]:
+        """:meth:`messages` in lists of ``size`` (the last one shorter): (topics, bag timestamps ns, CDR
+        bytes), with the same errors and the same count check at the end."""
+        topics = list(topics)
+        by_key: dict[tuple[str, str], TopicInfo] = {}
+        conns: list[Connection] = []
+        for topic in topics:
+            for conn in topic.connections:
+                by_key[(conn.topic, conn.msgtype)] = topic
+                conns.append(conn)
+        if not conns:
+            return
+        seen: dict[str, int] = {t.name: 0 for t in topics}
+        try:
+            rows = self.reader.messages(connections=conns)
+            while True:
+                chunk = list(islice(rows, size))
+                if not chunk:
+                    break
+                tops = [by_key[(row[0].topic, row[0].msgtype)] for row in chunk]
+                for topic in tops:
+                    seen[topic.name] += 1
+                yield tops, [int(row[1]) for row in chunk], [row[2] for row in chunk]
+        except READ_ERRORS as exc:
+            raise BagError(f"cannot read bag {self.path} (corrupt or truncated?): {_describe(exc)}") from exc
+        self._check_counts(topics, seen)
+
     def messages(self, topics: Iterable[TopicInfo]) -> Iterator[tuple[TopicInfo, int, bytes]]:
         """(topic, bag timestamp ns, CDR bytes) in timestamp order; errors become :class:`BagError`.
 
@@ -209,6 +238,9 @@ class BagReader:
                 yield topic, int(timestamp), data
         except READ_ERRORS as exc:
             raise BagError(f"cannot read bag {self.path} (corrupt or truncated?): {_describe(exc)}") from exc
+        self._check_counts(topics, seen)
+
+    def _check_counts(self, topics: list[TopicInfo], seen: dict[str, int]) -> None:
         for topic in topics:
             expected = self._expected.get(topic.name)
             if self.version is not None and expected is not None and seen[topic.name] != expected:

@@ -261,10 +261,10 @@ def replay_bag(path: str | Path, opts: ReplayOptions | None = None,
 
         try:
             streams = [imu] + ([table] if table is not None else [])
-            for topic, t_bag, data in bag.messages(streams):
-                datas.append(data)
-                stamps.append(t_bag)
-                is_imu.append(topic is imu)
+            for tops, t_bags, chunk in bag.batches(streams, every):
+                datas.extend(chunk)
+                stamps.extend(t_bags)
+                is_imu.extend([topic is imu for topic in tops])
                 if len(datas) >= every:  # releasing is deterministic: how often is speed only
                     feed()
                     feeder.process()

@@ -30,7 +30,6 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.linalg import _umath_linalg
 from numpy.typing import NDArray
 
 from .rotations import skew
@@ -69,17 +68,6 @@ class FilterNoise:
     dg0_mps2: float
     dg_corr_time_s: float
     zupt_sigma_mps: float
-
-
-def _solve(S: NDArray[np.float64], B: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``np.linalg.solve(S, B)`` of float64 arrays: the same LAPACK routine (its gufunc), without the
-    wrapper's conversions and error state, which cost more than the 2x2 solve; a result that is not
-    finite (``S`` singular) is left to ``np.linalg.solve``, which raises."""
-    gufunc = _umath_linalg.solve1 if B.ndim == 1 else _umath_linalg.solve
-    r: NDArray[np.float64] = gufunc(S, B, signature="dd->d")
-    if not np.isfinite(r).all():
-        r = np.asarray(np.linalg.solve(S, B), dtype=np.float64)
-    return r
 
 
 class FineAlignmentFilter:
@@ -154,9 +142,9 @@ class FineAlignmentFilter:
         innovation = v_en - self.x[3:5]
         R = self._adapted_R()
         S = self.P[3:5, 3:5] + R
-        K = _solve(S, PHt.T).T
+        K = np.linalg.solve(S, PHt.T).T
         # Normalised innovation squared (2 degrees of freedom): the filter's consistency check.
-        self.nis_sum += float(innovation @ _solve(S, innovation))
+        self.nis_sum += float(innovation @ np.linalg.solve(S, innovation))
         self.nis_count += 1
         item = (innovation * innovation, self.P.diagonal()[3:5].copy())
         self._innov.append(item)

@@ -27,9 +27,10 @@ measurement, integrates it): its **velocity bridging error** ``v_emp`` against `
 configured VRW. A sample sum (the least squares) bridges nothing but misses the gap's samples: under
 linear vibration their integral does not cancel (a 1-s gap in 0.05 g at 10 Hz: up to ``A / (pi f)``,
 0.015 m/s). Its size, the **missing impulse** ``J``, is the RMS integral of the horizontal (x/y) force
-about its trend over the same windows, less white noise's ``VRW sqrt(2 T)``. The fit's horizontal force
-is twice the mean of ``f cos(theta)`` over the ``T_data`` seconds, so the DOV moves by up to
-``2 J / (g T_data)``.
+about its running mean over :data:`HIGH_PASS_S` over the same windows (slower motion, such as the
+sway the moving-base fit follows, misses nothing from a sum), less white noise's ``VRW sqrt(2 T)``.
+The fit's horizontal force is twice the mean of ``f cos(theta)`` over the ``T_data`` seconds, so the
+DOV moves by up to ``2 J / (g T_data)``.
 
 What each estimator does with it (measured, docs/moving-base.md "A gap during motion"):
 - the Kalman filter runs on the strapdown's attitude and velocity: an attitude bridging error is a jump
@@ -63,6 +64,10 @@ CONTEXT_GAPS = 5.0
 """Seconds of data each side of a gap that judge it: ``max(CONTEXT_MIN_S, CONTEXT_GAPS T)``, at most
 :data:`CONTEXT_MAX_S`."""
 CONTEXT_MAX_S = 5.0
+HIGH_PASS_S = 0.5
+"""The missing impulse is taken about the force's running mean over this many seconds: motion slower than
+that (sway, which the moving-base fit follows through the tracked attitude) misses nothing from a sum;
+vibration (10 Hz and up) is kept."""
 
 
 def context_s(T: float) -> float:
@@ -100,18 +105,19 @@ def bridging_errors(t: NDArray[np.float64], w: NDArray[np.float64], n: int,
 
 
 def missing_impulses(t: NDArray[np.float64], f: NDArray[np.float64], n: int,
-                     max_step: float = math.inf) -> NDArray[np.float64]:
-    """Norms of the integrals of ``f`` (N, m) about its straight-line fit over every window of ``n``
-    sample intervals (without a step longer than ``max_step``): what a gap of that length takes out of a
-    sample sum. (A bias turning with the table leaves a curvature of ``b (omega tau)^2 / 2`` about the line
-    over the seconds of a context: 0.006" of DOV for 100 ug at 12 deg/s and a 1-s gap.)"""
+                     max_step: float = math.inf, dt: float | None = None) -> NDArray[np.float64]:
+    """Norms of the integrals of ``f`` (N, m) about its running mean over :data:`HIGH_PASS_S` (``dt``:
+    the sample period, default the median step) over every window of ``n`` sample intervals (without a
+    step longer than ``max_step``): what a gap of that length takes out of a sample sum, less what a fit
+    that follows the slow motion (the tracked sway's tilt, a bias turning with the table) accounts for."""
     if n < 1 or len(t) < n + 1:
         return np.zeros(0)
-    tc = t - t.mean()
-    r = f - f.mean(axis=0)
-    ss = float(tc @ tc)
-    if ss > 0.0:
-        r = r - np.outer(tc, (tc @ r) / ss)
+    step = float(np.median(np.diff(t))) if dt is None else dt
+    h = max(1, int(round(0.5 * HIGH_PASS_S / step)))
+    S = np.concatenate([np.zeros((1, f.shape[1])), np.cumsum(f, axis=0)])
+    k = np.arange(len(t))
+    lo, hi = np.maximum(k - h, 0), np.minimum(k + h + 1, len(t))
+    r = f - (S[hi] - S[lo]) / (hi - lo)[:, None]
     d = _window_integrals(t, r, n)[_windows_valid(t, n, max_step)]
     return np.asarray(np.sqrt(np.einsum("ij,ij->i", d, d)), dtype=np.float64)
 
@@ -163,26 +169,24 @@ class _Judged:
 
 class _Prefix:
     """Running sums over the recent samples, from which every gap's windows follow by differences: the
-    trapezoid integrals of the rates and of the force, and the sums a straight-line fit of the force
-    needs (the same figures as :func:`bridging_errors` and :func:`missing_impulses` per context)."""
+    trapezoid integrals of the rates and of the force, and the sums of the horizontal force for its
+    running mean (the same figures as :func:`bridging_errors` and :func:`missing_impulses`)."""
 
     def __init__(self, t: NDArray[np.float64], w: NDArray[np.float64], f: NDArray[np.float64],
-                 max_step: float):
+                 max_step: float, period_s: float):
         self.t, self.w, self.f = t, w, f
+        self.half_box = max(1, int(round(0.5 * HIGH_PASS_S / period_s)))
         dt = np.diff(t)[:, None]
         self.I_w = np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * (w[1:] + w[:-1]) * dt, axis=0)])
         self.I_f = np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * (f[1:] + f[:-1]) * dt, axis=0)])
         self.bad = np.concatenate([[0], np.cumsum(dt[:, 0] > max_step)])
-        self.t0 = float(t[0]) if len(t) else 0.0
-        tl = t - self.t0  # (sums of t^2 from a nearby origin keep their digits)
-        tf = np.column_stack([np.ones(len(t)), tl, tl * tl, f[:, :2], tl[:, None] * f[:, :2]])
-        self.S = np.concatenate([np.zeros((1, 7)), np.cumsum(tf, axis=0)])  # sums of 1, t, t^2, f_xy, t f_xy
+        self.S = np.concatenate([np.zeros((1, 2)), np.cumsum(f[:, :2], axis=0)])  # running sums of f_xy
 
     def errors(self, t_a: float, t_b: float, k: float, n: int
                ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """Norms, over the windows of ``n`` intervals within ``k`` s of the gap ``(t_a, t_b)`` that hold no
-        long step: the rates' and the force's bridging errors and the horizontal force's integral about
-        its straight-line fit over that context."""
+        long step: the rates' and the force's bridging errors and the integral of the horizontal force
+        about its running mean (:data:`HIGH_PASS_S`)."""
         t = self.t
         i0 = int(np.searchsorted(t, t_a - k - 1e-9))
         i1 = int(np.searchsorted(t, t_b + k + 1e-9, side="right"))
@@ -193,15 +197,14 @@ class _Prefix:
         span = (t[b] - t[a])[:, None]
         e_w = self.I_w[b] - self.I_w[a] - 0.5 * (self.w[b] + self.w[a]) * span
         e_f = self.I_f[b] - self.I_f[a] - 0.5 * (self.f[b] + self.f[a]) * span
-        # the horizontal force's straight-line fit over the context, from the running sums
-        m, s_t, s_tt, s_f, s_tf = np.split(self.S[i1] - self.S[i0], [1, 2, 3, 5])
-        t_bar = s_t[0] / m[0]
-        f_bar = s_f / m[0]
-        ss = s_tt[0] - m[0] * t_bar * t_bar
-        slope = (s_tf - t_bar * s_f) / ss if ss > 0.0 else np.zeros(2)
-        c = t_bar + self.t0
-        line = f_bar[None] * span + slope[None] * (0.5 * ((t[b] - c) ** 2 - (t[a] - c) ** 2))[:, None]
-        e_j = self.I_f[b, :2] - self.I_f[a, :2] - line
+        # the horizontal force about its running mean over HIGH_PASS_S (the running sums give it)
+        N = len(t)
+        h = self.half_box
+        kk = np.arange(i0, i1)
+        lo, hi = np.maximum(kk - h, 0), np.minimum(kk + h + 1, N)
+        box = (self.S[hi] - self.S[lo]) / (hi - lo)[:, None]
+        r = self.f[i0:i1, :2] - box
+        e_j = _window_integrals(t[i0:i1], r, n)
         if not ok.all():
             e_w, e_f, e_j = e_w[ok], e_f[ok], e_j[ok]
         return _norms(e_w), _norms(e_f), _norms(e_j)
@@ -265,9 +268,9 @@ class GapBridgeCheck:
     def _recent(self) -> _Prefix:
         c = self._chunks
         if len(c) == 1:
-            return _Prefix(*c[0], self.gap_factor * self._dt)
+            return _Prefix(*c[0], self.gap_factor * self._dt, self._dt)
         return _Prefix(np.concatenate([x[0] for x in c]), np.concatenate([x[1] for x in c]),
-                       np.concatenate([x[2] for x in c]), self.gap_factor * self._dt)
+                       np.concatenate([x[2] for x in c]), self.gap_factor * self._dt, self._dt)
 
     def _score(self, t_a: float, t_b: float, into: _Judged, recent: _Prefix) -> None:
         """Judge the gap ``(t_a, t_b)`` on the ``recent`` samples within its context into ``into``."""

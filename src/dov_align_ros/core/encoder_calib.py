@@ -171,12 +171,7 @@ class GyroEncoderPair:
             self.add(t, omega_z, theta, np.array([n - 1]))
             return
         last = self._last
-        tt = np.empty(n + 1)
-        tt[0] = last[0]
-        tt[1:] = t
-        ww = np.empty(n + 1)
-        ww[0] = last[1]
-        ww[1:] = omega_z
+        tt, ww = _after_last(last, t, omega_z)
         A = self._A + np.cumsum(0.5 * (ww[1:] + ww[:-1]) * (tt[1:] - tt[:-1]))
         vals = np.empty((n, 5))
         vals[:, 0] = A - theta
@@ -230,12 +225,7 @@ class GyroEncoderPair:
             self._add_steps_one_by_one(t, omega_z, theta, ends)
             return
         n = len(t)
-        tt = np.empty(n + 1)
-        tt[0] = last[0]
-        tt[1:] = t
-        ww = np.empty(n + 1)
-        ww[0] = last[1]
-        ww[1:] = omega_z
+        tt, ww = _after_last(last, t, omega_z)
         inc = 0.5 * (ww[1:] + ww[:-1]) * (tt[1:] - tt[:-1])
         # each step's running integral from its start, one row a step (cumsum adds along a row in order)
         row = np.repeat(np.arange(m), lens)
@@ -315,6 +305,19 @@ class GyroEncoderPair:
             scale_observable=bool(obs[0]), offset_observable=bool(obs[1]),
             cov=cov, n_steps=self.n,
         )
+
+
+def _after_last(last: tuple[float, float, float], t: NDArray[np.float64], omega_z: NDArray[np.float64]
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Times and rates of a block with the previous sample (``last``: time, rate, angle) in front."""
+    n = len(t)
+    tt = np.empty(n + 1)
+    tt[0] = last[0]
+    tt[1:] = t
+    ww = np.empty(n + 1)
+    ww[0] = last[1]
+    ww[1:] = omega_z
+    return tt, ww
 
 
 def _terms_d1(theta: NDArray[np.float64], f_p: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -193,12 +193,7 @@ class BagReader:
         """:meth:`messages` in lists of ``size`` (the last one shorter): (topics, bag timestamps ns, CDR
         bytes), with the same errors and the same count check at the end."""
         topics = list(topics)
-        by_key: dict[tuple[str, str], TopicInfo] = {}
-        conns: list[Connection] = []
-        for topic in topics:
-            for conn in topic.connections:
-                by_key[(conn.topic, conn.msgtype)] = topic
-                conns.append(conn)
+        by_key, conns = _connections(topics)
         if not conns:
             return
         seen: dict[str, int] = {t.name: 0 for t in topics}
@@ -222,12 +217,7 @@ class BagReader:
         At the end the count of each topic is checked against the metadata.
         """
         topics = list(topics)
-        by_key: dict[tuple[str, str], TopicInfo] = {}
-        conns: list[Connection] = []
-        for topic in topics:
-            for conn in topic.connections:
-                by_key[(conn.topic, conn.msgtype)] = topic
-                conns.append(conn)
+        by_key, conns = _connections(topics)
         if not conns:
             return
         seen: dict[str, int] = {t.name: 0 for t in topics}
@@ -328,3 +318,14 @@ def find_topic(topics: list[TopicInfo], role: str, default_name: str, msgtype: s
         raise BagError(f"no {role} topic in the bag: no {default_name} and no {msgtype} topic "
                        f"(topics: {', '.join(f'{t.name} [{t.msgtype}]' for t in topics) or 'none'})")
     return None
+
+
+def _connections(topics: list[TopicInfo]) -> tuple[dict[tuple[str, str], TopicInfo], list[Connection]]:
+    """The topics' connections, and the topic of each (topic name, message type)."""
+    by_key: dict[tuple[str, str], TopicInfo] = {}
+    conns: list[Connection] = []
+    for topic in topics:
+        for conn in topic.connections:
+            by_key[(conn.topic, conn.msgtype)] = topic
+            conns.append(conn)
+    return by_key, conns

@@ -7,6 +7,7 @@ demo's sway put the Kalman DOV 17 sigma off, reported valid before this check).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -17,7 +18,7 @@ from dov_align_ros.core.units import DPSH, UG
 from dov_align_ros.offline.experiments.runner import alignment_config_for
 from imu_sim_ros.config import load_sim_config
 from imu_sim_ros.simulator import Simulator
-from support import TABLE1, replay_events, sample_events
+from support import TABLE1, replay_events, sample_events, short_sim_dict
 
 DT = 0.01
 ARW = 0.001 * DPSH  # rad/sqrt(s), the Table 1 gyros
@@ -170,6 +171,26 @@ def test_block_split_and_summary_change_nothing():
     assert a.velocity_mps == pytest.approx(b.velocity_mps, rel=1e-9, abs=1e-15)
     assert a.impulse_mps == pytest.approx(b.impulse_mps, rel=1e-9, abs=1e-15)
     assert a.motion_rad > 10 * a.noise_rad  # the sway is seen
+
+
+def test_the_figures_do_not_depend_on_how_the_samples_came_in():
+    """Gaps before the alignment's end, one whose context reaches past it and one after it, on a swaying
+    base: the stream fed message by message and in large blocks gives the same checks (the node and
+    replay feed it so)."""
+    data = short_sim_dict(duration_s=40.0, rest_s=5.0, move_deg=300.0, move_s=35.0)
+    data["motion"] = {"sway": [{"axis": "pitch", "amplitude_deg": 0.05, "period_s": 6.0}]}
+    sim = Simulator(load_sim_config(data), seed=2)
+    cfg = dataclasses.replace(alignment_config_for(sim), coarse_s=20.0, fine_s=15.0, reuse_s=0.0)
+    blk = sim.all_samples()
+    t = (blk.stamp_ns - blk.stamp_ns[0]) * 1e-9
+    lost = set(np.flatnonzero(((t > 25.0) & (t < 25.2)) | ((t > 34.6) & (t < 34.75))
+                              | ((t > 37.0) & (t < 37.3))).tolist())
+    ev = [e if not (e[0] == "i" and i // 2 in lost) else None for i, e in enumerate(sample_events(blk))]
+    results = [replay_events(ev, cfg, sim.truth, process_every=k) for k in (1, 997, 20000)]
+    checks = [{k: v for k, v in r.checks.items() if "gap" in k or "bridging" in k} for r in results]
+    assert checks[0]["gaps_bridged"] == 2 and checks[0]["bridging_error_arcsec"] > 0.05
+    assert checks[1] == checks[0] and checks[2] == checks[0]
+    assert [r.estimator_reasons for r in results[1:]] == [results[0].estimator_reasons] * 2
 
 
 def _with_gap(motion, t0: float, T: float):

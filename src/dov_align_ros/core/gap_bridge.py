@@ -64,6 +64,9 @@ CONTEXT_GAPS = 5.0
 """Seconds of data each side of a gap that judge it: ``max(CONTEXT_MIN_S, CONTEXT_GAPS T)``, at most
 :data:`CONTEXT_MAX_S`."""
 CONTEXT_MAX_S = 5.0
+CONTEXT_MAX_SAMPLES = 600
+"""A short gap's context is cut to this many samples either side (0.6 s at 1 kHz, still hundreds of
+windows; the full 2 s at 100 Hz), so that a lossy 1-kHz stream costs no more per gap than a 100-Hz one."""
 HIGH_PASS_S = 0.5
 """The missing impulse is taken about the force's running mean over this many seconds: motion slower than
 that (sway, which the moving-base fit follows through the tracked attitude) misses nothing from a sum;
@@ -155,8 +158,8 @@ class BridgeSummary:
 
 @dataclass
 class _Judged:
-    """Sums over the gaps judged: of ``rms^2 - noise^2`` per figure (not clipped per gap, so the noise's
-    scatter averages out over many gaps), of ``noise^2``, and the worst gap."""
+    """Sums over gaps: of ``rms^2 - noise^2`` per figure (not clipped per gap, so the noise's scatter
+    averages out over many gaps), of ``noise^2``, and the worst gap."""
 
     rot2: float = 0.0
     noise2: float = 0.0
@@ -164,50 +167,61 @@ class _Judged:
     vel_noise2: float = 0.0
     imp2: float = 0.0
     count: int = 0
-    worst: tuple[float, float, float] | None = None
+    worst: tuple[float, float, float] | None = None  # (t_a, T, attitude error)
+
+    def add(self, o: _Judged) -> None:
+        self.rot2 += o.rot2
+        self.noise2 += o.noise2
+        self.vel2 += o.vel2
+        self.vel_noise2 += o.vel_noise2
+        self.imp2 += o.imp2
+        self.count += o.count
+        if o.worst is not None and (self.worst is None or o.worst[2] > self.worst[2]):
+            self.worst = o.worst
+
+
+KEEP_JUDGED_S = 2.0
+"""Gaps judged within this many seconds of the latest sample keep their own figures: if the alignment's
+end turns out to lie before the end of their context (the pipeline ends a step it had buffered), they are
+judged again on the samples it used, so that the figures do not depend on how the samples came in."""
 
 
 class _Prefix:
-    """Running sums over the recent samples, from which every gap's windows follow by differences: the
-    trapezoid integrals of the rates and of the force, and the sums of the horizontal force for its
-    running mean (the same figures as :func:`bridging_errors` and :func:`missing_impulses`)."""
+    """The recent samples, from which every gap's windows follow by differences of running sums taken
+    over that gap's context alone (so that a figure depends on the context's samples only, not on where
+    the recent samples happen to start): the trapezoid integrals of the rates and of the force, and the
+    horizontal force about its running mean (the figures of :func:`bridging_errors` and
+    :func:`missing_impulses`)."""
 
     def __init__(self, t: NDArray[np.float64], w: NDArray[np.float64], f: NDArray[np.float64],
                  max_step: float, period_s: float):
         self.t, self.w, self.f = t, w, f
+        self.max_step = max_step
         self.half_box = max(1, int(round(0.5 * HIGH_PASS_S / period_s)))
-        dt = np.diff(t)[:, None]
-        self.I_w = np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * (w[1:] + w[:-1]) * dt, axis=0)])
-        self.I_f = np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * (f[1:] + f[:-1]) * dt, axis=0)])
-        self.bad = np.concatenate([[0], np.cumsum(dt[:, 0] > max_step)])
-        self.S = np.concatenate([np.zeros((1, 2)), np.cumsum(f[:, :2], axis=0)])  # running sums of f_xy
 
     def errors(self, t_a: float, t_b: float, k: float, n: int
                ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """Norms, over the windows of ``n`` intervals within ``k`` s of the gap ``(t_a, t_b)`` that hold no
         long step: the rates' and the force's bridging errors and the integral of the horizontal force
-        about its running mean (:data:`HIGH_PASS_S`)."""
-        t = self.t
-        i0 = int(np.searchsorted(t, t_a - k - 1e-9))
-        i1 = int(np.searchsorted(t, t_b + k + 1e-9, side="right"))
+        about its running mean (:data:`HIGH_PASS_S`, over the context's samples)."""
+        i0 = int(np.searchsorted(self.t, t_a - k - 1e-9))
+        i1 = int(np.searchsorted(self.t, t_b + k + 1e-9, side="right"))
         if i1 - i0 < n + 1:
             return np.zeros(0), np.zeros(0), np.zeros(0)
-        a, b = slice(i0, i1 - n), slice(i0 + n, i1)  # window starts and ends (views, no copies)
-        ok = self.bad[b] == self.bad[a]
-        span = (t[b] - t[a])[:, None]
-        e_w = self.I_w[b] - self.I_w[a] - 0.5 * (self.w[b] + self.w[a]) * span
-        e_f = self.I_f[b] - self.I_f[a] - 0.5 * (self.f[b] + self.f[a]) * span
-        # the horizontal force about its running mean over HIGH_PASS_S (the running sums give it)
-        N = len(t)
+        t, f = self.t[i0:i1], self.f[i0:i1]
+        m = len(t)
         h = self.half_box
-        kk = np.arange(i0, i1)
-        lo, hi = np.maximum(kk - h, 0), np.minimum(kk + h + 1, N)
-        box = (self.S[hi] - self.S[lo]) / (hi - lo)[:, None]
-        r = self.f[i0:i1, :2] - box
-        e_j = _window_integrals(t[i0:i1], r, n)
+        S = np.concatenate([np.zeros((1, 2)), np.cumsum(f[:, :2], axis=0)])
+        kk = np.arange(m)
+        lo, hi = np.maximum(kk - h, 0), np.minimum(kk + h + 1, m)
+        # rates, force and the horizontal force about its running mean, integrated at once
+        x = np.concatenate([self.w[i0:i1], f, f[:, :2] - (S[hi] - S[lo]) / (hi - lo)[:, None]], axis=1)
+        win = _window_integrals(t, x, n)
+        bridge = win[:, :6] - 0.5 * (x[n:, :6] + x[:-n, :6]) * (t[n:] - t[:-n])[:, None]
+        ok = _windows_valid(t, n, self.max_step)
         if not ok.all():
-            e_w, e_f, e_j = e_w[ok], e_f[ok], e_j[ok]
-        return _norms(e_w), _norms(e_f), _norms(e_j)
+            bridge, win = bridge[ok], win[ok]
+        return _norms(bridge[:, :3]), _norms(bridge[:, 3:6]), _norms(win[:, 6:8])
 
 
 def _norms(e: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -216,7 +230,7 @@ def _norms(e: NDArray[np.float64]) -> NDArray[np.float64]:
 
 class GapBridgeCheck:
     """Fed the samples the alignment uses (stamps ns, rates rad/s) in order; judges every gap longer
-    than ``gap_factor`` nominal periods once the context after it is in (the rest at :meth:`summary`)."""
+    than ``gap_factor`` nominal periods once the context after it is in (the rest at :meth:`close`)."""
 
     def __init__(self, arw_rad_rts: float, vrw_mps_rts: float, gap_factor: float):
         self.arw = float(arw_rad_rts)
@@ -229,16 +243,19 @@ class GapBridgeCheck:
         # recent samples: t (s), rates (N, 3), specific force in b (N, 3)
         self._chunks: deque[tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]] = deque()
         self._pending: deque[tuple[float, float]] = deque()  # (t_a, t_b) of gaps not judged yet
-        self._done = _Judged()
+        self._old = _Judged()  # gaps judged long enough ago
+        self._recent_judged: deque[tuple[float, float, _Judged]] = deque()  # (t_a, t_b, figures)
         self._dt = math.nan
         self._span = 0.0
+        self.closed = False
 
     def add(self, stamp_ns: NDArray[np.int64], w: NDArray[np.float64], f: NDArray[np.float64],
             theta: NDArray[np.float64], nominal_ns: int | None) -> None:
         """Samples in stamp order (the ones after the last call's): rates ``w`` rad/s and specific force
         ``f`` m/s^2 (N, 3) in p, the table angle ``theta`` rad; ``nominal_ns`` the sample period. The
-        force is judged in the base frame, ``Rz(theta) f``, where a still base's is constant."""
-        if not len(stamp_ns) or nominal_ns is None:
+        force is judged in the base frame, ``Rz(theta) f``, where a still base's is constant. Nothing
+        after :meth:`close`."""
+        if not len(stamp_ns) or nominal_ns is None or self.closed:
             return
         if self._t0 is None:
             self._t0 = int(stamp_ns[0])
@@ -258,10 +275,15 @@ class GapBridgeCheck:
         if self._pending and _context_end(*self._pending[0]) <= t[-1]:
             recent = self._recent()
             while self._pending and _context_end(*self._pending[0]) <= t[-1]:
-                self._score(*self._pending.popleft(), self._done, recent)
+                t_a, t_b = self._pending.popleft()
+                self._recent_judged.append((t_a, t_b, self._score(t_a, t_b, recent)))
+        while self._recent_judged and _context_end(*self._recent_judged[0][:2]) < t[-1] - KEEP_JUDGED_S:
+            self._old.add(self._recent_judged.popleft()[2])
         keep_from = t[-1] - 2.0 * CONTEXT_MAX_S
-        if self._pending:
-            keep_from = min(keep_from, self._pending[0][0] - CONTEXT_MAX_S)
+        first = [g[0] for g in (self._recent_judged[0][:2] if self._recent_judged else None,
+                                self._pending[0] if self._pending else None) if g is not None]
+        if first:
+            keep_from = min(keep_from, min(first) - CONTEXT_MAX_S)
         while len(self._chunks) > 1 and self._chunks[0][0][-1] < keep_from:
             self._chunks.popleft()
 
@@ -272,35 +294,49 @@ class GapBridgeCheck:
         return _Prefix(np.concatenate([x[0] for x in c]), np.concatenate([x[1] for x in c]),
                        np.concatenate([x[2] for x in c]), self.gap_factor * self._dt, self._dt)
 
-    def _score(self, t_a: float, t_b: float, into: _Judged, recent: _Prefix) -> None:
-        """Judge the gap ``(t_a, t_b)`` on the ``recent`` samples within its context into ``into``."""
+    def _score(self, t_a: float, t_b: float, recent: _Prefix) -> _Judged:
+        """The figures of the gap ``(t_a, t_b)`` from the ``recent`` samples within its context."""
         T = t_b - t_a
         n = max(1, int(round(T / self._dt)))
         noise = noise_floor(T, self._dt, self.arw)
         vel_noise = noise_floor(T, self._dt, self.vrw)
-        e_w, e_f, e_j = recent.errors(t_a, t_b, context_s(T), n)
+        k = min(context_s(T), max(CONTEXT_GAPS * T, CONTEXT_MAX_SAMPLES * self._dt))
+        e_w, e_f, e_j = recent.errors(t_a, t_b, k, n)
         rot2 = _excess(e_w, noise)
-        into.count += 1
-        into.rot2 += rot2
-        into.noise2 += noise * noise
-        into.vel2 += _excess(e_f, vel_noise)
-        into.vel_noise2 += vel_noise * vel_noise
-        into.imp2 += _excess(e_j, math.sqrt(2.0 * T) * self.vrw)
-        rot = math.sqrt(max(0.0, rot2))
-        if into.worst is None or rot > into.worst[2]:
-            into.worst = (t_a, T, rot)
+        return _Judged(rot2, noise * noise, _excess(e_f, vel_noise), vel_noise * vel_noise,
+                       _excess(e_j, math.sqrt(2.0 * T) * self.vrw), 1, (t_a, T, math.sqrt(max(0.0, rot2))))
 
-    def close(self) -> None:
-        """End of the alignment's data: judge the waiting gaps with the context there is."""
-        if self._pending:
+    def close(self, end_ns: int | None = None) -> None:
+        """End of the alignment's data (at the sample stamped ``end_ns`` when given: later ones are not
+        the alignment's): the waiting gaps are judged with the context there is, and the recent ones
+        whose context reached past the end again on the samples up to it."""
+        if self.closed:
+            return
+        self.closed = True
+        if self._t0 is None:
+            return
+        if end_ns is not None:
+            end = (end_ns - self._t0) * 1e-9 + 1e-7
+            chunks = [(t[t <= end], w[t <= end], f[t <= end]) for t, w, f in self._chunks]
+            self._chunks = deque(c for c in chunks if len(c[0]))
+            again = [(a, b) for a, b, _ in self._recent_judged if _context_end(a, b) > end and b <= end]
+            kept = [(a, b, j) for a, b, j in self._recent_judged if _context_end(a, b) <= end]
+            self._recent_judged = deque(kept)
+            self._pending = deque([(a, b) for a, b in again] + [(a, b) for a, b in self._pending if b <= end])
+            self._span = min(self._span, float(self._chunks[-1][0][-1])) if self._chunks else 0.0
+        if self._pending and self._chunks:
             recent = self._recent()
             while self._pending:
-                self._score(*self._pending.popleft(), self._done, recent)
+                t_a, t_b = self._pending.popleft()
+                self._recent_judged.append((t_a, t_b, self._score(t_a, t_b, recent)))
 
     def summary(self) -> BridgeSummary:
         """The gaps judged so far (a gap is judged once the context after it is in, or at :meth:`close`);
         reads the state, changes it not."""
-        j = self._done
+        j = _Judged()
+        j.add(self._old)
+        for _, _, g in self._recent_judged:
+            j.add(g)
 
         def root(x: float) -> float:
             return math.sqrt(max(0.0, x))

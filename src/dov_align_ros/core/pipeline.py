@@ -102,6 +102,14 @@ class AlignmentPipeline:
         return self._period.dt
 
     @property
+    def end_stamp_ns(self) -> int | None:
+        """Stamp of the last sample the alignment used, once it is done (None before)."""
+        st = self._st
+        if st.phase is not Phase.DONE or st.last is None or st.t0_ns is None:
+            return None
+        return st.t0_ns + int(round(st.last.t * 1e9))
+
+    @property
     def has_reference(self) -> bool:
         return self._C_b_n_ref is not None
 

@@ -22,7 +22,6 @@ import numpy as np
 
 from .checks import GyroEncoderCheck
 from .config import AlignmentConfig
-from .enums import Phase
 from .gap_bridge import GapBridgeCheck
 from .health import Evidence, assess
 from .ingest import Counts, Ingest, Released
@@ -188,11 +187,15 @@ class AlignmentStream:
                 return
         self._count_gaps(stamps)
         self.gyro_encoder.add(stamps, w[:, 2], th)
-        if self.pipeline.phase != Phase.DONE:  # (what comes after the end is not used)
-            self.gap_bridge.add(stamps, w, f, th, self.ingest.nominal_ns)
         self.pipeline.push(stamps, w, f, th)
-        if self.pipeline.phase == Phase.DONE:
-            self.gap_bridge.close()
+        if not self.gap_bridge.closed:
+            done_ns = self.pipeline.end_stamp_ns  # once done: what came after the end is not the alignment's
+            if done_ns is not None and stamps[-1] > done_ns:
+                keep = stamps <= done_ns
+                stamps, w, f, th = stamps[keep], w[keep], f[keep], th[keep]
+            self.gap_bridge.add(stamps, w, f, th, self.ingest.nominal_ns)
+            if done_ns is not None:
+                self.gap_bridge.close(done_ns)
 
     def _tally(self, c: Counts, rel: Released, a: int, b: int) -> None:
         """Into ``c``: what the front end said about samples ``a:b`` of ``rel``, and those of them with
@@ -232,7 +235,7 @@ class AlignmentStream:
             self.counts.absorb(self._deferred)
             self._deferred = Counts()
         self.pipeline.finish()
-        self.gap_bridge.close()
+        self.gap_bridge.close(self.pipeline.end_stamp_ns)
         return self.result()
 
     def restart(self, reason: str = "restart") -> None:

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from dov_align_ros.core.gap_bridge import GapBridgeCheck, bridging_errors, missing_impulses, noise_floor
+from dov_align_ros.core.stream import AlignmentStream
 from dov_align_ros.core.units import DPSH, UG
 from dov_align_ros.offline.experiments.runner import alignment_config_for
 from imu_sim_ros.config import load_sim_config
@@ -191,6 +192,30 @@ def test_the_figures_do_not_depend_on_how_the_samples_came_in():
     assert checks[0]["gaps_bridged"] == 2 and checks[0]["bridging_error_arcsec"] > 0.05
     assert checks[1] == checks[0] and checks[2] == checks[0]
     assert [r.estimator_reasons for r in results[1:]] == [results[0].estimator_reasons] * 2
+
+
+def test_a_gap_judged_the_same_whatever_the_processing_cadence():
+    """The node-parity scenario with 100 zero-stamped IMU messages (a 1-s gap at 20 s), its bytes given
+    to the stream with process() after every message or every 400: the same bridging figures (the
+    context's first sample had been dropped with a whole chunk: 0.0960" against 0.0930")."""
+    import parity
+
+    sim = parity.scenario_sim()
+    msgs = parity.CASES["100 zero stamps"].messages(sim)
+    cfg = dataclasses.replace(alignment_config_for(sim), **parity.ALIGN)
+    figures = []
+    for every in (1, 400):
+        st = AlignmentStream(cfg)
+        st.set_site(sim.truth.lat_deg, sim.truth.lon_deg, sim.truth.h_m)
+        st.set_reference(sim.truth.q_bn_xyzw)
+        for i, m in enumerate(msgs):
+            st.add_imu_cdr(m.data) if m.kind == parity.IMU else st.add_joint_cdr(m.data)
+            if i % every == 0:
+                st.process()
+        r = st.finish()
+        c = r.checks
+        figures.append((c["gaps_bridged"], c["bridging_error_arcsec"], c["gap_lsq_sigma_arcsec"]))
+    assert figures[0][0] == 1 and figures[1] == figures[0]
 
 
 def _with_gap(motion, t0: float, T: float):

@@ -284,6 +284,7 @@ class GapBridgeCheck:
                                 self._pending[0] if self._pending else None) if g is not None]
         if first:
             keep_from = min(keep_from, min(first) - CONTEXT_MAX_S)
+        keep_from -= 1.0  # (a margin: a context's edge is found with a tolerance, chunks are dropped whole)
         while len(self._chunks) > 1 and self._chunks[0][0][-1] < keep_from:
             self._chunks.popleft()
 

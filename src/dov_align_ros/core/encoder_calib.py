@@ -173,12 +173,7 @@ class GyroEncoderPair:
         last = self._last
         tt, ww = _after_last(last, t, omega_z)
         A = self._A + np.cumsum(0.5 * (ww[1:] + ww[:-1]) * (tt[1:] - tt[:-1]))
-        vals = np.empty((n, 5))
-        vals[:, 0] = A - theta
-        vals[:, 1] = theta
-        vals[:, 2] = omega_z
-        vals[:, 3] = t
-        vals[:, 4] = 1.0
+        vals = _node_rows(A, theta, omega_z, t)
         sums = np.add.reduceat(vals, _FIRST, axis=0)[0]
         sums += self._carry
         node = sums[:4] / sums[4]
@@ -238,15 +233,9 @@ class GyroEncoderPair:
         bases[1:] = run[np.arange(m), lens - 1]
         bases = np.cumsum(bases)  # the integral at each step's start: the previous step's end
         A = bases[row] + run[row, col]
-        vals = np.empty((n, 5))
-        vals[:, 0] = A - theta
-        vals[:, 1] = theta
-        vals[:, 2] = omega_z
-        vals[:, 3] = t
-        vals[:, 4] = 1.0
+        vals = _node_rows(A, theta, omega_z, t)
         sums = np.add.reduceat(vals, starts, axis=0)
         sums[0] += self._carry
-        sums[1:] += np.zeros(5)  # what add_step adds to each (its carry is zero after a step)
         nodes = sums[:, :4] / sums[:, 4:5]
         d = np.empty((m, 4))
         d[0] = nodes[0] - node0
@@ -305,6 +294,18 @@ class GyroEncoderPair:
             scale_observable=bool(obs[0]), offset_observable=bool(obs[1]),
             cov=cov, n_steps=self.n,
         )
+
+
+def _node_rows(A: NDArray[np.float64], theta: NDArray[np.float64], omega_z: NDArray[np.float64],
+               t: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Per sample ``[A - theta, theta, omega_z, t, 1]``: the rows whose per-step sums give a node."""
+    vals = np.empty((len(t), 5))
+    vals[:, 0] = A - theta
+    vals[:, 1] = theta
+    vals[:, 2] = omega_z
+    vals[:, 3] = t
+    vals[:, 4] = 1.0
+    return vals
 
 
 def _after_last(last: tuple[float, float, float], t: NDArray[np.float64], omega_z: NDArray[np.float64]

@@ -17,7 +17,8 @@ State ``X = [phi^n, dV^n, eps^p, nabla^p, dg^n, psi^n]`` (18):
 
 Dynamics (eqs. 70, 71): ``phi' = -omega_ie^n x phi - C_p^n eps``,
 ``dV' = f^n x phi + C_p^n nabla + dg``. Observation (eq. 75): ``Z = [V_E, V_N]`` (zero velocity),
-``H = [0 I_2 0]``.
+``H = [0 I_2 0]``; the pipeline observes the velocity averaged over each step instead, so that a
+vibrating base does not alias into it (:mod:`.step_mean_zupt`, its ``H`` one row of eq. 71 longer).
 Feedback: after each update the attitude and velocity corrections are handed back to the strapdown
 (``C <- (I + [phi x]) C``, ``V <- V - dV``) and those states reset to zero; the sensor errors stay in
 the state (open loop), so the strapdown never applies a bias estimate twice.
@@ -100,6 +101,11 @@ class FineAlignmentFilter:
             q[DG] = 2.0 * noise.dg0_mps2**2 / noise.dg_corr_time_s  # eq. 73: sqrt(2 zeta sigma^2) w
         self._Qc = np.diag(q)
 
+    @property
+    def dg_on(self) -> bool:
+        """Whether the gravity-disturbance states are on (a non-zero ``dg0_mps2``)."""
+        return self._dg_on
+
     def transition(self, C_p_n_mean: NDArray[np.float64], f_n: NDArray[np.float64], T: float
                    ) -> NDArray[np.float64]:
         """``Phi = I + F T + (F T)^2 / 2`` with F of eq. 75 at the step's mean ``C_p^n`` (and
@@ -128,8 +134,9 @@ class FineAlignmentFilter:
         self.x = Phi @ self.x
         self.P = Phi @ self.P @ Phi.T + self.process_noise(Phi, T)
 
-    def update(self, v_en: NDArray[np.float64]) -> None:
-        """Zero-velocity update with the computed horizontal velocity ``Z = [V_E, V_N]``.
+    def update(self, v_en: NDArray[np.float64], H: NDArray[np.float64] = H_ZUPT) -> None:
+        """Zero-velocity update with the computed horizontal velocity ``Z = [V_E, V_N]``: at the step's
+        end (eq. 75, the default ``H``) or averaged over the step (:mod:`.step_mean_zupt` gives its ``H``).
 
         The observation noise adapts to the data (covariance matching over the last
         :data:`ADAPT_STEPS` innovations, beyond the paper): where vibration or a moving base leaves more
@@ -137,16 +144,16 @@ class FineAlignmentFilter:
         ``H P H^T`` beyond :data:`ADAPT_FACTOR` times ``R``), ``R`` takes that excess, so the filter stays
         consistent and its 1-sigma honest instead of the estimate being thrown away. On a still base
         the innovations stay far below ``R`` and nothing changes."""
-        H = H_ZUPT
-        PHt = self.P[:, 3:5]
-        innovation = v_en - self.x[3:5]
+        PHt = self.P @ H.T
+        innovation = v_en - H @ self.x
         R = self._adapted_R()
-        S = self.P[3:5, 3:5] + R
+        HPHt = H @ PHt
+        S = HPHt + R
         K = np.linalg.solve(S, PHt.T).T
         # Normalised innovation squared (2 degrees of freedom): the filter's consistency check.
         self.nis_sum += float(innovation @ np.linalg.solve(S, innovation))
         self.nis_count += 1
-        item = (innovation * innovation, self.P.diagonal()[3:5].copy())
+        item = (innovation * innovation, HPHt.diagonal().copy())
         self._innov.append(item)
         self._innov_sum = self._innov_sum + (item[0] - item[1])
         if len(self._innov) > ADAPT_STEPS:

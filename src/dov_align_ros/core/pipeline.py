@@ -34,6 +34,7 @@ from .pipeline_stages import apply_encoder_calibration, calibrate_filter_start, 
 from .pipeline_state import AlignmentState, Chunk, LastSample, SiteFrame
 from .result import AlignmentResult
 from .rotations import quat_to_dcm, rot_z, rotvec_to_dcm, skew
+from .step_mean_zupt import StepMeans, observation_matrix, step_means
 from .strapdown import InertialAttitude
 from .units import DPSH, UG
 
@@ -297,7 +298,7 @@ class AlignmentPipeline:
                                     np.asarray(f0, dtype=float)[None], np.array([theta0]), np.eye(3)[None],
                                     np.zeros(1, dtype=np.int64))
         st.coarse_chunks = [Chunk(0.0, 0.0, np.zeros(3), np.eye(3), np.eye(3), theta0, Q0[0],
-                                  np.zeros((3, 3)), 1, w0_b[0])]
+                                  np.zeros((3, 3)), 1, np.zeros(3), 0.0, np.zeros((3, 3)))]
         st.last = LastSample(0.0, np.eye(3), np.asarray(f0, dtype=float).copy(), theta0)
         if st.comp is not None:
             st.comp.add_first(0.0, float(w0[2]), theta0)
@@ -322,6 +323,7 @@ class AlignmentPipeline:
         starts = np.flatnonzero(np.concatenate([[True], step[1:] != step[:-1]]))
         ends = np.concatenate([starts[1:], [len(t)]]) - 1
         S = np.add.reduceat(incr, starts, axis=0)
+        means = step_means(incr, t, starts, ends, Q, omega_b)
         C_sum = np.add.reduceat(C, starts, axis=0)
         Q_sum = np.add.reduceat(Q, starts, axis=0)
         Qthd_sum = np.add.reduceat(Q * theta_dot[:, None, None], starts, axis=0)
@@ -336,20 +338,21 @@ class AlignmentPipeline:
             comp.add_samples(t, th, f, w[:, 2], step)
             comp.queue_steps(t, w[:, 2], th, ends)
         try:
-            self._steps(t, S, C_sum, C, th, Q_sum, Qthd_sum, counts, omega_b, f_ip0, gyro_sums, ends, t_prev)
+            self._steps(t, S, C_sum, C, th, Q_sum, Qthd_sum, counts, means, f_ip0, gyro_sums, ends, t_prev)
         finally:
             if comp is not None:
                 comp.end_steps()
 
     def _steps(self, t: Rows, S: Rows, C_sum: Rows, C: Rows, th: Rows, Q_sum: Rows, Qthd_sum: Rows,
-               counts: Rows, omega_b: Rows, f_ip0: Rows, gyro_sums: Rows, ends: Stamps, t_prev: float
+               counts: Rows, means: StepMeans, f_ip0: Rows, gyro_sums: Rows, ends: Stamps, t_prev: float
                ) -> None:
         """The per-step stages of a block, in order."""
         st, comp = self._st, self._st.comp
         prev = t_prev
+        lag, tau, lever_rate = means
         for j, k1 in enumerate(ends.tolist()):
             chunk = Chunk(prev, float(t[k1]), S[j], C_sum[j] / counts[j], C[k1], float(th[k1]), Q_sum[j],
-                          Qthd_sum[j], int(counts[j]), omega_b[k1])
+                          Qthd_sum[j], int(counts[j]), lag[j], float(tau[j]), lever_rate[j])
             prev = chunk.t_end
             st.last = LastSample(chunk.t_end, chunk.C_last, f_ip0[k1], chunk.theta_end)
             st.gyro_lsq.add_sums(gyro_sums[j])
@@ -458,14 +461,14 @@ class AlignmentPipeline:
         st.v[2] = 0.0
         # The frame this step's samples were computed in (before feedback), for the mean attitude.
         st.frames.add(E_mid, A, ch.n)
-        kf.predict(C_ip0_n @ ch.C_mean, site.f_n_model, T)
-        v_obs = st.v[:2]
-        C_n_in0 = site.earth.C_n_in0(ch.t_end)
-        if st.lever_m.any():  # the IMU point moves on a turning base: omega x r (in b), into n
-            C_b_n_end = C_n_in0.T @ A @ ch.C_last @ rot_z(ch.theta_end).T
-            v_obs = v_obs - (C_b_n_end @ np.cross(ch.omega_b_last, st.lever_m))[:2]
-        kf.update(v_obs)
+        C_p_n_mean = C_ip0_n @ ch.C_mean
+        kf.predict(C_p_n_mean, site.f_n_model, T)
+        # The velocity averaged over the step (step_mean_zupt), less the IMU point's own velocity
+        # omega x r on a turning base with a lever arm.
+        v_mean = st.v - C_ip0_n @ (ch.lag + ch.lever_rate @ st.lever_m)
+        kf.update(v_mean[:2], observation_matrix(ch.tau, C_p_n_mean, site.f_n_model, kf.dg_on))
         phi, dv = kf.take_feedback()
+        C_n_in0 = site.earth.C_n_in0(ch.t_end)
         st.v = st.v - dv
         A = st.A = C_n_in0 @ rotvec_to_dcm(phi) @ C_n_in0.T @ A
         C_b_n = C_n_in0.T @ A @ ch.C_last @ rot_z(ch.theta_end).T

@@ -46,7 +46,8 @@ class Chunk:
 
     Times are seconds since the coarse start; ``S = int C_p^{i_p0} f^p dt`` over ``[t_prev, t_end]``
     (trapezoid, the interval from the previous step's last sample included), ``C_mean`` the mean
-    ``C_p^{i_p0}`` of its samples, ``C_last`` that of its last sample.
+    ``C_p^{i_p0}`` of its samples, ``C_last`` that of its last sample; ``lag``, ``tau`` and ``lever_rate``
+    the means of :mod:`.step_mean_zupt`.
     """
 
     t_prev: float
@@ -58,7 +59,9 @@ class Chunk:
     Q_sum: Vec  # sum of the base attitudes C_b^{i_p0} of its samples
     Qthd_sum: Vec  # the same weighted by the encoder rate (encoder-offset compensation)
     n: int  # its samples
-    omega_b_last: Vec  # base angular rate in b at its last sample (lever-arm velocity)
+    lag: Vec  # S minus the mean over its samples of the integral up to each (step-mean velocity)
+    tau: float  # mean time from its samples to its end, s
+    lever_rate: Vec  # mean C_b^{i_p0} [omega_b x] of its samples (lever-arm velocity, .step_mean_zupt)
 
 
 class LastSample(NamedTuple):

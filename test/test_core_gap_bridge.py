@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from dov_align_ros.core.gap_bridge import GapBridgeCheck, bridging_errors, missing_impulses, noise_floor
+from dov_align_ros.core.gap_bridge import GapBridgeCheck, noise_floor, window_figures
 from dov_align_ros.core.stream import AlignmentStream
 from dov_align_ros.core.units import DPSH, UG
 from dov_align_ros.offline.experiments.runner import alignment_config_for
@@ -57,6 +57,16 @@ def still_force(n: int, rng: np.random.Generator | None = None) -> np.ndarray:
     if rng is not None:
         f += rng.normal(0.0, VRW / math.sqrt(DT), (n, 3))
     return f
+
+
+def bridging_errors(t, w, n):
+    """The rates' bridging errors of :func:`window_figures`."""
+    return window_figures(t, w, np.zeros((len(t), 3)), n)[0]
+
+
+def missing_impulses(t, f_xy, n):
+    """The horizontal force's missing impulses of :func:`window_figures`."""
+    return window_figures(t, np.zeros((len(t), 3)), np.column_stack([f_xy, np.zeros(len(t))]), n)[2]
 
 
 def test_bridging_is_exact_for_a_rate_that_changes_linearly():

@@ -56,8 +56,7 @@ from numpy.typing import NDArray
 
 from .units import G_STANDARD
 
-__all__ = ["BridgeSummary", "GapBridgeCheck", "bridging_errors", "context_s", "missing_impulses",
-           "noise_floor"]
+__all__ = ["BridgeSummary", "GapBridgeCheck", "context_s", "half_box", "noise_floor", "window_figures"]
 
 CONTEXT_MIN_S = 2.0
 CONTEXT_GAPS = 5.0
@@ -95,34 +94,35 @@ def _window_integrals(t: NDArray[np.float64], x: NDArray[np.float64], n: int) ->
     return np.asarray(integral[n:] - integral[:-n])
 
 
-def bridging_errors(t: NDArray[np.float64], w: NDArray[np.float64], n: int,
-                    max_step: float = math.inf) -> NDArray[np.float64]:
-    """Norms of the bridging errors of every window of ``n`` sample intervals of samples ``t`` (s),
-    ``w`` (N, m): the trapezoid of the window's samples minus that of its two end samples alone. Windows
-    with a step longer than ``max_step`` in them are left out. Empty if there is no window."""
-    if n < 1 or len(t) < n + 1:
-        return np.zeros(0)
-    e = _window_integrals(t, w, n) - 0.5 * (w[n:] + w[:-n]) * (t[n:] - t[:-n])[:, None]
-    e = e[_windows_valid(t, n, max_step)]
-    return np.asarray(np.sqrt(np.einsum("ij,ij->i", e, e)), dtype=np.float64)
+def half_box(period_s: float) -> int:
+    """Samples each side of the running mean over :data:`HIGH_PASS_S` at the sample period ``period_s``."""
+    return max(1, int(round(0.5 * HIGH_PASS_S / period_s)))
 
 
-def missing_impulses(t: NDArray[np.float64], f: NDArray[np.float64], n: int,
-                     max_step: float = math.inf, dt: float | None = None) -> NDArray[np.float64]:
-    """Norms of the integrals of ``f`` (N, m) about its running mean over :data:`HIGH_PASS_S` (``dt``:
-    the sample period, default the median step) over every window of ``n`` sample intervals (without a
-    step longer than ``max_step``): what a gap of that length takes out of a sample sum, less what a fit
-    that follows the slow motion (the tracked sway's tilt, a bias turning with the table) accounts for."""
-    if n < 1 or len(t) < n + 1:
-        return np.zeros(0)
-    step = float(np.median(np.diff(t))) if dt is None else dt
-    h = max(1, int(round(0.5 * HIGH_PASS_S / step)))
-    S = np.concatenate([np.zeros((1, f.shape[1])), np.cumsum(f, axis=0)])
-    k = np.arange(len(t))
-    lo, hi = np.maximum(k - h, 0), np.minimum(k + h + 1, len(t))
-    r = f - (S[hi] - S[lo]) / (hi - lo)[:, None]
-    d = _window_integrals(t, r, n)[_windows_valid(t, n, max_step)]
-    return np.asarray(np.sqrt(np.einsum("ij,ij->i", d, d)), dtype=np.float64)
+def window_figures(t: NDArray[np.float64], w: NDArray[np.float64], f: NDArray[np.float64], n: int,
+                   max_step: float = math.inf, box: int | None = None
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Over every window of ``n`` sample intervals of samples ``t`` (s) that holds no step longer than
+    ``max_step``, the norms of: the bridging error of the rates ``w`` (N, 3) and of the force ``f``
+    (N, 3), i.e. the trapezoid of the window's samples minus that of its two end samples alone; and the
+    integral of the horizontal force ``f[:, :2]`` about its running mean over :data:`HIGH_PASS_S`
+    (``box`` samples each side, default from the median step): what a gap of that length takes out of
+    a sample sum, less what a fit that follows the slow motion (the tracked sway's tilt, a bias turning
+    with the table) accounts for. All three integrated at once. Empty if there is no window."""
+    m = len(t)
+    if n < 1 or m < n + 1:
+        return np.zeros(0), np.zeros(0), np.zeros(0)
+    h = half_box(float(np.median(np.diff(t)))) if box is None else box
+    S = np.concatenate([np.zeros((1, 2)), np.cumsum(f[:, :2], axis=0)])
+    kk = np.arange(m)
+    lo, hi = np.maximum(kk - h, 0), np.minimum(kk + h + 1, m)
+    x = np.concatenate([w, f, f[:, :2] - (S[hi] - S[lo]) / (hi - lo)[:, None]], axis=1)
+    win = _window_integrals(t, x, n)
+    bridge = win[:, :6] - 0.5 * (x[n:, :6] + x[:-n, :6]) * (t[n:] - t[:-n])[:, None]
+    ok = _windows_valid(t, n, max_step)
+    if not ok.all():
+        bridge, win = bridge[ok], win[ok]
+    return _norms(bridge[:, :3]), _norms(bridge[:, 3:6]), _norms(win[:, 6:8])
 
 
 def noise_floor(T: float, dt: float, arw_rad_rts: float) -> float:
@@ -190,38 +190,21 @@ class _Prefix:
     """The recent samples, from which every gap's windows follow by differences of running sums taken
     over that gap's context alone (so that a figure depends on the context's samples only, not on where
     the recent samples happen to start): the trapezoid integrals of the rates and of the force, and the
-    horizontal force about its running mean (the figures of :func:`bridging_errors` and
-    :func:`missing_impulses`)."""
+    horizontal force about its running mean (:func:`window_figures`)."""
 
     def __init__(self, t: NDArray[np.float64], w: NDArray[np.float64], f: NDArray[np.float64],
                  max_step: float, period_s: float):
         self.t, self.w, self.f = t, w, f
         self.max_step = max_step
-        self.half_box = max(1, int(round(0.5 * HIGH_PASS_S / period_s)))
+        self.half_box = half_box(period_s)
 
     def errors(self, t_a: float, t_b: float, k: float, n: int
                ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        """Norms, over the windows of ``n`` intervals within ``k`` s of the gap ``(t_a, t_b)`` that hold no
-        long step: the rates' and the force's bridging errors and the integral of the horizontal force
-        about its running mean (:data:`HIGH_PASS_S`, over the context's samples)."""
+        """:func:`window_figures` over the windows of ``n`` intervals within ``k`` s of the gap
+        ``(t_a, t_b)``, on the context's samples alone."""
         i0 = int(np.searchsorted(self.t, t_a - k - 1e-9))
         i1 = int(np.searchsorted(self.t, t_b + k + 1e-9, side="right"))
-        if i1 - i0 < n + 1:
-            return np.zeros(0), np.zeros(0), np.zeros(0)
-        t, f = self.t[i0:i1], self.f[i0:i1]
-        m = len(t)
-        h = self.half_box
-        S = np.concatenate([np.zeros((1, 2)), np.cumsum(f[:, :2], axis=0)])
-        kk = np.arange(m)
-        lo, hi = np.maximum(kk - h, 0), np.minimum(kk + h + 1, m)
-        # rates, force and the horizontal force about its running mean, integrated at once
-        x = np.concatenate([self.w[i0:i1], f, f[:, :2] - (S[hi] - S[lo]) / (hi - lo)[:, None]], axis=1)
-        win = _window_integrals(t, x, n)
-        bridge = win[:, :6] - 0.5 * (x[n:, :6] + x[:-n, :6]) * (t[n:] - t[:-n])[:, None]
-        ok = _windows_valid(t, n, self.max_step)
-        if not ok.all():
-            bridge, win = bridge[ok], win[ok]
-        return _norms(bridge[:, :3]), _norms(bridge[:, 3:6]), _norms(win[:, 6:8])
+        return window_figures(self.t[i0:i1], self.w[i0:i1], self.f[i0:i1], n, self.max_step, self.half_box)
 
 
 def _norms(e: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -16,6 +16,7 @@ import importlib
 import sqlite3
 import struct
 from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from itertools import islice
 from pathlib import Path
@@ -192,13 +193,7 @@ class BagReader:
                 ) -> Iterator[tuple[list[TopicInfo], list[int], list[bytes]]]:
         """:meth:`messages` in lists of ``size`` (the last one shorter): (topics, bag timestamps ns, CDR
         bytes), with the same errors and the same count check at the end."""
-        topics = list(topics)
-        by_key, conns = _connections(topics)
-        if not conns:
-            return
-        seen: dict[str, int] = {t.name: 0 for t in topics}
-        try:
-            rows = self.reader.messages(connections=conns)
+        with self._reading(list(topics)) as (by_key, rows, seen):
             while True:
                 chunk = list(islice(rows, size))
                 if not chunk:
@@ -207,28 +202,33 @@ class BagReader:
                 for topic in tops:
                     seen[topic.name] += 1
                 yield tops, [int(row[1]) for row in chunk], [row[2] for row in chunk]
-        except READ_ERRORS as exc:
-            raise BagError(f"cannot read bag {self.path} (corrupt or truncated?): {_describe(exc)}") from exc
-        self._check_counts(topics, seen)
 
     def messages(self, topics: Iterable[TopicInfo]) -> Iterator[tuple[TopicInfo, int, bytes]]:
         """(topic, bag timestamp ns, CDR bytes) in timestamp order; errors become :class:`BagError`.
 
         At the end the count of each topic is checked against the metadata.
         """
-        topics = list(topics)
-        by_key, conns = _connections(topics)
-        if not conns:
-            return
-        seen: dict[str, int] = {t.name: 0 for t in topics}
-        try:
-            for conn, timestamp, data in self.reader.messages(connections=conns):
+        with self._reading(list(topics)) as (by_key, rows, seen):
+            for conn, timestamp, data in rows:
                 topic = by_key[(conn.topic, conn.msgtype)]
                 seen[topic.name] += 1
                 yield topic, int(timestamp), data
+
+    @contextmanager
+    def _reading(self, topics: list[TopicInfo]) -> Iterator[tuple[dict[tuple[str, str], TopicInfo],
+                                                                  Iterator[tuple[Connection, int, bytes]],
+                                                                  dict[str, int]]]:
+        """The bag's rows of ``topics``, the topic of each (topic name, message type) and a count per topic
+        for the reader to keep: read errors become :class:`BagError`, and once every row has been read
+        the counts are checked against the metadata (not when the reader stops early)."""
+        by_key, conns = _connections(topics)
+        seen: dict[str, int] = {t.name: 0 for t in topics}
+        try:
+            yield by_key, (self.reader.messages(connections=conns) if conns else iter(())), seen
         except READ_ERRORS as exc:
             raise BagError(f"cannot read bag {self.path} (corrupt or truncated?): {_describe(exc)}") from exc
-        self._check_counts(topics, seen)
+        if conns:
+            self._check_counts(topics, seen)
 
     def _check_counts(self, topics: list[TopicInfo], seen: dict[str, int]) -> None:
         for topic in topics:

@@ -56,6 +56,41 @@ def test_sway_alone_has_no_step(m):
     assert len(freqs) >= 2 and steps == [] and limit < 10 * ARCSEC
 
 
+def kinked_trace(m: int, seed: int, step_arcsec: float = 0.0):
+    """:func:`trace` plus a gyro bias of 0.06"/s in the IMU's x/y: at rest for 60 s it drifts the trace
+    by 3.6", then the table turns at 12 deg/s and the drift averages out (a bend, no step), and its drift
+    columns ``int cos(theta) dt``, ``int sin(theta) dt``. ``step_arcsec``: a bump about y at 200 s."""
+    t, y = trace(m, None, 0.0, seed)
+    theta = np.where(t > 60.0, math.radians(12.0) * (t - 60.0), 0.0)
+    D = np.column_stack([np.cumsum(np.cos(theta)) - 0.5 * np.cos(theta),
+                         np.cumsum(np.sin(theta)) - 0.5 * np.sin(theta)])
+    bias = 0.06 * ARCSEC * np.array([1.0, -0.6]) / math.hypot(1.0, 0.6)
+    y[:, 0] += D[:, 0] * bias[0] - D[:, 1] * bias[1]
+    y[:, 1] += D[:, 1] * bias[0] + D[:, 0] * bias[1]
+    y[:, 1] += step_arcsec * ARCSEC * (t > 200.0)
+    return t, y, D
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3, 4])
+def test_a_gyro_bias_bend_where_the_table_starts_is_no_bump(seed):
+    """Seen on gentle sway (seed 16 of experiment motion): the bend was fitted as a 2.2" bump, which the
+    reference then took out of the later data: the lsq DOV 2.27" off at 19 of its sigmas, valid."""
+    t, y, D = kinked_trace(360, seed)
+    bare, _, _ = find_sway_steps(t, y, MIN, 10.0)
+    steps, limit, _ = find_sway_steps(t, y, MIN, 10.0, drift=D)
+    assert steps == [] and limit == pytest.approx(MIN)
+    assert len(bare) == 1  # without the drift columns the bend is a "bump" (16 of seeds 1-20)
+
+
+def test_a_bump_beside_the_bend_is_found_with_its_size():
+    t, y, D = kinked_trace(360, 1, step_arcsec=5.0)
+    steps, _, _ = find_sway_steps(t, y, MIN, 10.0, drift=D)
+    assert len(steps) == 1 and t[steps[0].c - 1] < 200.0 < t[steps[0].c]
+    assert np.linalg.norm(steps[0].step / ARCSEC - [0.0, 5.0, 0.0]) < 0.5
+    base = steps[0].baseline_at(t)  # the model before the step, drift included, follows the trace
+    assert np.abs((y - base)[t < 190.0] / ARCSEC).max() < 1.5
+
+
 def test_no_sway_leaves_the_local_detector_to_it():
     rng = np.random.default_rng(2)
     t = np.arange(120) + 0.5
@@ -93,3 +128,15 @@ def test_a_bump_hidden_in_sway_is_found_and_the_dov_holds():
     assert res.valid
     assert abs(est.eta_rad - tr.eta_rad) < 3 * est.eta_sigma_rad
     assert abs(est.xi_rad - tr.xi_rad) < 3 * est.xi_sigma_rad
+
+
+@pytest.mark.slow
+def test_gentle_sway_draw_16_finds_no_bump_and_its_dov_holds():
+    """experiment motion, gentle sway, seed 16: the x/y gyro biases' bend where the table starts was a
+    2.2" "bump" (limit 2.0"), and the lsq DOV 2.27" off with a 1-sigma of 0.12", reported valid."""
+    from dov_align_ros.offline.experiments.motion import CLASSES, one_run
+
+    r = one_run(CLASSES["gentle sway"], seed=16)
+    assert r["valid"] and r["bumps"] == 0
+    for key in ("eta", "xi"):
+        assert abs(r["lsq"][f"{key}_arcsec"]) < 3.0 * r["lsq"][f"{key}_sigma_arcsec"]

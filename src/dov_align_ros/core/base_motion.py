@@ -144,7 +144,7 @@ class MovingBaseLsq:
         omega_b[:, 2] -= theta_dot
         a, b = earth_terms(t_s)
         w3 = np.column_stack([np.ones(n), a, b])
-        self.reference_sums.add(t_s, Q, w3, theta_dot)
+        self.reference_sums.add(t_s, Q, w3, theta_dot, np.column_stack([c, s]))
         self._add_terms(dict(t=t_s, f=f_p, c=c, s=s, M=M, Q=Q, w=omega_b, w3=w3, g=np.asarray(groups)))
         return Q, omega_b, theta_dot
 

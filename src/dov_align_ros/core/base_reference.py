@@ -150,8 +150,9 @@ class BaseReference:
         self._sec: list[NDArray[np.float64]] = []
         self._sec_n: list[float] = []  # the seconds' weights (s, ~1)
         self._sec_t: list[float] = []  # mean time of each second's samples
+        self._sec_cs: list[NDArray[np.float64]] = []  # mean [cos, sin] of the encoder angle per second
         self._cur_s: int | None = None
-        self._cur_buf: list[_Rows] = []  # the open second's rows
+        self._cur_buf: list[tuple[NDArray[np.float64], ...]] = []  # the open second's rows
         self._t_before: float | None = None  # the last sample before the open second
         self._ten_t: list[float] = []  # per 0.1 s: mean time, sums [1, theta_dot] of Q, count
         self._ten_S: list[NDArray[np.float64]] = []
@@ -171,10 +172,11 @@ class BaseReference:
 
     # ------------------------------------------------------------------ input
     def add(self, t_s: NDArray[np.float64], Q: NDArray[np.float64], w3: NDArray[np.float64],
-            theta_dot: NDArray[np.float64]) -> None:
+            theta_dot: NDArray[np.float64], cos_sin: NDArray[np.float64]) -> None:
         """Samples: times (s since the first sample), base attitudes ``Q`` (N, 3, 3), Earth weights
-        ``[1, a, b]`` (N, 3), encoder rates (N,). A second's (and a tenth's) samples are summed at once
-        when it closes, so the sums do not depend on how the samples were split into blocks."""
+        ``[1, a, b]`` (N, 3), encoder rates (N,), ``[cos, sin]`` of the encoder angle (N, 2). A second's
+        (and a tenth's) samples are summed at once when it closes, so the sums do not depend on how the
+        samples were split into blocks."""
         if not len(t_s):
             return
         if self._P0 is None:
@@ -194,7 +196,7 @@ class BaseReference:
                 sl = slice(lo + a, lo + b)
                 self._ten_buf.append((t_s[sl], Q[sl], theta_dot[sl]))
             self._cur_s = s
-            self._cur_buf.append((t_s[lo:hi], Q[lo:hi], w6[lo:hi]))
+            self._cur_buf.append((t_s[lo:hi], Q[lo:hi], w6[lo:hi], cos_sin[lo:hi]))
 
     def _close_tenth(self) -> None:
         rows, self._ten_buf = self._ten_buf, []
@@ -225,12 +227,14 @@ class BaseReference:
         S, n, t_mean = self._second_sums(t_next)
         if self._cur_buf:
             self._t_before = float(self._cur_buf[-1][0][-1])
+            cs = np.concatenate([r[3] for r in self._cur_buf]).mean(axis=0)
         self._cur_buf = []
         if not n:
             return
         self._sec.append(S)
         self._sec_n.append(n)
         self._sec_t.append(t_mean)
+        self._sec_cs.append(cs)
 
     def close(self) -> None:
         """End of data: the last partial second and tenth count, and the bumps are looked for again
@@ -322,7 +326,8 @@ class BaseReference:
     def _find_bumps_in_sway(self, rv: list[NDArray[np.float64]], offset_s: float) -> list[Bump] | None:
         """Bumps under a modelled sway (None when the trace shows no sway: the local fits apply)."""
         t = np.array(self._sec_t)
-        steps, limit, freqs = find_sway_steps(t, np.array(rv), BUMP_MIN_RAD, BUMP_SIGMAS, margin=GAP_S + 1)
+        steps, limit, freqs = find_sway_steps(t, np.array(rv), BUMP_MIN_RAD, BUMP_SIGMAS, margin=GAP_S + 1,
+                                              drift=self._bias_drift())
         if not len(freqs):
             return None
         self._bump_limit = limit
@@ -334,6 +339,14 @@ class BaseReference:
             b = self._locate(st.c, st.step, baseline, offset_s)
             out.append(Bump(b.t_before_s, b.t_after_s, b.Q_before, b.Q_after, b.step_rad, st.step.copy()))
         return out
+
+    def _bias_drift(self) -> NDArray[np.float64]:
+        """Per second, ``int cos(theta) dt`` and ``int sin(theta) dt`` from the start (m, 2): with ``t``,
+        what constant gyro biases in the IMU frame add to the tracked trace, axis by axis (the table
+        turns them about z; at rest they drift like the Earth's rotation, turning they average out, so
+        where the table starts or stops the drift bends, which a single line takes for a step)."""
+        cs = np.array(self._sec_cs) * np.array(self._sec_n)[:, None]
+        return np.asarray(np.cumsum(cs, axis=0) - 0.5 * cs, dtype=np.float64)
 
     def _step_at(self, c: int, rv: list[NDArray[np.float64]]) -> _Step:
         """(step, its white-noise 1-sigma, the line before it as (t_mean, intercept, slope)): line + step

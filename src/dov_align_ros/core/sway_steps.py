@@ -54,6 +54,8 @@ class SwayStep:
     t_center: float
     t_steps: tuple[float, ...] = ()
     earlier: tuple[NDArray[np.float64], ...] = ()
+    drift_t: NDArray[np.float64] | None = None  # the trace's times and its drift columns there, which
+    drift: NDArray[np.float64] | None = None  # follow ``coef``'s line and sinusoids (interpolated)
 
     def mean_over(self, a: float, b: float) -> NDArray[np.float64]:
         """The sway part of the model (its sinusoids, not the line) averaged over ``[a, b]`` (rad, 3)."""
@@ -69,7 +71,11 @@ class SwayStep:
 
     def baseline_at(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
         """The model without this step (and later ones) at times ``t``, (len(t), 3)."""
-        out: NDArray[np.float64] = _sinusoids(t, self.freqs, self.t_center) @ self.coef
+        H = _sinusoids(t, self.freqs, self.t_center)
+        out: NDArray[np.float64] = H @ self.coef[:H.shape[1]]
+        if self.drift is not None and self.drift_t is not None:
+            D = np.column_stack([np.interp(t, self.drift_t, col) for col in self.drift.T])
+            out = out + D @ self.coef[H.shape[1]:]
         for ts, s in zip(self.t_steps, self.earlier):
             out = out + (t >= ts)[:, None] * s[None]
         return out
@@ -192,21 +198,37 @@ def _best_step(y: NDArray[np.float64], H: NDArray[np.float64], allowed: NDArray[
 
 
 def _design(t: NDArray[np.float64], freqs: NDArray[np.float64], t_center: float,
-            at: list[float]) -> NDArray[np.float64]:
-    """Line, sinusoids and a step at each time of ``at``."""
-    return np.column_stack([_sinusoids(t, freqs, t_center)] + [(t > x).astype(float) for x in at])
+            at: list[float], drift: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Line, sinusoids, the drift columns (m, k) and a step at each time of ``at``."""
+    return np.column_stack([_sinusoids(t, freqs, t_center), drift] + [(t > x).astype(float) for x in at])
+
+
+def _drift_columns(t: NDArray[np.float64], drift: NDArray[np.float64] | None) -> NDArray[np.float64]:
+    """The columns of ``drift`` (m, k) that a line does not already hold (a column the line explains
+    to within 1e-6 of its own size, as a bias's drift while the table never turns, is left out: it
+    would make the fit singular)."""
+    if drift is None or not drift.size:
+        return np.zeros((len(t), 0))
+    L = np.column_stack([np.ones(len(t)), t - t.mean()])
+    coef, *_ = np.linalg.lstsq(L, drift, rcond=None)
+    rest = drift - L @ coef
+    keep = np.linalg.norm(rest, axis=0) > 1e-6 * np.maximum(np.linalg.norm(drift, axis=0), 1e-300)
+    return np.asarray(drift[:, keep], dtype=np.float64)
 
 
 def find_sway_steps(t: NDArray[np.float64], y: NDArray[np.float64], min_rad: float, sigmas: float,
-                    margin: int = 2) -> tuple[list[SwayStep], float, NDArray[np.float64]]:
+                    margin: int = 2, drift: NDArray[np.float64] | None = None
+                    ) -> tuple[list[SwayStep], float, NDArray[np.float64]]:
     """Steps of the trace ``y`` (m, 3) at times ``t`` under a modelled sway (module docstring), at least
     ``margin`` seconds from either end and from each other: (steps in time order, the detection threshold
-    of the last search (rad), the sway frequencies). The two means either side of a step found hold its
-    ramp and are left out of the fits after it. No sway found: no steps, threshold NaN (the caller's
-    detector applies)."""
+    of the last search (rad), the sway frequencies). ``drift`` (m, k): more columns beside the line, such
+    as a gyro bias's drift where the table starts turning. The two means either side of a step found
+    hold its ramp and are left out of the fits after it. No sway found: no steps, threshold NaN (the
+    caller's detector applies)."""
     freqs = sway_frequencies(t, y)
     if not len(freqs):
         return [], math.nan, freqs
+    D = _drift_columns(t, drift)
     m = len(t)
     t_c = float(t.mean())
     use = np.ones(m, dtype=bool)
@@ -218,7 +240,7 @@ def find_sway_steps(t: NDArray[np.float64], y: NDArray[np.float64], min_rad: flo
         allowed = (idx >= margin) & (idx < m - margin)
         for c in rows:
             allowed &= np.abs(idx - c) > margin
-        got = _best_step(y[idx], _design(t[idx], freqs, t_c, at), allowed)
+        got = _best_step(y[idx], _design(t[idx], freqs, t_c, at, D[idx]), allowed)
         if got is None:
             break
         k, step, sigma = got
@@ -230,7 +252,7 @@ def find_sway_steps(t: NDArray[np.float64], y: NDArray[np.float64], min_rad: flo
         at.append(0.5 * float(t[c - 1] + t[c]))
         use[c - 1:c + 1] = False
         # the frequencies again with the steps taken out (a step leaks into the low frequencies)
-        Hs = _design(t, np.zeros(0), t_c, at)
+        Hs = _design(t, np.zeros(0), t_c, at, np.zeros((m, 0)))
         coef, *_ = np.linalg.lstsq(Hs[use], y[use], rcond=None)
         freqs = sway_frequencies(t, y - Hs[:, 2:] @ coef[2:])
         if not len(freqs):
@@ -240,7 +262,7 @@ def find_sway_steps(t: NDArray[np.float64], y: NDArray[np.float64], min_rad: flo
     order = np.argsort(at)
     at = [at[i] for i in order]
     rows = [rows[i] for i in order]
-    H = _design(t, freqs, t_c, at)
+    H = _design(t, freqs, t_c, at, D)
     coef, *_ = np.linalg.lstsq(H[use], y[use], rcond=None)
     r = y[use] - H[use] @ coef
     p = H.shape[1]
@@ -252,5 +274,6 @@ def find_sway_steps(t: NDArray[np.float64], y: NDArray[np.float64], min_rad: flo
         sigma = sigma_y * math.sqrt(float(cov[n0 + j, n0 + j]))
         earlier = tuple(np.asarray(coef[n0 + i], dtype=np.float64) for i in range(j))
         out.append(SwayStep(c, np.asarray(coef[n0 + j], dtype=np.float64), sigma, freqs,
-                            np.asarray(coef[:n0], dtype=np.float64), t_c, tuple(at[:j]), earlier))
+                            np.asarray(coef[:n0], dtype=np.float64), t_c, tuple(at[:j]), earlier,
+                            t if D.shape[1] else None, D if D.shape[1] else None))
     return out, limit, freqs

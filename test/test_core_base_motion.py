@@ -17,9 +17,9 @@ from dov_align_ros.core.base_motion import MovingBaseLsq, base_model
 from dov_align_ros.core.base_reference import MotionFigures
 from dov_align_ros.core.config import AlignmentConfig
 from dov_align_ros.core.dov_lsq import dov_from_base_force
-from dov_align_ros.core.earth import omega_ie_n
+from dov_align_ros.core.earth import OMEGA_IE, omega_ie_n
 from dov_align_ros.core.pipeline import AlignmentPipeline
-from dov_align_ros.core.rotations import misalignment, quat_to_dcm, rot_z
+from dov_align_ros.core.rotations import misalignment, quat_to_dcm, rot_z, rotvec_to_dcm
 from dov_align_ros.core.strapdown import InertialAttitude
 from dov_align_ros.core.tapered_sums import TAPER_S, TaperedSums, lf_variance_ratio, taper_weight
 from dov_align_ros.core.units import ARCSEC
@@ -231,3 +231,55 @@ def test_the_base_motion_reaches_the_status_report():
     assert float(b["base rotation peak (arcsec)"]) > 10.0 > float(s["base rotation peak (arcsec)"])
     # a still base: the search would find a few arcseconds; the bump found was above its limit
     assert 0.0 < float(s["bump detection limit (arcsec)"]) < 10.0 < size
+
+
+def _vibrating_base(seconds: int = 20, rate_hz: float = 100.0, vib_arcsec: float = 0.05, seed: int = 3):
+    """Samples of a still base on the turning Earth with a small vibration: times, ``Q = C_b^{i_p0}``,
+    the Earth axis in ``i_p0`` and the turntable angle's rate."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(int(seconds * rate_hz)) / rate_hz
+    w_ip0 = omega_ie_n(math.radians(45.0))
+    axis = rng.normal(size=3)
+    vib = vib_arcsec * ARCSEC * np.sin(2 * math.pi * 17.3 * t)[:, None] * (axis / np.linalg.norm(axis))
+    Q = np.array([rotvec_to_dcm(w_ip0 * tk) @ rotvec_to_dcm(v) for tk, v in zip(t, vib)])
+    return t, Q, w_ip0, 0.2 * np.ones(len(t))
+
+
+def _direct_vibration_rms(t, Q, w_ip0, theta_dot, offset_s, seconds):
+    """The within-second RMS from its definition, the mean square Frobenius distance of the samples from
+    their mean's polar factor over two (``|X - P|^2 = 2 (3 - tr P^T X)`` for rotations), each sample
+    weighted by its interval (a uniform run: equally)."""
+    sp = []
+    for s in range(seconds):
+        sel = np.floor(t).astype(int) == s
+        G = np.array([rotvec_to_dcm(-w_ip0 * tk) @ q @ rot_z(offset_s * d).T
+                      for tk, q, d in zip(t[sel], Q[sel], theta_dot[sel])])
+        u, _, vt = np.linalg.svd(G.mean(axis=0))
+        P = u @ vt
+        sp.append(0.5 * np.mean(np.sum((G - P) ** 2, axis=(1, 2))))
+    return math.sqrt(float(np.mean(sp)))
+
+
+@pytest.mark.parametrize("offset_s", [0.0, 2e-5])
+def test_the_vibration_figure_keeps_its_digits(offset_s):
+    """A 0.05" vibration (0.035" RMS) is 3e-14 rad^2 within a second, where sums of attitudes near 1
+    resolve 1e-16: the figure is its definition's to 1e-6 of itself, and a round-off change of the Earth
+    axis (1e-13 of it) moves it by under 1e-9" (computed as 3 - tr(P^T mean) it moved by 1e-5" on the
+    Table 1 bag). With an encoder 20 us late on a table at 0.2 rad/s each sample turns by 4e-6 rad, whose
+    square is 1e-11: the offset's second-order term is needed (the external bag's encoder is 8 us late:
+    0.013" reported where the definition gives 0.042")."""
+    seconds = 20
+    t, Q, w_ip0, thd = _vibrating_base(seconds)
+    ref = MovingBaseLsq().reference_sums
+    for lo in range(0, len(t), 700):
+        sl = slice(lo, lo + 700)
+        wt = t[sl] * OMEGA_IE
+        w3 = np.column_stack([np.ones(len(wt)), np.sin(wt) / OMEGA_IE, (1 - np.cos(wt)) / OMEGA_IE**2])
+        ref.add(t[sl], Q[sl], w3, thd[sl], np.column_stack([np.cos(t[sl]), np.sin(t[sl])]))
+    ref.close()
+    vib = ref.figures(w_ip0, offset_s).vibration_rms_rad
+    direct = _direct_vibration_rms(t, Q, w_ip0, thd, offset_s, seconds)
+    assert 0.02 * ARCSEC < vib < 0.05 * ARCSEC
+    assert vib == pytest.approx(direct, rel=1e-6)
+    nudged = ref.figures(w_ip0 * (1.0 + 1e-13), offset_s).vibration_rms_rad
+    assert abs(nudged - vib) < 1e-9 * ARCSEC

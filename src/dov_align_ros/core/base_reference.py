@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from .earth import OMEGA_IE
 from .rotations import (
     dcm_to_rotvec,
     dcm_to_rotvec_many,
@@ -142,12 +143,14 @@ def _earth_removed(t: float, Q: NDArray[np.float64], Om: NDArray[np.float64]) ->
 class BaseReference:
     """Per-second sums of the base attitude, bump detection, the reference and the motion figures.
 
-    Memory grows with the data: per second 36 numbers (the reference sums) and per 0.1 s four (the
-    attitude trace that locates a bump's ramp), about 1.6 MB per hour of data."""
+    Memory grows with the data: per second 135 numbers (the reference sums and the within-second
+    spread's) and per 0.1 s four (the attitude trace that locates a bump's ramp), about 5 MB per hour of
+    data."""
 
     def __init__(self) -> None:
         # per second: (6, 3, 3) sums of Q weighted [1, a, b] and theta_dot [1, a, b]
         self._sec: list[NDArray[np.float64]] = []
+        self._sec_dev: list[NDArray[np.float64]] = []  # per second: (9, 3, 3) spread sums (_spread_sums)
         self._sec_n: list[float] = []  # the seconds' weights (s, ~1)
         self._sec_t: list[float] = []  # mean time of each second's samples
         self._sec_cs: list[NDArray[np.float64]] = []  # mean [cos, sin] of the encoder angle per second
@@ -209,31 +212,40 @@ class BaseReference:
         self._ten_S.append(np.stack([Q.sum(axis=0), np.einsum("k,kij->ij", d, Q)]))
         self._ten_nn.append(len(t))
 
-    def _second_sums(self, t_next: float | None = None) -> tuple[NDArray[np.float64], float, float]:
-        """(sums (6, 3, 3), their weight (s), mean time) of the second still open, each sample weighted by
-        the time it stands for (half the intervals to its neighbours; ``t_next``: the first sample after
-        the second, None at the end of data): a lost or rejected sample is bridged by its neighbours, so
-        the mean is the base's mean over time as the truth's over the sample instants of a complete run,
-        not moved by a sample's absence (5 deg of sway over 36,000 samples: 0.5" per missing sample)."""
-        if not self._cur_buf:
-            return np.zeros((6, 3, 3)), 0.0, 0.0
+    def _open_second(self, t_next: float | None = None) -> tuple[NDArray[np.float64], ...]:
+        """The open second's samples: times, ``Q``, their ``[1, a, b, theta_dot [1, a, b]]`` weights and
+        the time each stands for (half the intervals to its neighbours; ``t_next``: the first sample
+        after the second, None at the end of data)."""
         t = np.concatenate([r[0] for r in self._cur_buf])
         Q = np.concatenate([r[1] for r in self._cur_buf])
         w6 = np.concatenate([r[2] for r in self._cur_buf])
-        w = _time_weights(t, self._t_before, t_next)
+        return t, Q, w6, _time_weights(t, self._t_before, t_next)
+
+    def _second_sums(self, t_next: float | None = None) -> tuple[NDArray[np.float64], float, float]:
+        """(sums (6, 3, 3), their weight (s), mean time) of the second still open, each sample weighted by
+        the time it stands for (:meth:`_open_second`): a lost or rejected sample is bridged by its
+        neighbours, so the mean is the base's mean over time as the truth's over the sample instants of a
+        complete run, not moved by a sample's absence (5 deg of sway over 36,000 samples: 0.5" per
+        missing sample)."""
+        if not self._cur_buf:
+            return np.zeros((6, 3, 3)), 0.0, 0.0
+        t, Q, w6, w = self._open_second(t_next)
         return np.einsum("kw,kij->wij", w6 * w[:, None], Q), float(w.sum()), float(t.mean())
 
     def _close_second(self, t_next: float | None = None) -> None:
-        S, n, t_mean = self._second_sums(t_next)
-        if self._cur_buf:
-            self._t_before = float(self._cur_buf[-1][0][-1])
-            cs = np.concatenate([r[3] for r in self._cur_buf]).mean(axis=0)
+        if not self._cur_buf:
+            return
+        t, Q, w6, w = self._open_second(t_next)
+        S, n = np.einsum("kw,kij->wij", w6 * w[:, None], Q), float(w.sum())
+        self._t_before = float(t[-1])
+        cs = np.concatenate([r[3] for r in self._cur_buf]).mean(axis=0)
         self._cur_buf = []
         if not n:
             return
         self._sec.append(S)
+        self._sec_dev.append(_spread_sums(t, Q, w6[:, 3], w))
         self._sec_n.append(n)
-        self._sec_t.append(t_mean)
+        self._sec_t.append(float(t.mean()))
         self._sec_cs.append(cs)
 
     def close(self) -> None:
@@ -463,7 +475,7 @@ class BaseReference:
         w = np.array(self._sec_n, dtype=float)
         mean = LT @ E / w[:, None, None]
         Pm = orthonormalize_many(mean)
-        sp = np.maximum(0.0, 3.0 - np.einsum("kij,kij->k", Pm, mean))  # trace(Pm^T mean)
+        sp = _spread(np.array(self._sec_dev), Om, offset_s, w)
         rv = dcm_to_rotvec_many(Pm @ P.T)
         fig.vibration_rms_rad = math.sqrt(float(np.average(sp, weights=w)))
         resid = np.zeros_like(rv)
@@ -485,6 +497,68 @@ class BaseReference:
                      for b in bumps]
         fig.bump_limit_rad = self._bump_limit
         return fig
+
+
+def _spread_sums(t: NDArray[np.float64], Q: NDArray[np.float64], theta_dot: NDArray[np.float64],
+                 w: NDArray[np.float64]) -> NDArray[np.float64]:
+    """One second's sums (9, 3, 3) for its spread about its mean, :func:`_spread`. Relative to its first
+    sample (``Q_r``, ``t_r``), with ``R_k = Q_k Q_r^T``, ``exp(-tau_k Omega) = I - a_k Omega + b_k Omega^2``
+    over ``tau_k = t_k - t_r`` and ``Z_r = Q_r [e_z x] Q_r^T``: ``sum w (R_k - I)``,
+    ``sum w [a_k, b_k] R_k``, then ``sum w theta_dot [1, a_k, b_k] R_k Z_r`` and
+    ``sum w theta_dot^2 [1, a_k, b_k] R_k Z_r^2 / 2``, the encoder offset's terms to second order
+    (``Q_k Rz(d theta_dot)^T = R_k (I - d theta_dot Z_r + (d theta_dot)^2 Z_r^2 / 2) Q_r``: an offset of
+    0.3 us on a turning table is a 6e-8 rad turn, whose square is a 0.04" vibration's size).
+
+    Every term is the small deviation itself, not a difference of numbers near 1, so the spread (1e-14
+    rad^2 for a still base, where sums of ``Q`` resolve 1e-16) keeps its digits: ``b`` as
+    ``2 sin^2(w tau / 2) / w^2``, and ``R_k - I`` as the rotation's with the axial vector ``s`` of
+    ``(Q_k - Q_r) Q_r^T``, ``[s x] + [s x]^2 / (1 + cos)`` (Rodrigues, ``sin = |s|``): the attitudes'
+    own round-off (orthonormal to 1e-16) would otherwise enter the spread through the trace, 0.2 % of a
+    0.04" vibration."""
+    Qr = Q[0]
+    x = OMEGA_IE * (t - t[0])
+    a = np.sin(x) / OMEGA_IE
+    b = 2.0 * np.sin(0.5 * x) ** 2 / OMEGA_IE**2
+    D = (Q - Qr) @ Qr.T
+    sv = 0.5 * np.column_stack([D[:, 2, 1] - D[:, 1, 2], D[:, 0, 2] - D[:, 2, 0], D[:, 1, 0] - D[:, 0, 1]])
+    K = np.zeros_like(D)
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -sv[:, 2], sv[:, 1], -sv[:, 0]
+    K -= np.swapaxes(K, 1, 2)
+    cos = np.sqrt(np.maximum(0.0, 1.0 - np.einsum("ki,ki->k", sv, sv)))
+    D = K + K @ K / (1.0 + cos)[:, None, None]
+    Zr = skew(Qr[:, 2])
+    w1 = w * theta_dot
+    w2 = w1 * theta_dot
+    out = np.empty((9, 3, 3))
+    out[0] = np.einsum("k,kij->ij", w, D)
+    weights = np.column_stack([w * a, w * b, w1, w1 * a, w1 * b, w2, w2 * a, w2 * b])
+    out[1:] = np.einsum("kw,kij->wij", weights, D + np.eye(3))
+    out[3:6] = out[3:6] @ Zr
+    out[6:9] = out[6:9] @ (0.5 * Zr @ Zr)
+    return out
+
+
+def _spread(D: NDArray[np.float64], Om: NDArray[np.float64], offset_s: float, n: NDArray[np.float64]
+            ) -> NDArray[np.float64]:
+    """Per second, ``3 - tr(polar(M)^T M)`` of the mean ``M`` of ``exp(-t_k Omega) Q_k Rz(d theta_dot_k)^T``
+    (Earth's rotation removed, the encoder ``d = offset_s`` late compensated): the mean square angle
+    about the second's mean attitude (rad^2). From the sums ``D`` (m, 9, 3, 3) of :func:`_spread_sums`
+    and the seconds' weights ``n``: ``M = U (I + Y) V`` with ``U``, ``V`` rotations and ``Y`` small, so
+    with ``Z = Y + Y^T + Y^T Y``, ``M^T M = V^T (I + Z) V`` and
+    ``3 - tr sqrt(I + Z) = -sum lambda / (1 + sqrt(1 + lambda))`` over the eigenvalues of ``Z``, without
+    cancellation."""
+    Om2 = Om @ Om
+
+    def earth(j: int) -> NDArray[np.float64]:
+        out: NDArray[np.float64] = D[:, j] - Om @ D[:, j + 1] + Om2 @ D[:, j + 2]
+        return out
+
+    Y = (D[:, 0] - Om @ D[:, 1] + Om2 @ D[:, 2] - offset_s * earth(3) + offset_s**2 * earth(6)
+         ) / n[:, None, None]
+    Yt = np.swapaxes(Y, 1, 2)
+    lam = np.linalg.eigvalsh(Y + Yt + Yt @ Y)
+    sp: NDArray[np.float64] = np.maximum(0.0, -(lam / (1.0 + np.sqrt(1.0 + lam))).sum(axis=1))
+    return sp
 
 
 def _time_weights(t: NDArray[np.float64], t_before: float | None, t_after: float | None

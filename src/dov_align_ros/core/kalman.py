@@ -85,20 +85,24 @@ class FineAlignmentFilter:
         self.nis_sum = 0.0
         self.nis_count = 0
         self._W_ie = -skew(omega_ie_n)
-        self._R = np.eye(2) * noise.zupt_sigma_mps**2
-        self._r0 = np.diag(self._R)
-        self._r0_limit = ADAPT_FACTOR * self._r0
-        # (innovation^2, H P H^T) per update
-        self._innov: deque[tuple[NDArray[np.float64], NDArray[np.float64]]] = deque()
-        self._innov_sum = np.zeros(2)  # running sum of innovation^2 - H P H^T over them
+        r0 = noise.zupt_sigma_mps**2
+        self._r0 = (r0, r0)  # the configured observation noise variances (E, N)
+        self._innov: deque[tuple[float, float]] = deque()  # innovation^2 - H P H^T (E, N) per update
+        self._innov_sum = (0.0, 0.0)  # their running sum
         self._dg_on = noise.dg0_mps2 > 0.0
-        self._F = np.zeros((N_STATES, N_STATES))
+        self._F = np.zeros((N_STATES, N_STATES))  # the parts that stay, set once (transition sets the rest)
         self._F[PSI, PHI] = np.eye(3)
+        self._F[PHI, PHI] = self._W_ie
+        if self._dg_on:
+            self._F[DV, DG] = np.eye(3)
+            self._F[DG, DG] = -np.eye(3) / noise.dg_corr_time_s
+        self._f_n: NDArray[np.float64] | None = None  # the f^n array whose [f x] is in F
         q = np.zeros(N_STATES)
         q[PHI] = noise.arw_rad_rts**2
         q[DV] = noise.vrw_mps_rts**2
         if self._dg_on:
             q[DG] = 2.0 * noise.dg0_mps2**2 / noise.dg_corr_time_s  # eq. 73: sqrt(2 zeta sigma^2) w
+        self._q = q
         self._Qc = np.diag(q)
 
     @property
@@ -109,30 +113,30 @@ class FineAlignmentFilter:
     def transition(self, C_p_n_mean: NDArray[np.float64], f_n: NDArray[np.float64], T: float
                    ) -> NDArray[np.float64]:
         """``Phi = I + F T + (F T)^2 / 2`` with F of eq. 75 at the step's mean ``C_p^n`` (and
-        ``psi' = phi``)."""
+        ``psi' = phi``). (``[f^n x]`` is formed again only for another ``f_n`` array than the last.)"""
         F = self._F
-        F[PHI, PHI] = self._W_ie
         F[PHI, EPS] = -C_p_n_mean
-        F[DV, PHI] = skew(f_n)
         F[DV, NABLA] = C_p_n_mean
-        if self._dg_on:
-            F[DV, DG] = np.eye(3)
-            F[DG, DG] = -np.eye(3) / self.noise.dg_corr_time_s
+        if f_n is not self._f_n:
+            F[DV, PHI] = skew(f_n)
+            self._f_n = f_n
         FT = F * T
-        Phi: NDArray[np.float64] = _I + FT + 0.5 * FT @ FT
+        Phi: NDArray[np.float64] = _I + FT + (0.5 * FT).dot(FT)
         return Phi
 
     def process_noise(self, Phi: NDArray[np.float64], T: float) -> NDArray[np.float64]:
         """Discrete Q (trapezoid of ``Phi G Q G^T Phi^T``); ARW/VRW are isotropic, so
         ``C Q C^T = Q`` whatever the turntable angle."""
-        Qc = self._Qc
-        Q: NDArray[np.float64] = 0.5 * (Phi @ Qc @ Phi.T + Qc) * T
+        Q: NDArray[np.float64] = 0.5 * ((Phi * self._q) @ Phi.T + self._Qc) * T
         return Q
 
     def predict(self, C_p_n_mean: NDArray[np.float64], f_n: NDArray[np.float64], T: float) -> None:
+        """``x = Phi x``, ``P = Phi P Phi^T + Q`` with :meth:`process_noise`'s ``Q``, formed as
+        ``Phi (P + Q_c T / 2) Phi^T + Q_c T / 2`` (the same, in one product less)."""
         Phi = self.transition(C_p_n_mean, f_n, T)
-        self.x = Phi @ self.x
-        self.P = Phi @ self.P @ Phi.T + self.process_noise(Phi, T)
+        self.x = Phi.dot(self.x)
+        Qh = (0.5 * T) * self._Qc
+        self.P = Phi.dot(self.P + Qh).dot(Phi.T) + Qh
 
     def update(self, v_en: NDArray[np.float64], H: NDArray[np.float64] = H_ZUPT) -> None:
         """Zero-velocity update with the computed horizontal velocity ``Z = [V_E, V_N]``: at the step's
@@ -144,34 +148,39 @@ class FineAlignmentFilter:
         ``H P H^T`` beyond :data:`ADAPT_FACTOR` times ``R``), ``R`` takes that excess, so the filter stays
         consistent and its 1-sigma honest instead of the estimate being thrown away. On a still base
         the innovations stay far below ``R`` and nothing changes."""
-        PHt = self.P @ H.T
-        innovation = v_en - H @ self.x
-        R = self._adapted_R()
-        HPHt = H @ PHt
-        S = HPHt + R
-        K = np.linalg.solve(S, PHt.T).T
+        P = self.P
+        PHt = P.dot(H.T)
+        innovation = v_en - H.dot(self.x)
+        r_e, r_n = self._adapted_r()
+        HPHt = H.dot(PHt)
+        # S^-1 in closed form (2 x 2, symmetric positive-definite)
+        h_ee, h_en, _, h_nn = HPHt.ravel().tolist()
+        s_ee, s_nn = h_ee + r_e, h_nn + r_n
+        det = s_ee * s_nn - h_en * h_en
+        K = PHt.dot(np.array([[s_nn / det, -h_en / det], [-h_en / det, s_ee / det]]))
         # Normalised innovation squared (2 degrees of freedom): the filter's consistency check.
-        self.nis_sum += float(innovation @ np.linalg.solve(S, innovation))
+        i_e, i_n = innovation.tolist()
+        self.nis_sum += (s_nn * i_e * i_e - 2.0 * h_en * i_e * i_n + s_ee * i_n * i_n) / det
         self.nis_count += 1
-        item = (innovation * innovation, HPHt.diagonal().copy())
+        item = (i_e * i_e - h_ee, i_n * i_n - h_nn)  # innovation^2 - H P H^T
         self._innov.append(item)
-        self._innov_sum = self._innov_sum + (item[0] - item[1])
+        self._innov_sum = (self._innov_sum[0] + item[0], self._innov_sum[1] + item[1])
         if len(self._innov) > ADAPT_STEPS:
             old = self._innov.popleft()
-            self._innov_sum = self._innov_sum - (old[0] - old[1])
-        self.x = self.x + K @ innovation
-        IKH = _I - K @ H
-        P = IKH @ self.P @ IKH.T + K @ R @ K.T
+            self._innov_sum = (self._innov_sum[0] - old[0], self._innov_sum[1] - old[1])
+        self.x = self.x + K.dot(innovation)
+        IKH = _I - K.dot(H)
+        P = IKH.dot(P).dot(IKH.T) + (K * (r_e, r_n)).dot(K.T)
         self.P = 0.5 * (P + P.T)
 
-    def _adapted_R(self) -> NDArray[np.float64]:
+    def _adapted_r(self) -> tuple[float, float]:
+        """The observation noise variances (E, N) now."""
+        r_e, r_n = self._r0
         if len(self._innov) < ADAPT_STEPS:
-            return self._R
-        excess = self._innov_sum / ADAPT_STEPS  # mean innovation^2 minus mean H P H^T
-        over = excess > self._r0_limit
-        if not over.any():
-            return self._R
-        return np.diag(np.where(over, excess, self._r0))
+            return r_e, r_n
+        # mean innovation^2 minus mean H P H^T
+        x_e, x_n = self._innov_sum[0] / ADAPT_STEPS, self._innov_sum[1] / ADAPT_STEPS
+        return (x_e if x_e > ADAPT_FACTOR * r_e else r_e), (x_n if x_n > ADAPT_FACTOR * r_n else r_n)
 
     def take_feedback(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Return ``(phi, dV)`` for the strapdown and reset them in the state (closed loop)."""

@@ -28,19 +28,19 @@ __all__ = ["FrameHistory"]
 
 
 class FrameHistory:
-    """Per filter step (and the data before the filter): ``n_k``, ``E_k`` and ``B_k = A_k^T E_k^T``; the
-    sum ``sum_k n_k E_k A_end B_k`` is formed when asked for (``K vec(A_end)`` in the module docstring)."""
+    """Per filter step (and the data before the filter): ``n_k``, ``E_k`` and ``A_k``; ``B_k = A_k^T E_k^T``
+    and the sum ``sum_k n_k E_k A_end B_k`` are formed when asked for."""
 
     def __init__(self) -> None:
         self._E: list[np.ndarray] = []
-        self._B: list[np.ndarray] = []
+        self._A: list[np.ndarray] = []
         self._n: list[float] = []
         self._arrays: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def add(self, E: np.ndarray, A_k: np.ndarray, n: int) -> None:
         """One step of ``n`` samples computed in frame ``A_k`` at a moment where ``C_{i_n0}^n = E``."""
         self._E.append(E)
-        self._B.append(A_k.T @ E.T)
+        self._A.append(A_k)
         self._n.append(float(n))
         self._arrays = None
 
@@ -53,7 +53,9 @@ class FrameHistory:
         if not self._n:
             return np.zeros(3)
         if self._arrays is None:
-            self._arrays = (np.array(self._E), np.array(self._B), np.array(self._n))
+            E_k = np.array(self._E)
+            B_k = np.swapaxes(np.array(self._A), 1, 2) @ np.swapaxes(E_k, 1, 2)
+            self._arrays = (E_k, B_k, np.array(self._n))
         E, B, n = self._arrays
         X = np.einsum("k,kij,jl,klm->im", n, E, A_end, B) / n.sum()
         W = 0.5 * (X - X.T)

@@ -31,10 +31,10 @@ from .ingest import Counts, StampPeriod
 from .kalman import EPS, PHI, PSI, FineAlignmentFilter
 from .pipeline_output import DG_CORRELATION_TIME_S, MIN_COARSE_S, Estimates, filter_noise
 from .pipeline_stages import apply_encoder_calibration, calibrate_filter_start, target_reached
-from .pipeline_state import AlignmentState, Chunk, LastSample, SiteFrame
+from .pipeline_state import AlignmentState, Chunk, LastSample, SiteFrame, StepFrames
 from .result import AlignmentResult
-from .rotations import quat_to_dcm, rot_z, rotvec_to_dcm, skew
-from .step_mean_zupt import StepMeans, observation_matrix, step_means
+from .rotations import quat_to_dcm, rot_z, rot_z_many, rotvec_to_dcm, skew
+from .step_mean_zupt import StepMeanObservation, StepMeans, step_means
 from .strapdown import InertialAttitude
 from .units import DPSH, UG
 
@@ -298,7 +298,8 @@ class AlignmentPipeline:
                                     np.asarray(f0, dtype=float)[None], np.array([theta0]), np.eye(3)[None],
                                     np.zeros(1, dtype=np.int64))
         st.coarse_chunks = [Chunk(0.0, 0.0, np.zeros(3), np.eye(3), np.eye(3), theta0, Q0[0],
-                                  np.zeros((3, 3)), 1, np.zeros(3), 0.0, np.zeros((3, 3)))]
+                                  np.zeros((3, 3)), 1, np.zeros(3), 0.0, np.zeros((3, 3)), np.eye(3),
+                                  np.eye(3), rot_z(theta0).T)]
         st.last = LastSample(0.0, np.eye(3), np.asarray(f0, dtype=float).copy(), theta0)
         if st.comp is not None:
             st.comp.add_first(0.0, float(w0[2]), theta0)
@@ -337,22 +338,31 @@ class AlignmentPipeline:
         if comp is not None:
             comp.add_samples(t, th, f, w[:, 2], step)
             comp.queue_steps(t, w[:, 2], th, ends)
+        # per step, what depends on time alone (the fine stage's frames): one call for the block
+        t_end = t[ends]
+        earth = self._site_frame().earth
+        frames = StepFrames(earth.C_in0_n_many(0.5 * (np.concatenate([[t_prev], t_end[:-1]]) + t_end)),
+                            np.swapaxes(earth.C_in0_n_many(t_end), 1, 2),
+                            C[ends] @ np.swapaxes(rot_z_many(th[ends]), 1, 2))
         try:
-            self._steps(t, S, C_sum, C, th, Q_sum, Qthd_sum, counts, means, f_ip0, gyro_sums, ends, t_prev)
+            self._steps(t, S, C_sum, C, th, Q_sum, Qthd_sum, counts, means, f_ip0, gyro_sums, ends, t_prev,
+                        frames)
         finally:
             if comp is not None:
                 comp.end_steps()
 
     def _steps(self, t: Rows, S: Rows, C_sum: Rows, C: Rows, th: Rows, Q_sum: Rows, Qthd_sum: Rows,
-               counts: Rows, means: StepMeans, f_ip0: Rows, gyro_sums: Rows, ends: Stamps, t_prev: float
-               ) -> None:
+               counts: Rows, means: StepMeans, f_ip0: Rows, gyro_sums: Rows, ends: Stamps, t_prev: float,
+               frames: StepFrames) -> None:
         """The per-step stages of a block, in order."""
         st, comp = self._st, self._st.comp
         prev = t_prev
         lag, tau, lever_rate = means
+        E_mid, C_n_in0_end, C_last_rz = frames
         for j, k1 in enumerate(ends.tolist()):
             chunk = Chunk(prev, float(t[k1]), S[j], C_sum[j] / counts[j], C[k1], float(th[k1]), Q_sum[j],
-                          Qthd_sum[j], int(counts[j]), lag[j], float(tau[j]), lever_rate[j])
+                          Qthd_sum[j], int(counts[j]), lag[j], float(tau[j]), lever_rate[j], E_mid[j],
+                          C_n_in0_end[j], C_last_rz[j])
             prev = chunk.t_end
             st.last = LastSample(chunk.t_end, chunk.C_last, f_ip0[k1], chunk.theta_end)
             st.gyro_lsq.add_sums(gyro_sums[j])
@@ -390,6 +400,7 @@ class AlignmentPipeline:
         assert st.coarse is not None and st.last is not None
         st.A = st.coarse.solve()
         st.kf = FineAlignmentFilter(filter_noise(cfg), self._site_frame().omega_ie_n)
+        st.observation = StepMeanObservation(self._site_frame().f_n_model, st.kf.dg_on)
         st.v = np.zeros(3)
         st.phase = Phase.FINE
         t_end = st.coarse.duration
@@ -448,31 +459,32 @@ class AlignmentPipeline:
         """
         st = self._st
         site = self._site_frame()
-        kf, A = st.kf, st.A
-        assert kf is not None and A is not None
+        kf, A, H = st.kf, st.A, st.observation
+        assert kf is not None and A is not None and H is not None
         T = ch.t_end - ch.t_prev
-        E_mid = site.earth.C_in0_n(0.5 * (ch.t_prev + ch.t_end))
-        C_ip0_n = E_mid @ A
+        E_mid = ch.E_mid
+        C_ip0_n = E_mid.dot(A)
         # Velocity error in n (eq. 71). The vertical channel is not observed (Z = [V_E, V_N]) and only
         # integrates the gravity-model error (a gravity anomaly): it is held at zero so that it cannot
         # leak into the horizontal through Coriolis terms; with ~mm/s horizontal errors the Coriolis
         # terms are below 1e-7 m/s^2 and, as in eq. 71, left out.
-        st.v = st.v + C_ip0_n @ ch.S - site.f_n_model * T
-        st.v[2] = 0.0
+        v = st.v + C_ip0_n.dot(ch.S) - site.f_n_model * T
+        v[2] = 0.0
         # The frame this step's samples were computed in (before feedback), for the mean attitude.
         st.frames.add(E_mid, A, ch.n)
-        C_p_n_mean = C_ip0_n @ ch.C_mean
+        C_p_n_mean = C_ip0_n.dot(ch.C_mean)
         kf.predict(C_p_n_mean, site.f_n_model, T)
         # The velocity averaged over the step (step_mean_zupt), less the IMU point's own velocity
         # omega x r on a turning base with a lever arm.
-        v_mean = st.v - C_ip0_n @ (ch.lag + ch.lever_rate @ st.lever_m)
-        kf.update(v_mean[:2], observation_matrix(ch.tau, C_p_n_mean, site.f_n_model, kf.dg_on))
+        v_mean = v - C_ip0_n.dot(ch.lag + ch.lever_rate.dot(st.lever_m))
+        kf.update(v_mean[:2], H(ch.tau, C_p_n_mean))
         phi, dv = kf.take_feedback()
-        C_n_in0 = site.earth.C_n_in0(ch.t_end)
-        st.v = st.v - dv
+        C_n_in0 = ch.C_n_in0_end
+        st.v = v - dv
+        # C <- (I + [phi x]) C in n at the step's end. (A carries every step's round-off on to the end: in
+        # this form, as since the filter was written, so that its last bits are those of earlier figures)
         A = st.A = C_n_in0 @ rotvec_to_dcm(phi) @ C_n_in0.T @ A
-        C_b_n = C_n_in0.T @ A @ ch.C_last @ rot_z(ch.theta_end).T
-        st.revolution.add(ch.theta_end, C_b_n)
+        st.revolution.add(ch.theta_end, C_n_in0.T.dot(A).dot(ch.C_last_rz))
         if ch.t_end >= self._fine_end_s() - 1e-9:
             self._freeze()
 

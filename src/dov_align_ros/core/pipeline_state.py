@@ -29,6 +29,7 @@ from .kalman import FineAlignmentFilter
 from .mean_attitude import FrameHistory
 from .result import AlignmentResult
 from .revolution import RevolutionAverage
+from .step_mean_zupt import StepMeanObservation
 from .strapdown import InertialAttitude
 from .tapered_sums import TaperedSums
 from .units import ARCSEC, DPSH, MGAL
@@ -62,6 +63,17 @@ class Chunk:
     lag: Vec  # S minus the mean over its samples of the integral up to each (step-mean velocity)
     tau: float  # mean time from its samples to its end, s
     lever_rate: Vec  # mean C_b^{i_p0} [omega_b x] of its samples (lever-arm velocity, .step_mean_zupt)
+    E_mid: Vec  # C_{i_n0}^n at mid-step
+    C_n_in0_end: Vec  # C_n^{i_n0} at its end
+    C_last_rz: Vec  # C_last Rz(theta_end)^T: C_b^{i_p0} of its last sample
+
+
+class StepFrames(NamedTuple):
+    """Per step of a block, what the fine stage needs of time alone (:class:`Chunk`'s last three)."""
+
+    E_mid: Vec
+    C_n_in0_end: Vec
+    C_last_rz: Vec
 
 
 class LastSample(NamedTuple):
@@ -140,6 +152,7 @@ class AlignmentState:
     lever_m: Vec = field(default_factory=lambda: np.zeros(3))  # lever arm the zero-velocity update takes out
     A: Vec | None = None  # C_{i_p0}^{i_n0}, from the coarse alignment, corrected by every feedback
     kf: FineAlignmentFilter | None = None
+    observation: StepMeanObservation | None = None  # the filter's H (step_mean_zupt)
     v: Vec = field(default_factory=lambda: np.zeros(3))  # velocity error in n
     last: LastSample | None = None
     fine_t0: float = 0.0

@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 from .kalman import DG, DV, N_STATES, NABLA, PHI
 from .rotations import skew
 
-__all__ = ["StepMeans", "observation_matrix", "step_means"]
+__all__ = ["StepMeanObservation", "StepMeans", "observation_matrix", "step_means"]
 
 Rows = NDArray[np.float64]
 StepMeans = tuple[Rows, Rows, Rows]
@@ -68,14 +68,28 @@ def _cumsum_per_step(incr: Rows, starts: NDArray[np.intp], ends: NDArray[np.intp
     return c
 
 
-def observation_matrix(tau: float, C_p_n_mean: Rows, f_n: Rows, dg_on: bool) -> Rows:
+class StepMeanObservation:
     """``H`` (2, N_STATES) of the step-mean velocity ``[V_E, V_N]``: eq. 75's ``[0 I_2 0]`` on ``dV`` and,
     carried back ``tau`` seconds through eq. 71, ``-tau [f^n x]`` on ``phi``, ``-tau C_p^n`` on
-    ``nabla`` and ``-tau I`` on ``dg`` (when those states are on)."""
-    H = np.zeros((2, N_STATES))
-    H[0, DV.start] = H[1, DV.start + 1] = 1.0
-    H[:, PHI] = -tau * skew(f_n)[:2]
-    H[:, NABLA] = -tau * C_p_n_mean[:2]
-    if dg_on:
-        H[0, DG.start] = H[1, DG.start + 1] = -tau
+    ``nabla`` and ``-tau I`` on ``dg`` (when those states are on). One per filter: a call rewrites the
+    same array (read it before the next call)."""
+
+    def __init__(self, f_n: Rows, dg_on: bool) -> None:
+        self._H = np.zeros((2, N_STATES))
+        self._H[0, DV.start] = self._H[1, DV.start + 1] = 1.0
+        self._f_x = skew(f_n)[:2].copy()
+        self._dg_on = dg_on
+
+    def __call__(self, tau: float, C_p_n_mean: Rows) -> Rows:
+        H = self._H
+        H[:, PHI] = -tau * self._f_x
+        H[:, NABLA] = -tau * C_p_n_mean[:2]
+        if self._dg_on:
+            H[0, DG.start] = H[1, DG.start + 1] = -tau
+        return H
+
+
+def observation_matrix(tau: float, C_p_n_mean: Rows, f_n: Rows, dg_on: bool) -> Rows:
+    """:class:`StepMeanObservation`'s ``H`` as a new array."""
+    H: Rows = StepMeanObservation(f_n, dg_on)(tau, C_p_n_mean).copy()
     return H

@@ -515,27 +515,35 @@ def _spread_sums(t: NDArray[np.float64], Q: NDArray[np.float64], theta_dot: NDAr
     ``(Q_k - Q_r) Q_r^T``, ``[s x] + [s x]^2 / (1 + cos)`` (Rodrigues, ``sin = |s|``): the attitudes'
     own round-off (orthonormal to 1e-16) would otherwise enter the spread through the trace, 0.2 % of a
     0.04" vibration."""
+    n = len(t)
     Qr = Q[0]
     x = OMEGA_IE * (t - t[0])
     a = np.sin(x) / OMEGA_IE
     b = 2.0 * np.sin(0.5 * x) ** 2 / OMEGA_IE**2
-    D = (Q - Qr) @ Qr.T
+    D = (Q - Qr).reshape(3 * n, 3).dot(Qr.T).reshape(n, 3, 3)
     sv = 0.5 * np.column_stack([D[:, 2, 1] - D[:, 1, 2], D[:, 0, 2] - D[:, 2, 0], D[:, 1, 0] - D[:, 0, 1]])
-    K = np.zeros_like(D)
-    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -sv[:, 2], sv[:, 1], -sv[:, 0]
-    K -= np.swapaxes(K, 1, 2)
-    cos = np.sqrt(np.maximum(0.0, 1.0 - np.einsum("ki,ki->k", sv, sv)))
-    D = K + K @ K / (1.0 + cos)[:, None, None]
-    Zr = skew(Qr[:, 2])
+    s2 = np.einsum("ki,ki->k", sv, sv)
+    half = 1.0 / (1.0 + np.sqrt(np.maximum(0.0, 1.0 - s2)))  # [s x]^2 = s s^T - |s|^2 I
     w1 = w * theta_dot
     w2 = w1 * theta_dot
-    out = np.empty((9, 3, 3))
-    out[0] = np.einsum("k,kij->ij", w, D)
-    weights = np.column_stack([w * a, w * b, w1, w1 * a, w1 * b, w2, w2 * a, w2 * b])
-    out[1:] = np.einsum("kw,kij->wij", weights, D + np.eye(3))
+    W = np.column_stack([w, w * a, w * b, w1, w1 * a, w1 * b, w2, w2 * a, w2 * b])  # (n, 9)
+    Wh = W * half[:, None]
+    out = np.einsum("kw,ki,kj->wij", Wh, sv, sv)  # sum W (R_k - I) = sum W ([s x] + [s x]^2 half)
+    out += _skew_many(W.T.dot(sv))
+    out[:, [0, 1, 2], [0, 1, 2]] -= (Wh * s2[:, None]).sum(axis=0)[:, None]
+    out[1:, [0, 1, 2], [0, 1, 2]] += W[:, 1:].sum(axis=0)[:, None]  # the terms of R_k, not R_k - I
+    Zr = skew(Qr[:, 2])
     out[3:6] = out[3:6] @ Zr
     out[6:9] = out[6:9] @ (0.5 * Zr @ Zr)
     return out
+
+
+def _skew_many(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``[v_k x]`` (N, 3, 3) of rows ``v`` (N, 3)."""
+    K = np.zeros((len(v), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    return K
 
 
 def _spread(D: NDArray[np.float64], Om: NDArray[np.float64], offset_s: float, n: NDArray[np.float64]

@@ -528,10 +528,12 @@ def _spread_sums(t: NDArray[np.float64], Q: NDArray[np.float64], theta_dot: NDAr
     w2 = w1 * theta_dot
     W = np.column_stack([w, w * a, w * b, w1, w1 * a, w1 * b, w2, w2 * a, w2 * b])  # (n, 9)
     Wh = W * half[:, None]
-    out = np.einsum("kw,ki,kj->wij", Wh, sv, sv)  # sum W (R_k - I) = sum W ([s x] + [s x]^2 half)
-    out += _skew_many(W.T.dot(sv))
-    out[:, [0, 1, 2], [0, 1, 2]] -= (Wh * s2[:, None]).sum(axis=0)[:, None]
-    out[1:, [0, 1, 2], [0, 1, 2]] += W[:, 1:].sum(axis=0)[:, None]  # the terms of R_k, not R_k - I
+    # sum W (R_k - I) = sum W ([s x] + [s x]^2 half)
+    out: NDArray[np.float64] = Wh.T.dot((sv[:, :, None] * sv[:, None, :]).reshape(n, 9)).reshape(9, 3, 3)
+    # the diagonal: -|s|^2 half, and for all but the first the terms of R_k, not R_k - I
+    diag = -(Wh * s2[:, None]).sum(axis=0)
+    diag[1:] += W[:, 1:].sum(axis=0)
+    out += _skew_many(W.T.dot(sv)) + diag[:, None, None] * np.eye(3)
     Zr = skew(Qr[:, 2])
     out[3:6] = out[3:6] @ Zr
     out[6:9] = out[6:9] @ (0.5 * Zr @ Zr)

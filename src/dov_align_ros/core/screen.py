@@ -50,8 +50,55 @@ def _np_median(w: np.ndarray) -> np.ndarray:
     return out
 
 
+def _flags(rows: np.ndarray, w: np.ndarray, floor: np.ndarray, finite: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(flagged, median) per row and feature: ``rows`` (R, 6) against their windows ``w`` (R, 6, WINDOW),
+    further from the window's median than ``K_MAD`` robust sigmas and than ``floor`` (6,). ``finite``:
+    every feature of the history is finite (else an inf feature: NaN in the MAD, as ``np.median``)."""
+    median = _median if finite else _np_median
+    med = median(w)
+    mad = median(np.abs(w - med[:, :, None]))
+    dev = np.abs(rows - med)
+    out: np.ndarray = dev > np.maximum(K_MAD * MAD_TO_SIGMA * mad, floor)
+    return out, med
+
+
+def _sliding_extremes(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(min, max) over each run of :data:`WINDOW` consecutive rows of ``x`` (L, 6): (L - WINDOW + 1, 6),
+    by doubling (runs of 2, 4, 8, 16 rows, then two runs of 16 overlapping by one)."""
+    lo, hi, k = x, x, 1
+    while 2 * k < WINDOW:
+        lo = np.minimum(lo[:-k], lo[k:])
+        hi = np.maximum(hi[:-k], hi[k:])
+        k *= 2
+    j = WINDOW - k
+    return np.minimum(lo[:-j], lo[j:]), np.maximum(hi[:-j], hi[j:])
+
+
+def _flags_bounded(rows: np.ndarray, w: np.ndarray, span: np.ndarray, floor: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_flags` of finite windows, the median and MAD computed only for the rows that can be flagged.
+
+    The median is one of the window's values, so ``|row - median|`` is at most the larger of the row's
+    distances to the window's minimum and maximum (also in floating point: rounding is monotonic); when
+    that is within ``floor`` for every feature, the threshold (never below ``floor``) is not exceeded
+    whatever the MAD, and the row is not flagged. ``span``: the rows the windows run over (R + WINDOW - 1,
+    6). The median returned is 0 for the rows left out (no flag: their sign is never taken)."""
+    lo, hi = _sliding_extremes(span)
+    bound = np.maximum(np.abs(rows - lo), np.abs(rows - hi))
+    cand = np.flatnonzero((bound > floor).any(axis=1))
+    out = np.zeros(rows.shape, dtype=bool)
+    med = np.zeros(rows.shape)
+    if len(cand):
+        out[cand], med[cand] = _flags(rows[cand], w[cand], floor, True)
+    return out, med
+
+
 class SampleScreen:
     """Feed :meth:`check` with consecutive released samples; it returns the mask of the sound ones."""
+
+    fast = True
+    """Compute the median and MAD only for the rows that can be flagged (:func:`_flags_bounded`): the same
+    verdicts as computing them for every row (False: the plain computation, for the tests)."""
 
     def __init__(self, vrw_mps_rts: float, arw_rad_rts: float):
         self.vrw = vrw_mps_rts
@@ -81,18 +128,19 @@ class SampleScreen:
             win = sliding_window_view(hist[:-1], WINDOW, axis=0)  # (rows, 6, WINDOW)
             first = max(0, WINDOW - m)  # block rows with a full window behind them
             w = win[m + first - WINDOW:]
-            median = _median if np.isfinite(hist).all() else _np_median  # (an inf feature: NaN in the MAD)
-            med = median(w)
-            mad = median(np.abs(w - med[:, :, None]))
-            dev = np.abs(feats[first:] - med)
             sig_a = self.vrw / np.sqrt(nominal_dt)
             sig_g = self.arw / np.sqrt(nominal_dt)
             floor = np.array([K_MAD * sig_a] * 3 + [K_MAD * sig_g] * 2
                              + [max(K_MAD * sig_g, MAX_TABLE_ACCEL_RPS2 * nominal_dt)])
-            out = dev > np.maximum(K_MAD * MAD_TO_SIGMA * mad, floor)
+            rows = feats[first:]
+            finite_hist = bool(np.isfinite(hist).all())
+            if self.fast and finite_hist:
+                out, med = _flags_bounded(rows, w, hist[m + first - WINDOW:-1], floor)
+            else:
+                out, med = _flags(rows, w, floor, finite_hist)
             bad_a[idx[first:]] = out[:, :3].any(axis=1)
             g_out = out[:, 3:] & ~bad_a[idx[first:], None]
-            sign = np.where(g_out, np.sign(feats[first:, 3:] - med[:, 3:]), 0.0)
+            sign = np.where(g_out, np.sign(rows[:, 3:] - med[:, 3:]), 0.0)
             bad_g[idx[first:]] = self._spikes(sign)
         self._hist = hist[-WINDOW:]
         return ~(bad_a | bad_g), bad_a, bad_g

@@ -184,13 +184,18 @@ def _rows(datas: Sequence[bytes | memoryview], template: bytes, fixed: Sequence[
     size = len(template)
     sizes = np.fromiter(map(len, datas), dtype=np.int64, count=len(datas))
     same = sizes == size
-    picked = np.flatnonzero(same)
-    joined = b"".join([bytes(datas[i]) for i in picked.tolist()])
+    if same.all():  # (the usual batch: every message of the template's length)
+        picked = np.arange(len(datas))
+        joined = b"".join(datas)
+    else:
+        picked = np.flatnonzero(same)
+        joined = b"".join([bytes(datas[i]) for i in picked.tolist()])
     rows = np.frombuffer(joined, dtype=np.uint8).reshape(len(picked), size)
     ref = np.frombuffer(template, dtype=np.uint8)
-    ok = np.ones(len(picked), dtype=bool)
-    for a, b in fixed:
-        ok &= (rows[:, a:b] == ref[a:b]).all(axis=1)
+    at = np.concatenate([np.arange(a, b) for a, b in fixed]) if fixed else np.zeros(0, dtype=np.intp)
+    ok = (rows[:, at] == ref[at]).all(axis=1)
+    if ok.all():
+        return same, rows
     same[picked[~ok]] = False
     return same, rows[ok]
 

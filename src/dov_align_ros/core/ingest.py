@@ -43,8 +43,10 @@ from __future__ import annotations
 
 import bisect
 import math
+import operator
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields
+from itertools import compress
 from typing import Any
 
 import numpy as np
@@ -346,6 +348,40 @@ class _JointTrack:
             del self.theta[:k]
 
 
+class _Rows:
+    """Buffered (x, y, z) rows, appended one at a time (tuples) or a block at a time (arrays) and taken
+    from the front as one array: each value what ``np.array(rows, dtype=float)`` makes of it."""
+
+    def __init__(self) -> None:
+        self._blocks: list[np.ndarray] = []
+        self._pending: list[tuple[float, ...]] = []
+
+    def append(self, row: tuple[float, ...]) -> None:
+        self._pending.append(row)
+
+    def extend(self, rows: np.ndarray) -> None:
+        self._settle()
+        self._blocks.append(np.asarray(rows, dtype=float))  # (native byte order: the same values)
+
+    def _settle(self) -> None:
+        if self._pending:
+            pending, self._pending = self._pending, []
+            self._blocks.append(np.array(pending, dtype=float).reshape(len(pending), 3))
+
+    def take(self, n: int) -> np.ndarray:
+        """The first ``n`` rows (n, 3), a new array, removed from the buffer."""
+        self._settle()
+        got, k = 0, 0
+        while got < n and k < len(self._blocks):
+            got += len(self._blocks[k])
+            k += 1
+        head = np.concatenate(self._blocks[:k]) if k > 1 else \
+            (self._blocks[0].copy() if k else np.zeros((0, 3)))
+        rest = head[n:]
+        self._blocks[:k] = [rest.copy()] if len(rest) else []
+        return head[:n]
+
+
 class Ingest:
     """See the module docstring. Feed :meth:`add_imu` / :meth:`add_joint` (and :meth:`reject_imu` /
     :meth:`reject_joint` for messages that do not decode); take :meth:`release`."""
@@ -367,8 +403,8 @@ class Ingest:
         self._static_epochs: set[int] = set()  # epochs that released static samples
         self._buf_ep: list[int] = []  # the IMU epoch of each buffered sample (non-decreasing)
         self._buf_t: list[int] = []
-        self._buf_w: list[tuple[float, float, float]] = []
-        self._buf_f: list[tuple[float, float, float]] = []
+        self._buf_w = _Rows()
+        self._buf_f = _Rows()
         self._buf_frame: list[bool] = []
         self._buf_wall: list[float] = []
         self._buf_rej: list[tuple[str, ...]] = []
@@ -407,12 +443,14 @@ class Ingest:
         :meth:`add_imu_cdr` / :meth:`add_joint_cdr` one by one would take them, decoded a stream at a
         time (:func:`.cdr.decode_imu_batch`, :func:`.cdr.decode_joint_state_batch`); a message of another
         layout takes the per-message path (and is counted ``malformed`` there when it does not decode)."""
-        imu = [k for k, flag in enumerate(is_imu) if flag]
-        joint = [k for k, flag in enumerate(is_imu) if not flag]
-        imu_got = cdr.decode_imu_batch([datas[k] for k in imu]) if imu else None
-        joint_got = cdr.decode_joint_state_batch([datas[k] for k in joint]) if joint else None
+        imu_datas = list(compress(datas, is_imu))
+        joint_datas = list(compress(datas, map(operator.not_, is_imu)))
+        imu_got = cdr.decode_imu_batch(imu_datas) if imu_datas else None
+        joint_got = cdr.decode_joint_state_batch(joint_datas) if joint_datas else None
         if self._batch_fast(imu_got, joint_got):
             return
+        imu = [k for k, flag in enumerate(is_imu) if flag]
+        joint = [k for k, flag in enumerate(is_imu) if not flag]
         decoded: list[Any] = [None] * len(datas)
         if imu_got is not None:
             fit, st, frame, w, f = imu_got
@@ -495,8 +533,8 @@ class Ingest:
         self.frame = frame
         self._buf_ep.extend([self._imu_epoch] * n)
         self._buf_t.extend(ts)
-        self._buf_w.extend(map(tuple, w.tolist()))
-        self._buf_f.extend(map(tuple, f.tolist()))
+        self._buf_w.extend(w)
+        self._buf_f.extend(f)
         self._buf_frame.append(changed)
         self._buf_frame.extend([False] * (n - 1))
         self._buf_wall.extend([0.0] * n)
@@ -708,14 +746,13 @@ class Ingest:
             self._static_epochs.discard(ep)
             parts = [(0, k, restart), (k, n, TURNTABLE_STARTED)] if k else \
                 [(0, n, restart or TURNTABLE_STARTED)]
+        w, f = self._buf_w.take(n), self._buf_f.take(n)
         for a, b, why in parts:
-            m = b - a
             self._out.append(Released(
-                stamps[a:b], np.array(self._buf_w[a:b], dtype=float).reshape(m, 3),
-                np.array(self._buf_f[a:b], dtype=float).reshape(m, 3), theta[a:b], static[a:b],
+                stamps[a:b], w[a:b], f[a:b], theta[a:b], static[a:b],
                 uncovered[a:b], self._lost(stamps[a:b]), np.array(self._buf_frame[a:b], dtype=bool),
                 self._buf_rej[a:b], self._buf_payload[a:b], why))
-        del self._buf_t[:n], self._buf_w[:n], self._buf_f[:n], self._buf_frame[:n], self._buf_rej[:n]
+        del self._buf_t[:n], self._buf_frame[:n], self._buf_rej[:n]
         del self._buf_wall[:n], self._buf_ep[:n], self._buf_payload[:n]
         if track.t:
             track.trim(int(stamps[-1]))

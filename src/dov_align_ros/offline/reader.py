@@ -20,10 +20,21 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from itertools import islice
 from pathlib import Path
+from typing import Any
 
+import apsw
 import yaml
-from rosbags.interfaces import Connection, ConnectionExtRosbag2, Qos
+from rosbags.interfaces import (
+    Connection,
+    ConnectionExtRosbag2,
+    MessageDefinition,
+    MessageDefinitionFormat,
+    Qos,
+)
 from rosbags.rosbag2 import Reader, ReaderError
+from rosbags.rosbag2.metadata import parse_qos
+from rosbags.rosbag2.reader import DirectoryReader
+from rosbags.rosbag2.storage_sqlite3 import Sqlite3Reader
 
 from ..core.errors import BagError
 from ..core.units import NS_PER_S
@@ -43,7 +54,7 @@ def _zstd_error() -> type[Exception]:
 
 READ_ERRORS: tuple[type[Exception], ...] = (
     ReaderError,  # rosbags' own
-    OSError, EOFError, sqlite3.Error,  # files, sqlite3 storage
+    OSError, EOFError, sqlite3.Error, apsw.Error,  # files, sqlite3 storage
     struct.error, RuntimeError, _zstd_error(),  # mcap records, lz4 and zstd chunks
     ArithmeticError, MemoryError,  # garbled lengths and counts
     ValueError, KeyError, IndexError, TypeError, yaml.YAMLError,  # malformed metadata or records
@@ -60,6 +71,72 @@ class TopicInfo:
     count: int
     qos: tuple[Qos, ...] = ()
     connections: tuple[Connection, ...] = field(default=(), repr=False, compare=False)
+
+
+class _FolderSqlite3(Sqlite3Reader):
+    """rosbags' sqlite3 storage of a bag folder, opened without the two scans of the whole messages table
+    its ``open`` makes (a count per topic through an automatic index, the time range): a folder's reader
+    takes both from ``metadata.yaml`` and uses of its storages only the connections (ids, names, types,
+    QoS, digests, message definitions), which are the same. What those scans would have found wrong (a
+    damaged database) is found by reading, and then reported as the plain open reports it
+    (:meth:`BagReader._read_error`)."""
+
+    def _open(self) -> None:
+        assert self.dbconn is not None
+        cur = self.dbconn.cursor()
+        cur.execute('SELECT count(*) FROM sqlite_master WHERE type="table" '
+                    'AND name IN ("messages", "topics")')
+        if (x := cur.fetchone()) is None or x[0] != 2:
+            raise ReaderError(f"Cannot open database {self.path} or database missing tables.")
+        if cur.execute("PRAGMA table_info(schema)").fetchall():
+            (schema,) = cur.execute("SELECT schema_version FROM schema").fetchone() or (-1,)
+        elif any(x[1] == "offered_qos_profiles" for x in cur.execute("PRAGMA table_info(topics)")):
+            schema = 2
+        else:
+            schema = 1
+        msgtypes = [{"name": x[0], "encoding": x[1], "msgdef": x[2], "digest": x[3]} for x in cur.execute(
+            "SELECT topic_type, encoding, encoded_message_definition, type_description_hash "
+            "FROM message_definitions ORDER BY id")] if schema >= 4 else []
+        fmtmap = {"ros2msg": MessageDefinitionFormat.MSG, "ros2idl": MessageDefinitionFormat.IDL}
+
+        def msgdef(name: str) -> MessageDefinition:
+            if found := next((x for x in msgtypes if x["name"] == name), None):
+                return MessageDefinition(fmtmap[found["encoding"]], found["msgdef"])
+            return MessageDefinition(MessageDefinitionFormat.NONE, "")
+
+        cols = "id, name, type, serialization_format" + (", offered_qos_profiles" if schema >= 2 else "") \
+            + (", type_description_hash" if schema >= 4 else "")
+        connections = []
+        for row in cur.execute(f"SELECT {cols} FROM topics ORDER BY id"):  # (the plain open's order)
+            cid, topic, msgtype, fmt = row[:4]
+            ext = ConnectionExtRosbag2(fmt, parse_qos(row[4]) if schema >= 2 else [])
+            digest = row[5] if schema >= 4 else ""
+            connections.append(Connection(cid, topic, msgtype, msgdef(msgtype), digest, 0, ext, self))
+        self.connections = connections
+        self.schema = schema
+        self.msgtypes = msgtypes
+
+
+class _FolderReader(DirectoryReader):
+    STORAGE_PLUGINS = {**DirectoryReader.STORAGE_PLUGINS, "sqlite3": _FolderSqlite3}
+
+
+class _Reader(Reader):
+    """:class:`rosbags.rosbag2.Reader`, a bag folder's sqlite3 storages opened by :class:`_FolderSqlite3`."""
+
+    STORAGE_PLUGINS = {**Reader.STORAGE_PLUGINS, "dir": _FolderReader}
+
+
+def _load_yaml(text: str) -> Any:
+    """``yaml.safe_load`` through libyaml when PyYAML has it (the same values, about 8x faster); a document
+    it refuses is parsed again the plain way, so that the error is the plain one."""
+    fast = getattr(yaml, "CSafeLoader", None)
+    if fast is not None:
+        try:
+            return yaml.load(text, Loader=fast)  # noqa: S506 (the safe loader)
+        except yaml.YAMLError:
+            pass
+    return yaml.safe_load(text)
 
 
 def _describe(exc: BaseException) -> str:
@@ -84,7 +161,8 @@ class BagReader:
         target = self._target()
         self._check_storage_files(target)
         try:
-            self._reader = Reader(target)
+            self._target_path = target
+            self._reader = _Reader(target)
             self._reader.open()
         except READ_ERRORS as exc:
             self._reader = None
@@ -119,7 +197,7 @@ class BagReader:
                 return files[0]
             raise BagError(f"{path} is not a rosbag2: no metadata.yaml")
         try:
-            info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
+            info = _load_yaml(meta.read_text())["rosbag2_bagfile_information"]
             self.version = int(info["version"])
             self.storage_id = str(info.get("storage_identifier", ""))
         except READ_ERRORS as exc:
@@ -226,9 +304,21 @@ class BagReader:
         try:
             yield by_key, (self.reader.messages(connections=conns) if conns else iter(())), seen
         except READ_ERRORS as exc:
-            raise BagError(f"cannot read bag {self.path} (corrupt or truncated?): {_describe(exc)}") from exc
+            self._read_error(exc)
         if conns:
             self._check_counts(topics, seen)
+
+    def _read_error(self, exc: BaseException) -> None:
+        """Raise the :class:`BagError` of a read that failed: what the plain rosbags open says of the bag
+        when it refuses it (it scans every sqlite3 database, which :class:`_FolderSqlite3` does not), else
+        the read error."""
+        if isinstance(self._reader, Reader) and isinstance(self._reader.storage, _FolderReader):
+            try:
+                with Reader(self._target_path):
+                    pass
+            except READ_ERRORS as plain:
+                raise BagError(f"cannot read bag {self.path}: {_describe(plain)}") from plain
+        raise BagError(f"cannot read bag {self.path} (corrupt or truncated?): {_describe(exc)}") from exc
 
     def _check_counts(self, topics: list[TopicInfo], seen: dict[str, int]) -> None:
         for topic in topics:

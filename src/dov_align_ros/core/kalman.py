@@ -184,11 +184,9 @@ class FineAlignmentFilter:
 
     def take_feedback(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Return ``(phi, dV)`` for the strapdown and reset them in the state (closed loop)."""
-        phi = self.x[PHI].copy()
-        dv = self.x[DV].copy()
-        self.x[PHI] = 0.0
-        self.x[DV] = 0.0
-        return phi, dv
+        fed = self.x[:DV.stop].copy()
+        self.x[:DV.stop] = 0.0
+        return fed[PHI], fed[DV]
 
     def set_integral_prior(self, J: NDArray[np.float64], noise_cov: NDArray[np.float64]) -> None:
         """``psi`` at the start as ``J x + nu`` (``J`` (3, 15) on the other states, ``nu`` with covariance

@@ -359,10 +359,11 @@ class AlignmentPipeline:
         prev = t_prev
         lag, tau, lever_rate = means
         E_mid, C_n_in0_end, C_last_rz = frames
+        C_mean = C_sum / counts[:, None, None]
+        t_end, th_end, n, tau_l = t[ends].tolist(), th[ends].tolist(), counts.tolist(), tau.tolist()
         for j, k1 in enumerate(ends.tolist()):
-            chunk = Chunk(prev, float(t[k1]), S[j], C_sum[j] / counts[j], C[k1], float(th[k1]), Q_sum[j],
-                          Qthd_sum[j], int(counts[j]), lag[j], float(tau[j]), lever_rate[j], E_mid[j],
-                          C_n_in0_end[j], C_last_rz[j])
+            chunk = Chunk(prev, t_end[j], S[j], C_mean[j], C[k1], th_end[j], Q_sum[j], Qthd_sum[j], int(n[j]),
+                          lag[j], tau_l[j], lever_rate[j], E_mid[j], C_n_in0_end[j], C_last_rz[j])
             prev = chunk.t_end
             st.last = LastSample(chunk.t_end, chunk.C_last, f_ip0[k1], chunk.theta_end)
             st.gyro_lsq.add_sums(gyro_sums[j])
@@ -482,8 +483,9 @@ class AlignmentPipeline:
         C_n_in0 = ch.C_n_in0_end
         st.v = v - dv
         # C <- (I + [phi x]) C in n at the step's end. (A carries every step's round-off on to the end: in
-        # this form, as since the filter was written, so that its last bits are those of earlier figures)
-        A = st.A = C_n_in0 @ rotvec_to_dcm(phi) @ C_n_in0.T @ A
+        # this form, as since the filter was written, so that its last bits are those of earlier figures;
+        # ndarray.dot gives matmul's bits here)
+        A = st.A = C_n_in0.dot(rotvec_to_dcm(phi)).dot(C_n_in0.T).dot(A)
         st.revolution.add(ch.theta_end, C_n_in0.T.dot(A).dot(ch.C_last_rz))
         if ch.t_end >= self._fine_end_s() - 1e-9:
             self._freeze()

@@ -41,7 +41,7 @@ Block = tuple[NDArray[np.int64], Vec, Vec, Vec]
 """Samples waiting for their filter step: (stamps ns, omega_p, f_p, theta)."""
 
 
-@dataclass
+@dataclass(slots=True)
 class Chunk:
     """One filter step, pre-integrated: everything the coarse and fine stages need from its samples.
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 import importlib
 import sqlite3
 import struct
+from collections import Counter
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -127,6 +128,32 @@ class _Reader(Reader):
     STORAGE_PLUGINS = {**Reader.STORAGE_PLUGINS, "dir": _FolderReader}
 
 
+@dataclass(frozen=True)
+class _Query:
+    """One storage file's rows of the topics read, as rosbags' sqlite3 storage selects them."""
+
+    dbconn: apsw.Connection
+    sql: str
+    args: tuple[int, ...]
+    topic_of: dict[int, TopicInfo]  # the topic of each topic id of the file
+
+    def rows(self) -> Iterator[tuple[int, int, bytes]]:
+        """(topic id, timestamp, data) rows in the storage's order: the query runs at the first row."""
+        yield from self.dbconn.execute(self.sql, self.args)
+
+
+def _sqlite3_sql(ids: tuple[int, ...]) -> str:
+    """The query of :meth:`rosbags.rosbag2.storage_sqlite3.Sqlite3Reader.messages` (no time limits), to
+    the character: the same statement with the same bindings steps through rows in the same order (ties
+    of ``ORDER BY timestamp`` included) in the same SQLite (apsw's)."""
+    return " ".join([
+        "SELECT topics.id,messages.timestamp,messages.data",
+        "FROM messages JOIN topics ON messages.topic_id=topics.id",
+        f'WHERE topics.id IN ({",".join("?" for _ in ids)})',
+        "ORDER BY timestamp",
+    ])
+
+
 def _load_yaml(text: str) -> Any:
     """``yaml.safe_load`` through libyaml when PyYAML has it (the same values, about 8x faster); a document
     it refuses is parsed again the plain way, so that the error is the plain one."""
@@ -158,6 +185,7 @@ class BagReader:
         self.warnings: list[str] = []
         self._reader: Reader | None = None
         self._expected: dict[str, int] = {}
+        self._direct = True  # sqlite3 rows fetched straight from the databases (False: through rosbags)
         target = self._target()
         self._check_storage_files(target)
         try:
@@ -271,7 +299,10 @@ class BagReader:
                 ) -> Iterator[tuple[list[TopicInfo], list[int], list[bytes]]]:
         """:meth:`messages` in lists of ``size`` (the last one shorter): (topics, bag timestamps ns, CDR
         bytes), with the same errors and the same count check at the end."""
-        with self._reading(list(topics)) as (by_key, rows, seen):
+        with self._reading(list(topics)) as (by_key, rows, seen, queries):
+            if queries is not None:
+                yield from self._direct_batches(queries, size, seen)
+                return
             while True:
                 chunk = list(islice(rows, size))
                 if not chunk:
@@ -281,12 +312,47 @@ class BagReader:
                     seen[topic.name] += 1
                 yield tops, [int(row[1]) for row in chunk], [row[2] for row in chunk]
 
+    @staticmethod
+    def _direct_batches(queries: list[_Query], size: int, seen: dict[str, int]
+                        ) -> Iterator[tuple[list[TopicInfo], list[int], list[bytes]]]:
+        """The batches of :meth:`batches` from the storage files' rows, fetched a batch at a time (a
+        batch may span two files, as it does through rosbags)."""
+        tops: list[TopicInfo] = []
+        stamps: list[int] = []
+        datas: list[bytes] = []
+        for query in queries:
+            rows = query.rows()
+            topic_of = query.topic_of
+            while True:
+                chunk = list(islice(rows, size - len(datas)))
+                if not chunk:
+                    break
+                ids, ts, data = zip(*chunk)
+                tops.extend(map(topic_of.__getitem__, ids))
+                stamps.extend(map(int, ts))
+                datas.extend(data)
+                for tid, n in Counter(ids).items():
+                    seen[topic_of[tid].name] += n
+                if len(datas) == size:
+                    yield tops, stamps, datas
+                    tops, stamps, datas = [], [], []
+        if datas:
+            yield tops, stamps, datas
+
     def messages(self, topics: Iterable[TopicInfo]) -> Iterator[tuple[TopicInfo, int, bytes]]:
         """(topic, bag timestamp ns, CDR bytes) in timestamp order; errors become :class:`BagError`.
 
         At the end the count of each topic is checked against the metadata.
         """
-        with self._reading(list(topics)) as (by_key, rows, seen):
+        with self._reading(list(topics)) as (by_key, rows, seen, queries):
+            if queries is not None:
+                for query in queries:
+                    topic_of = query.topic_of
+                    for tid, timestamp, data in query.rows():
+                        topic = topic_of[tid]
+                        seen[topic.name] += 1
+                        yield topic, int(timestamp), data
+                return
             for conn, timestamp, data in rows:
                 topic = by_key[(conn.topic, conn.msgtype)]
                 seen[topic.name] += 1
@@ -295,18 +361,67 @@ class BagReader:
     @contextmanager
     def _reading(self, topics: list[TopicInfo]) -> Iterator[tuple[dict[tuple[str, str], TopicInfo],
                                                                   Iterator[tuple[Connection, int, bytes]],
-                                                                  dict[str, int]]]:
+                                                                  dict[str, int], list[_Query] | None]]:
         """The bag's rows of ``topics``, the topic of each (topic name, message type) and a count per topic
         for the reader to keep: read errors become :class:`BagError`, and once every row has been read
-        the counts are checked against the metadata (not when the reader stops early)."""
+        the counts are checked against the metadata (not when the reader stops early). For a sqlite3 bag
+        the rows come as the queries rosbags would run (:meth:`_sqlite3_queries`; then no row iterator)."""
         by_key, conns = _connections(topics)
         seen: dict[str, int] = {t.name: 0 for t in topics}
         try:
-            yield by_key, (self.reader.messages(connections=conns) if conns else iter(())), seen
+            queries = self._sqlite3_queries(conns, by_key) if conns else None
+            rows: Iterator[tuple[Connection, int, bytes]] = iter(())
+            if conns and queries is None:
+                rows = self.reader.messages(connections=conns)
+            yield by_key, rows, seen, queries
         except READ_ERRORS as exc:
             self._read_error(exc)
         if conns:
             self._check_counts(topics, seen)
+
+    def _sqlite3_queries(self, conns: list[Connection], by_key: dict[tuple[str, str], TopicInfo]
+                         ) -> list[_Query] | None:
+        """The SQL queries ``self.reader.messages(connections=conns)`` runs, one per storage file in the
+        order it reads them (a folder's files one after the other, no merge), and the topic each row's
+        topic id stands for; None unless the bag is sqlite3 storage read as rosbags 0.10 reads it (a bag
+        folder of .db3 files not compressed per message, or one .db3 file): then rosbags reads."""
+        reader = self._reader
+        if not self._direct or type(reader) is not _Reader or not reader.is_open:
+            return None
+        folder = reader.storage
+        if type(folder) is Sqlite3Reader:  # a .db3 file alone: its connections are the bag's
+            if folder.dbconn is None:
+                return None
+            storage_ids = {c.id for c in folder.connections}
+            if any(c.owner is not folder or c.id not in storage_ids for c in conns):
+                return None
+            ids = tuple({c.id for c in conns})
+            own = {c.id: c for c in folder.connections}
+            return [_Query(folder.dbconn, _sqlite3_sql(ids), ids,
+                           {i: by_key[(own[i].topic, own[i].msgtype)] for i in ids})]
+        if type(folder) is not _FolderReader or folder.metadata.compression_mode == "message":
+            return None
+        if not all(type(st) is _FolderSqlite3 and st.dbconn is not None for st in folder.storages):
+            return None
+        queries = []
+        for storage in folder.storages:  # DirectoryReader.messages, its connection matching as it is
+            assert isinstance(storage, _FolderSqlite3)
+            connmap: dict[int, Connection] = {
+                x.id: conn
+                for x in storage.connections
+                if (conn := next((y for y in conns
+                                  if y.topic == x.topic and y.msgtype == x.msgtype and y.ext == x.ext
+                                  and (not x.digest or not y.digest or y.digest == x.digest)), None))
+                is not None
+            }
+            storage_conns = [x for x in storage.connections if x.id in connmap]
+            if not storage_conns:
+                continue
+            ids = tuple({x.id for x in storage_conns})
+            assert storage.dbconn is not None
+            queries.append(_Query(storage.dbconn, _sqlite3_sql(ids), ids,
+                                  {i: by_key[(connmap[i].topic, connmap[i].msgtype)] for i in ids}))
+        return queries
 
     def _read_error(self, exc: BaseException) -> None:
         """Raise the :class:`BagError` of a read that failed: what the plain rosbags open says of the bag

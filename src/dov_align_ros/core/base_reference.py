@@ -168,8 +168,8 @@ class BaseReference:
         self._bump_limit = math.nan  # median detection threshold of the last search (rad)
         self._closed = False  # end of data: bumps are then looked for under a modelled sway too
         self._sway: SwayStep | None = None  # the sway model of the first bump found under sway
-        # (offset, seconds, rotvecs)
-        self._rv_cache: tuple[float, int, list[NDArray[np.float64]]] | None = None
+        # (offset, seconds, rotvecs (seconds, 3))
+        self._rv_cache: tuple[float, int, NDArray[np.float64]] | None = None
         # second -> _step_at, once its windows are complete (for _rv_cache's offset)
         self._steps: dict[int, _Step] = {}
 
@@ -275,16 +275,19 @@ class BaseReference:
             raise RuntimeError("BaseReference: no samples yet")
         return self._P0
 
-    def _sec_rv(self, offset_s: float) -> list[NDArray[np.float64]]:
-        """Per second, the rotation vector of the mean attitude from the first sample's."""
+    def _sec_rv(self, offset_s: float) -> NDArray[np.float64]:
+        """Per second, the rotation vector of the mean attitude (:meth:`_mean_Q`) from the first
+        sample's (m, 3); the seconds not yet converted all at once."""
         c = self._rv_cache
         if c is None or c[0] != offset_s:
-            c = (offset_s, 0, [])
+            c = (offset_s, 0, np.zeros((0, 3)))
             self._steps = {}
-        rv = c[2]
-        for i in range(c[1], len(self._sec)):
-            rv.append(dcm_to_rotvec(self._mean_Q(self._sec[i], self._sec_n[i], offset_s) @ self._first().T))
-        self._rv_cache = (offset_s, len(self._sec), rv)
+        rv, m = c[2], len(self._sec)
+        if m > c[1]:
+            S = np.array(self._sec[c[1]:])
+            M = (S[:, 0] - offset_s * S[:, 3] @ _Z) / np.array(self._sec_n[c[1]:])[:, None, None]
+            rv = np.concatenate([rv, dcm_to_rotvec_many(orthonormalize_many(M) @ self._first().T)])
+        self._rv_cache = (offset_s, m, rv)
         return rv
 
     def bumps(self, offset_s: float = 0.0) -> list[Bump]:
@@ -335,7 +338,7 @@ class BaseReference:
             last = c
         return out
 
-    def _find_bumps_in_sway(self, rv: list[NDArray[np.float64]], offset_s: float) -> list[Bump] | None:
+    def _find_bumps_in_sway(self, rv: NDArray[np.float64], offset_s: float) -> list[Bump] | None:
         """Bumps under a modelled sway (None when the trace shows no sway: the local fits apply)."""
         t = np.array(self._sec_t)
         steps, limit, freqs = find_sway_steps(t, np.array(rv), BUMP_MIN_RAD, BUMP_SIGMAS, margin=GAP_S + 1,
@@ -360,7 +363,7 @@ class BaseReference:
         cs = np.array(self._sec_cs) * np.array(self._sec_n)[:, None]
         return np.asarray(np.cumsum(cs, axis=0) - 0.5 * cs, dtype=np.float64)
 
-    def _step_at(self, c: int, rv: list[NDArray[np.float64]]) -> _Step:
+    def _step_at(self, c: int, rv: NDArray[np.float64]) -> _Step:
         """(step, its white-noise 1-sigma, the line before it as (t_mean, intercept, slope)): line + step
         at second ``c`` fitted to the windows either side."""
         m = len(rv)

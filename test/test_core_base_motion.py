@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from dov_align_ros.core.base_motion import MovingBaseLsq, base_model
-from dov_align_ros.core.base_reference import MotionFigures
+from dov_align_ros.core.base_reference import GAP_S, WINDOW_S, MotionFigures, _step_fits
 from dov_align_ros.core.config import AlignmentConfig
 from dov_align_ros.core.dov_lsq import dov_from_base_force
 from dov_align_ros.core.earth import OMEGA_IE, omega_ie_n
@@ -283,3 +283,33 @@ def test_the_vibration_figure_keeps_its_digits(offset_s):
     assert vib == pytest.approx(direct, rel=1e-6)
     nudged = ref.figures(w_ip0 * (1.0 + 1e-13), offset_s).vibration_rms_rad
     assert abs(nudged - vib) < 1e-9 * ARCSEC
+
+
+@pytest.mark.parametrize("m", [9, 14, 40])
+def test_the_step_fits_are_the_least_squares_of_a_line_and_a_step(m):
+    """core.base_reference._step_fits, all candidate seconds at once in closed form, is the least squares
+    of ``[1, t - t_mean, 0 before | 1 after]`` on each candidate's windows (truncated at the data's ends)
+    fitted one by one: the step, its 1-sigma from the residuals and the line before it; where a window
+    is empty or there are fewer than five seconds, zeros and an infinite 1-sigma."""
+    rng = np.random.default_rng(m)
+    t = np.arange(m) + 0.5 + rng.normal(0.0, 1e-3, m)
+    rv = 0.03 * rng.normal(size=3) + np.outer(t, 7e-5 * rng.normal(size=3)) + rng.normal(0.0, 1e-7, (m, 3))
+    rv[m // 2:] += 2e-5
+    cs = np.arange(-1, m + 1)
+    step, white, t_mean, c0, c1 = _step_fits(t, rv, cs)
+    for k, c in enumerate(cs):
+        left = list(range(max(0, c - GAP_S - WINDOW_S), max(0, c - GAP_S)))
+        right = list(range(min(m, c + GAP_S), min(m, c + GAP_S + WINDOW_S)))
+        if not left or not right or len(left) + len(right) < 5:
+            assert white[k] == math.inf and t_mean[k] == 0.0
+            assert not (step[k].any() or c0[k].any() or c1[k].any())
+            continue
+        idx = left + right
+        tm = float(t[idx].mean())
+        H = np.column_stack([np.ones(len(idx)), t[idx] - tm, [0.0] * len(left) + [1.0] * len(right)])
+        coef, *_ = np.linalg.lstsq(H, rv[idx], rcond=None)
+        sigma = math.sqrt(float(((rv[idx] - H @ coef) ** 2).sum()) / (3 * max(1, len(idx) - 3)))
+        assert t_mean[k] == pytest.approx(tm, abs=1e-12)
+        assert np.allclose(step[k], coef[2], rtol=0, atol=1e-15)
+        assert np.allclose([c0[k], c1[k]], [coef[0], coef[1]], rtol=0, atol=1e-15)
+        assert white[k] == pytest.approx(sigma * math.sqrt(float(np.linalg.inv(H.T @ H)[2, 2])), rel=1e-9)

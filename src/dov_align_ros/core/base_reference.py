@@ -117,8 +117,10 @@ class MotionFigures:
 _Z = skew(np.array([0.0, 0.0, 1.0]))
 _Line = tuple[float, NDArray[np.float64], NDArray[np.float64]]
 """A fitted line of rotation vectors: (t_mean, intercept, slope)."""
-_Step = tuple[NDArray[np.float64], float, _Line]
-"""A fitted step at a second: (step, its white-noise 1-sigma, the line before it)."""
+_Fits = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+              NDArray[np.float64]]
+"""Fitted steps per candidate second: (steps (m, 3), their white-noise 1-sigmas (m,), and the lines before
+them: t_means (m,), intercepts (m, 3), slopes (m, 3)); no fit: zeros, ``inf``."""
 _Rows = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
 """A block of samples: times, attitudes ``Q`` and their weights (or encoder rates)."""
 
@@ -170,8 +172,8 @@ class BaseReference:
         self._sway: SwayStep | None = None  # the sway model of the first bump found under sway
         # (offset, seconds, rotvecs (seconds, 3))
         self._rv_cache: tuple[float, int, NDArray[np.float64]] | None = None
-        # second -> _step_at, once its windows are complete (for _rv_cache's offset)
-        self._steps: dict[int, _Step] = {}
+        # the fits of the first seconds, as far as their windows are complete (for _rv_cache's offset)
+        self._steps: _Fits | None = None
 
     # ------------------------------------------------------------------ input
     def add(self, t_s: NDArray[np.float64], Q: NDArray[np.float64], w3: NDArray[np.float64],
@@ -281,7 +283,7 @@ class BaseReference:
         c = self._rv_cache
         if c is None or c[0] != offset_s:
             c = (offset_s, 0, np.zeros((0, 3)))
-            self._steps = {}
+            self._steps = None
         rv, m = c[2], len(self._sec)
         if m > c[1]:
             S = np.array(self._sec[c[1]:])
@@ -310,16 +312,7 @@ class BaseReference:
             found = self._find_bumps_in_sway(rv, offset_s)
             if found is not None:
                 return found
-        steps = np.zeros((m, 3))
-        white = np.full(m, np.inf)
-        lines: dict[int, _Line] = {}
-        for c in range(GAP_S + 1, m - GAP_S):
-            got = self._steps.get(c)
-            if got is None:
-                got = self._step_at(c, rv)
-                if c + GAP_S + WINDOW_S <= m:  # both windows complete: this fit stays as it is
-                    self._steps[c] = got
-            steps[c], white[c], lines[c] = got
+        steps, white, t_mean, c0, c1 = self._fits(rv)
         size = np.linalg.norm(steps, axis=1)
         scored = size[GAP_S + 1:m - GAP_S]
         robust = float(np.median(scored)) if len(scored) else 0.0
@@ -334,7 +327,7 @@ class BaseReference:
                 continue
             if size[c] < size[max(0, c - GAP_S):c + GAP_S + 1].max():
                 continue  # not the largest step about here
-            out.append(self._locate(c, steps[c], lines[c], offset_s))
+            out.append(self._locate(c, steps[c], (float(t_mean[c]), c0[c], c1[c]), offset_s))
             last = c
         return out
 
@@ -363,23 +356,27 @@ class BaseReference:
         cs = np.array(self._sec_cs) * np.array(self._sec_n)[:, None]
         return np.asarray(np.cumsum(cs, axis=0) - 0.5 * cs, dtype=np.float64)
 
-    def _step_at(self, c: int, rv: NDArray[np.float64]) -> _Step:
-        """(step, its white-noise 1-sigma, the line before it as (t_mean, intercept, slope)): line + step
-        at second ``c`` fitted to the windows either side."""
+    def _fits(self, rv: NDArray[np.float64]) -> _Fits:
+        """The fits (:func:`_step_fits`) at every candidate second ``GAP_S < c < m - GAP_S`` of the
+        seconds' rotation vectors ``rv`` (m, 3); those whose windows are complete (``c + GAP_S + WINDOW_S
+        <= m``) are kept and not fitted again."""
         m = len(rv)
-        left = list(range(max(0, c - GAP_S - WINDOW_S), max(0, c - GAP_S)))
-        right = list(range(min(m, c + GAP_S), min(m, c + GAP_S + WINDOW_S)))
-        idx = left + right
-        if len(left) < 1 or len(right) < 1 or len(idx) < 5:
-            return np.zeros(3), math.inf, (0.0, np.zeros(3), np.zeros(3))
-        t = np.array([self._sec_t[i] for i in idx])
-        t_mean = float(t.mean())
-        H = np.column_stack([np.ones(len(idx)), t - t_mean, [0.0] * len(left) + [1.0] * len(right)])
-        Y = np.array([rv[i] for i in idx])
-        coef, *_ = np.linalg.lstsq(H, Y, rcond=None)
-        res = Y - H @ coef
-        sigma = math.sqrt(float((res**2).sum()) / (3 * max(1, len(idx) - 3)))
-        return coef[2], sigma * math.sqrt(float(np.linalg.inv(H.T @ H)[2, 2])), (t_mean, coef[0], coef[1])
+        kept = self._steps
+        k = 0 if kept is None else len(kept[1])
+        lo, hi = max(k, GAP_S + 1), m - GAP_S
+        out: _Fits = (np.zeros((m, 3)), np.full(m, np.inf), np.zeros(m), np.zeros((m, 3)), np.zeros((m, 3)))
+        if kept is not None:
+            for a, b in zip(out, kept):
+                a[:k] = b
+        if hi > lo:
+            base = max(0, lo - GAP_S - WINDOW_S)
+            new = _step_fits(np.array(self._sec_t[base:m]), rv[base:], np.arange(lo - base, hi - base))
+            for a, b in zip(out, new):
+                a[lo:hi] = b
+        done = m - GAP_S - WINDOW_S + 1  # both windows complete below this: those fits stay as they are
+        if done > k:
+            self._steps = (out[0][:done], out[1][:done], out[2][:done], out[3][:done], out[4][:done])
+        return out
 
     def _locate(self, c: int, step: NDArray[np.float64],
                 line: _Line | Callable[[NDArray[np.float64]], NDArray[np.float64]], offset_s: float) -> Bump:
@@ -500,6 +497,52 @@ class BaseReference:
                      for b in bumps]
         fig.bump_limit_rad = self._bump_limit
         return fig
+
+
+def _step_fits(t: NDArray[np.float64], rv: NDArray[np.float64], cs: NDArray[np.int64]) -> _Fits:
+    """Line + step at each candidate second ``c`` of ``cs`` (K,), fitted to the rotation vectors ``rv``
+    (m, 3) at the times ``t`` (m,) of the :data:`WINDOW_S` seconds before ``c - GAP_S`` and after
+    ``c + GAP_S`` (truncated at the ends of the data): (steps (K, 3), their white-noise 1-sigmas (K,),
+    and the line before each as t_means (K,), intercepts at the t_mean (K, 3), slopes (K, 3)); fewer
+    than one second on a side or five in all: zeros and ``inf``.
+
+    The least squares of ``[1, t - t_mean, 0 before | 1 after]`` in closed form, all candidates at once
+    (windows of fixed size with 0/1 weights): a mean per side and the slope common to both, from the
+    times and values centred per side; the step is the difference of the two lines at one time, its
+    1-sigma ``sigma sqrt(1/n_before + 1/n_after + (tbar_after - tbar_before)^2 / Sxx)`` (the step's
+    element of ``(H^T H)^-1``) with ``sigma^2`` the residuals' sum of squares over ``3 (n - 3)``."""
+    m = len(t)
+    k = np.arange(WINDOW_S)
+    out = []
+    for first in (cs[:, None] - GAP_S - WINDOW_S + k, cs[:, None] + GAP_S + k):  # before, after
+        w = ((first >= 0) & (first < m)).astype(np.float64)
+        i = np.clip(first, 0, m - 1)
+        n = w.sum(axis=1)
+        nn = np.maximum(n, 1.0)
+        tt, y = t[i], rv[i]
+        tbar = (w * tt).sum(axis=1) / nn
+        ybar = (w[:, :, None] * y).sum(axis=1) / nn[:, None]
+        x = w * (tt - tbar[:, None])
+        dy = w[:, :, None] * (y - ybar[:, None])
+        out.append((w, n, tt, tbar, ybar, x, dy))
+    (wb, nb, tb, tbar_b, ybar_b, xb, dyb), (wa, na, ta, tbar_a, ybar_a, xa, dya) = out
+    n = nb + na
+    ok = (nb >= 1) & (na >= 1) & (n >= 5)
+    sxx = np.where(ok, (xb**2).sum(axis=1) + (xa**2).sum(axis=1), 1.0)
+    slope = ((xb[:, :, None] * dyb).sum(axis=1) + (xa[:, :, None] * dya).sum(axis=1)) / sxx[:, None]
+    step = ybar_a - ybar_b - slope * (tbar_a - tbar_b)[:, None]
+    t_mean = ((wb * tb).sum(axis=1) + (wa * ta).sum(axis=1)) / np.where(ok, n, 1.0)
+    c0 = ybar_b + slope * (t_mean - tbar_b)[:, None]
+    rss = ((dyb - xb[:, :, None] * slope[:, None]) ** 2).sum(axis=(1, 2)) + (
+        (dya - xa[:, :, None] * slope[:, None]) ** 2).sum(axis=(1, 2))
+    sigma = np.sqrt(rss / (3.0 * np.maximum(1.0, n - 3.0)))
+    white = sigma * np.sqrt(1.0 / np.maximum(nb, 1.0) + 1.0 / np.maximum(na, 1.0)
+                            + (tbar_a - tbar_b) ** 2 / sxx)
+    bad = ~ok
+    for a in (step, t_mean, c0, slope):
+        a[bad] = 0.0
+    white[bad] = np.inf
+    return step, white, t_mean, c0, slope
 
 
 def _spread_sums(t: NDArray[np.float64], Q: NDArray[np.float64], theta_dot: NDArray[np.float64],

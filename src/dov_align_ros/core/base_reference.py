@@ -394,9 +394,11 @@ class BaseReference:
             Qa = self._mean_Q(self._sec[k1], self._sec_n[k1], offset_s)
             return Bump(self._sec_t[k0], self._sec_t[k1], Qb, Qa, size)
         t = tt[sel]
-        Qs = [self._mean_Q(self._ten_S[i], self._ten_nn[i], offset_s) for i in sel]
-        P0 = self._first()
-        rv = np.array([dcm_to_rotvec(Q @ P0.T) for Q in Qs])
+        # the tenths' mean attitudes (_mean_Q), all at once
+        S = np.array([self._ten_S[i] for i in sel])
+        nn = np.array([self._ten_nn[i] for i in sel], dtype=np.float64)
+        Qs = orthonormalize_many((S[:, 0] - offset_s * S[:, 1] @ _Z) / nn[:, None, None])
+        rv = dcm_to_rotvec_many(Qs @ self._first().T)
         if callable(line):
             base = line(t)
         else:
@@ -408,7 +410,7 @@ class BaseReference:
         below = np.flatnonzero(prog[:first_above] < 0.1)
         i0 = max(0, (int(below[-1]) if len(below) else 0) - RAMP_MARGIN)
         i1 = min(len(t) - 1, max(first_above, i0 + 1) + RAMP_MARGIN)
-        return Bump(float(t[i0]), float(t[i1]), Qs[i0], Qs[i1], size)
+        return Bump(float(t[i0]), float(t[i1]), Qs[i0].copy(), Qs[i1].copy(), size)
 
     # ------------------------------------------------------------------ output
     def _segments(self, bumps: list[Bump]) -> list[tuple[int, int]]:

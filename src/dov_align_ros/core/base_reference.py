@@ -142,6 +142,52 @@ def _earth_removed(t: float, Q: NDArray[np.float64], Om: NDArray[np.float64]) ->
     return G
 
 
+def _step_fits(t: NDArray[np.float64], rv: NDArray[np.float64], cs: NDArray[np.int64]) -> _Fits:
+    """Line + step at each candidate second ``c`` of ``cs`` (K,), fitted to the rotation vectors ``rv``
+    (m, 3) at the times ``t`` (m,) of the :data:`WINDOW_S` seconds before ``c - GAP_S`` and after
+    ``c + GAP_S`` (truncated at the ends of the data): (steps (K, 3), their white-noise 1-sigmas (K,),
+    and the line before each as t_means (K,), intercepts at the t_mean (K, 3), slopes (K, 3)); fewer
+    than one second on a side or five in all: zeros and ``inf``.
+
+    The least squares of ``[1, t - t_mean, 0 before | 1 after]`` in closed form, all candidates at once
+    (windows of fixed size with 0/1 weights): a mean per side and the slope common to both, from the
+    times and values centred per side; the step is the difference of the two lines at one time, its
+    1-sigma ``sigma sqrt(1/n_before + 1/n_after + (tbar_after - tbar_before)^2 / Sxx)`` (the step's
+    element of ``(H^T H)^-1``) with ``sigma^2`` the residuals' sum of squares over ``3 (n - 3)``."""
+    m = len(t)
+    k = np.arange(WINDOW_S)
+    out = []
+    for first in (cs[:, None] - GAP_S - WINDOW_S + k, cs[:, None] + GAP_S + k):  # before, after
+        w = ((first >= 0) & (first < m)).astype(np.float64)
+        i = np.clip(first, 0, m - 1)
+        n = w.sum(axis=1)
+        nn = np.maximum(n, 1.0)
+        tt, y = t[i], rv[i]
+        tbar = (w * tt).sum(axis=1) / nn
+        ybar = (w[:, :, None] * y).sum(axis=1) / nn[:, None]
+        x = w * (tt - tbar[:, None])
+        dy = w[:, :, None] * (y - ybar[:, None])
+        out.append((w, n, tt, tbar, ybar, x, dy))
+    (wb, nb, tb, tbar_b, ybar_b, xb, dyb), (wa, na, ta, tbar_a, ybar_a, xa, dya) = out
+    n = nb + na
+    ok = (nb >= 1) & (na >= 1) & (n >= 5)
+    sxx = np.where(ok, (xb**2).sum(axis=1) + (xa**2).sum(axis=1), 1.0)
+    slope = ((xb[:, :, None] * dyb).sum(axis=1) + (xa[:, :, None] * dya).sum(axis=1)) / sxx[:, None]
+    step = ybar_a - ybar_b - slope * (tbar_a - tbar_b)[:, None]
+    t_mean = ((wb * tb).sum(axis=1) + (wa * ta).sum(axis=1)) / np.where(ok, n, 1.0)
+    c0 = ybar_b + slope * (t_mean - tbar_b)[:, None]
+    rss = ((dyb - xb[:, :, None] * slope[:, None]) ** 2).sum(axis=(1, 2)) + (
+        (dya - xa[:, :, None] * slope[:, None]) ** 2).sum(axis=(1, 2))
+    sigma = np.sqrt(rss / (3.0 * np.maximum(1.0, n - 3.0)))
+    white = sigma * np.sqrt(1.0 / np.maximum(nb, 1.0) + 1.0 / np.maximum(na, 1.0)
+                            + (tbar_a - tbar_b) ** 2 / sxx)
+    bad = ~ok
+    for a in (step, t_mean, c0, slope):
+        a[bad] = 0.0
+    white[bad] = np.inf
+    return step, white, t_mean, c0, slope
+
+
 class BaseReference:
     """Per-second sums of the base attitude, bump detection, the reference and the motion figures.
 
@@ -499,52 +545,6 @@ class BaseReference:
                      for b in bumps]
         fig.bump_limit_rad = self._bump_limit
         return fig
-
-
-def _step_fits(t: NDArray[np.float64], rv: NDArray[np.float64], cs: NDArray[np.int64]) -> _Fits:
-    """Line + step at each candidate second ``c`` of ``cs`` (K,), fitted to the rotation vectors ``rv``
-    (m, 3) at the times ``t`` (m,) of the :data:`WINDOW_S` seconds before ``c - GAP_S`` and after
-    ``c + GAP_S`` (truncated at the ends of the data): (steps (K, 3), their white-noise 1-sigmas (K,),
-    and the line before each as t_means (K,), intercepts at the t_mean (K, 3), slopes (K, 3)); fewer
-    than one second on a side or five in all: zeros and ``inf``.
-
-    The least squares of ``[1, t - t_mean, 0 before | 1 after]`` in closed form, all candidates at once
-    (windows of fixed size with 0/1 weights): a mean per side and the slope common to both, from the
-    times and values centred per side; the step is the difference of the two lines at one time, its
-    1-sigma ``sigma sqrt(1/n_before + 1/n_after + (tbar_after - tbar_before)^2 / Sxx)`` (the step's
-    element of ``(H^T H)^-1``) with ``sigma^2`` the residuals' sum of squares over ``3 (n - 3)``."""
-    m = len(t)
-    k = np.arange(WINDOW_S)
-    out = []
-    for first in (cs[:, None] - GAP_S - WINDOW_S + k, cs[:, None] + GAP_S + k):  # before, after
-        w = ((first >= 0) & (first < m)).astype(np.float64)
-        i = np.clip(first, 0, m - 1)
-        n = w.sum(axis=1)
-        nn = np.maximum(n, 1.0)
-        tt, y = t[i], rv[i]
-        tbar = (w * tt).sum(axis=1) / nn
-        ybar = (w[:, :, None] * y).sum(axis=1) / nn[:, None]
-        x = w * (tt - tbar[:, None])
-        dy = w[:, :, None] * (y - ybar[:, None])
-        out.append((w, n, tt, tbar, ybar, x, dy))
-    (wb, nb, tb, tbar_b, ybar_b, xb, dyb), (wa, na, ta, tbar_a, ybar_a, xa, dya) = out
-    n = nb + na
-    ok = (nb >= 1) & (na >= 1) & (n >= 5)
-    sxx = np.where(ok, (xb**2).sum(axis=1) + (xa**2).sum(axis=1), 1.0)
-    slope = ((xb[:, :, None] * dyb).sum(axis=1) + (xa[:, :, None] * dya).sum(axis=1)) / sxx[:, None]
-    step = ybar_a - ybar_b - slope * (tbar_a - tbar_b)[:, None]
-    t_mean = ((wb * tb).sum(axis=1) + (wa * ta).sum(axis=1)) / np.where(ok, n, 1.0)
-    c0 = ybar_b + slope * (t_mean - tbar_b)[:, None]
-    rss = ((dyb - xb[:, :, None] * slope[:, None]) ** 2).sum(axis=(1, 2)) + (
-        (dya - xa[:, :, None] * slope[:, None]) ** 2).sum(axis=(1, 2))
-    sigma = np.sqrt(rss / (3.0 * np.maximum(1.0, n - 3.0)))
-    white = sigma * np.sqrt(1.0 / np.maximum(nb, 1.0) + 1.0 / np.maximum(na, 1.0)
-                            + (tbar_a - tbar_b) ** 2 / sxx)
-    bad = ~ok
-    for a in (step, t_mean, c0, slope):
-        a[bad] = 0.0
-    white[bad] = np.inf
-    return step, white, t_mean, c0, slope
 
 
 def _spread_sums(t: NDArray[np.float64], Q: NDArray[np.float64], theta_dot: NDArray[np.float64],

@@ -94,6 +94,41 @@ def test_moving_lsq_does_not_depend_on_the_block_split():
     assert a.solve(w, 1e-3).f_bref.tolist() == b.solve(w, 1e-3).f_bref.tolist()
 
 
+def test_the_tenth_sums_are_each_tenths_own_sums_for_any_block_split():
+    """The 0.1-s means locating a bump's ramp: summed a block at a time (tenths of equal length at once),
+    bit for bit each tenth's samples summed alone, whatever the blocks (one spanning several blocks too)."""
+    from dov_align_ros.core.base_reference import BaseReference
+    rng = np.random.default_rng(3)
+    n = 2000
+    t = np.cumsum(np.where(rng.uniform(size=n) < 0.02, 0.03, 0.01)) - 0.01
+    t[500:700] = t[500] + np.arange(200) * 1e-4  # 200 samples in two tenths, spanning blocks
+    t[700:] += t[699] - t[700] + 0.01
+    Q = np.eye(3) + 1e-3 * rng.normal(size=(n, 3, 3))
+    w3 = np.column_stack([np.ones(n), rng.normal(size=n), rng.normal(size=n)])
+    td, th = rng.normal(size=n), rng.uniform(0.0, 6.0, n)
+    cs = np.column_stack([np.cos(th), np.sin(th)])
+    refs = []
+    for block in (n, 777, 37, 1):
+        br = BaseReference()
+        for k in range(0, n, block):
+            sl = slice(k, k + block)
+            br.add(t[sl], Q[sl], w3[sl], td[sl], cs[sl])
+        br.close()
+        refs.append(br)
+    ten = np.floor(t * 10.0).astype(np.int64)
+    starts = np.flatnonzero(np.concatenate([[True], ten[1:] != ten[:-1]]))
+    ends = np.append(starts[1:], n)
+    assert refs[0]._ten_nn == (ends - starts).tolist()
+    for i, (lo, hi) in enumerate(zip(starts, ends)):
+        own = np.stack([Q[lo:hi].sum(axis=0), np.einsum("k,kij->ij", td[lo:hi], Q[lo:hi])])
+        assert refs[0]._ten_t[i] == float(t[lo:hi].mean())
+        np.testing.assert_array_equal(refs[0]._ten_S[i], own)
+    for br in refs[1:]:
+        assert br._ten_t == refs[0]._ten_t and br._ten_nn == refs[0]._ten_nn
+        np.testing.assert_array_equal(np.array(br._ten_S), np.array(refs[0]._ten_S))
+        np.testing.assert_array_equal(np.array(br._sec), np.array(refs[0]._sec))
+
+
 def test_a_missing_sample_under_large_sway_does_not_move_the_reference():
     """The mean is over time: a lost sample's neighbours stand in for it (over samples, 5 deg of sway and
     15,000 samples would move the mean by ~1")."""

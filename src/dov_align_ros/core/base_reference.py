@@ -184,19 +184,36 @@ class BaseReference:
         sec = np.floor(t_s).astype(np.int64)
         ten = np.floor(t_s * 10.0).astype(np.int64)
         w6 = np.column_stack([w3, w3 * theta_dot[:, None]])
+        self._add_tenths(t_s, Q, theta_dot, ten)
         for lo, hi in _runs(sec):
             s = int(sec[lo])
             if self._cur_s is not None and s != self._cur_s:
                 self._close_second(float(t_s[lo]))
-            for a, b in _runs(ten[lo:hi]):
-                i = int(ten[lo + a])
-                if self._ten_i is not None and i != self._ten_i:
-                    self._close_tenth()
-                self._ten_i = i
-                sl = slice(lo + a, lo + b)
-                self._ten_buf.append((t_s[sl], Q[sl], theta_dot[sl]))
             self._cur_s = s
             self._cur_buf.append((t_s[lo:hi], Q[lo:hi], w6[lo:hi], cos_sin[lo:hi]))
+
+    def _add_tenths(self, t: NDArray[np.float64], Q: NDArray[np.float64], d: NDArray[np.float64],
+                    ten: NDArray[np.int64]) -> None:
+        """The block's samples into their tenths (runs of equal ``ten``): the open tenth goes on or
+        closes, the tenths complete within the block are summed at once, the last stays open."""
+        n = len(t)
+        starts = np.flatnonzero(np.concatenate([[True], ten[1:] != ten[:-1]]))
+        lo = 0
+        if self._ten_i is not None and int(ten[0]) == self._ten_i:  # the open tenth goes on
+            lo = int(starts[1]) if len(starts) > 1 else n
+            self._ten_buf.append((t[:lo], Q[:lo], d[:lo]))
+            starts = starts[1:]
+            if not len(starts):
+                return
+        self._close_tenth()
+        last = int(starts[-1])
+        if last > lo:
+            m, nn, S = _tenth_sums(t[lo:last], Q[lo:last], d[lo:last], starts[:-1] - lo)
+            self._ten_t.extend(m)
+            self._ten_S.extend(S)
+            self._ten_nn.extend(nn)
+        self._ten_i = int(ten[last])
+        self._ten_buf = [(t[last:], Q[last:], d[last:])]
 
     def _close_tenth(self) -> None:
         rows, self._ten_buf = self._ten_buf, []
@@ -498,6 +515,31 @@ def _time_weights(t: NDArray[np.float64], t_before: float | None, t_after: float
     nxt = np.concatenate([t[1:], [t_after if t_after is not None else 2 * t[-1] - prev[-1]]])
     w: NDArray[np.float64] = 0.5 * (nxt - prev)
     return w
+
+
+def _tenth_sums(t: NDArray[np.float64], Q: NDArray[np.float64], d: NDArray[np.float64],
+                starts: NDArray[np.intp]) -> tuple[list[float], list[int], list[NDArray[np.float64]]]:
+    """Per group of consecutive samples (from ``starts`` on): mean time, count, ``[sum Q, sum d Q]``
+    (2, 3, 3); bit for bit what :meth:`BaseReference._close_tenth` gives each group alone (``Q.sum(axis=0)``
+    and the einsum add the samples one after the other, the mean is numpy's sum of the times over the
+    count), groups of equal length at once."""
+    n_g = len(starts)
+    lens = np.diff(np.append(starts, len(t)))
+    tm = np.empty(n_g)
+    S = np.empty((n_g, 2, 9))
+    Q9 = Q.reshape(len(t), 9)
+    for L in np.unique(lens).tolist():
+        sel = np.flatnonzero(lens == L)
+        idx = starts[sel][:, None] + np.arange(L)
+        tm[sel] = t[idx].sum(axis=1) / L
+        Qg = Q9[idx]  # (g, L, 9)
+        Pg = d[idx][:, :, None] * Qg
+        s0, s1 = Qg[:, 0].copy(), Pg[:, 0].copy()
+        for j in range(1, L):  # in sample order
+            s0 += Qg[:, j]
+            s1 += Pg[:, j]
+        S[sel, 0], S[sel, 1] = s0, s1
+    return tm.tolist(), lens.tolist(), list(S.reshape(n_g, 2, 3, 3))
 
 
 def _runs(idx: NDArray[np.int64]) -> list[tuple[int, int]]:

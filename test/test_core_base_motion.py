@@ -129,6 +129,49 @@ def test_the_tenth_sums_are_each_tenths_own_sums_for_any_block_split():
         np.testing.assert_array_equal(np.array(br._sec), np.array(refs[0]._sec))
 
 
+def _rows_by_einsum(d: dict, alpha: np.ndarray) -> np.ndarray:
+    """The per-sample terms as first written (einsums over (N, 3, 3)): the reference for _rows' bits."""
+    M, Q, f, w3, c, s, w = d["M"], d["Q"], d["f"], d["w3"], d["c"], d["s"], d["w"]
+    n = len(f)
+    W = np.zeros((n, 3, 3))
+    W[:, 0, 1], W[:, 0, 2], W[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
+    W[:, 1, 0], W[:, 2, 0], W[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
+    K = np.einsum("kij,kjl->kil", W, W)
+    K[:, 0, 1] -= alpha[:, 2]
+    K[:, 0, 2] += alpha[:, 1]
+    K[:, 1, 2] -= alpha[:, 0]
+    K[:, 1, 0] += alpha[:, 2]
+    K[:, 2, 0] -= alpha[:, 1]
+    K[:, 2, 1] += alpha[:, 0]
+    RtK = K.copy()
+    RtK[:, 0, :] = c[:, None] * K[:, 0, :] + s[:, None] * K[:, 1, :]
+    RtK[:, 1, :] = -s[:, None] * K[:, 0, :] + c[:, None] * K[:, 1, :]
+    Rf = np.column_stack([c * f[:, 0] - s * f[:, 1], s * f[:, 0] + c * f[:, 1], f[:, 2]])
+    return np.column_stack([
+        (w3[:, :, None] * M.reshape(n, 1, 9)).reshape(n, 27),
+        (w3[:, :, None] * np.einsum("kij,kj->ki", M, f)[:, None, :]).reshape(n, 9),
+        f, np.einsum("ki,ki->k", f, f),
+        (w3[:, :, None] * np.einsum("kij,kjl->kil", Q, K).reshape(n, 1, 9)).reshape(n, 27),
+        RtK.reshape(n, 9), np.einsum("kji,kjl->kil", K, K).reshape(n, 9), np.einsum("kji,kj->ki", K, Rf),
+        np.ones(n)])
+
+
+def test_the_per_sample_terms_are_the_einsums_bit_for_bit():
+    from dov_align_ros.core.base_motion import _rows
+    rng = np.random.default_rng(7)
+    for n in (1, 2, 5, 1000):
+        th = rng.uniform(0.0, 6.0, n)
+        d = dict(M=rng.normal(size=(n, 3, 3)), Q=rng.normal(size=(n, 3, 3)), f=rng.normal(size=(n, 3)),
+                 w3=rng.normal(size=(n, 3)), c=np.cos(th), s=np.sin(th), w=rng.normal(size=(n, 3)) * 0.01)
+        alpha = rng.normal(size=(n, 3))
+        for arr in (d["w"], alpha, d["f"]):  # exact zeros of both signs: the sums' zero must match too
+            arr[rng.uniform(size=arr.shape) < 0.2] = 0.0
+            arr[rng.uniform(size=arr.shape) < 0.05] = -0.0
+        got, ref = _rows(d, alpha), _rows_by_einsum(d, alpha)
+        assert got.shape == ref.shape
+        np.testing.assert_array_equal(np.ascontiguousarray(got).view(np.uint64), ref.view(np.uint64))
+
+
 def test_a_missing_sample_under_large_sway_does_not_move_the_reference():
     """The mean is over time: a lost sample's neighbours stand in for it (over samples, 5 deg of sway and
     15,000 samples would move the mean by ~1")."""

@@ -222,34 +222,53 @@ class MovingBaseLsq:
         return lf_variance_ratio(resid / sw[:, None], sw, sw2, sigma)
 
 
-def _rows(d: _Block, alpha: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Per-sample terms (N, 89) of the normal equations (layout of the module's slices)."""
-    M, Q, f, w3, c, s, w = d["M"], d["Q"], d["f"], d["w3"], d["c"], d["s"], d["w"]
-    n = len(f)
-    W = np.zeros((n, 3, 3))  # [omega x]
-    W[:, 0, 1], W[:, 0, 2], W[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
-    W[:, 1, 0], W[:, 2, 0], W[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
-    K = np.einsum("kij,kjl->kil", W, W)
-    K[:, 0, 1] -= alpha[:, 2]
-    K[:, 0, 2] += alpha[:, 1]
-    K[:, 1, 2] -= alpha[:, 0]
-    K[:, 1, 0] += alpha[:, 2]
-    K[:, 2, 0] -= alpha[:, 1]
-    K[:, 2, 1] += alpha[:, 0]
-    RtK = K.copy()  # Rz^T K: rows 0, 1 mix
-    RtK[:, 0, :] = c[:, None] * K[:, 0, :] + s[:, None] * K[:, 1, :]
-    RtK[:, 1, :] = -s[:, None] * K[:, 0, :] + c[:, None] * K[:, 1, :]
-    out = np.empty((n, _ROWS))
-    out[:, _M] = (w3[:, :, None] * M.reshape(n, 1, 9)).reshape(n, 27)
-    out[:, _MF] = (w3[:, :, None] * np.einsum("kij,kj->ki", M, f)[:, None, :]).reshape(n, 9)
-    out[:, _F] = f
-    out[:, _FF] = np.einsum("ki,ki->k", f, f)[:, None]
-    out[:, _QK] = (w3[:, :, None] * np.einsum("kij,kjl->kil", Q, K).reshape(n, 1, 9)).reshape(n, 27)
-    out[:, _RK] = RtK.reshape(n, 9)
-    out[:, _KK] = np.einsum("kji,kjl->kil", K, K).reshape(n, 9)
-    out[:, _KRF] = np.einsum("kji,kj->ki", K, _rz_apply(c, s, f))
-    out[:, _ONE] = 1.0
+def _matmul3(A: NDArray[np.float64], B: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``A B`` per sample, the samples last (3, 3, N): bit for bit ``np.einsum("kij,kjl->kil")`` on
+    (N, 3, 3) (the products added in the order of the inner index to a zero, so no -0), with the samples
+    as the inner loop."""
+    out: NDArray[np.float64] = (A[:, 0, None] * B[None, 0] + A[:, 1, None] * B[None, 1]
+                                + A[:, 2, None] * B[None, 2])
+    out += 0.0
     return out
+
+
+def _rows(d: _Block, alpha: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Per-sample terms (N, 89) of the normal equations (layout of the module's slices), bit for bit the
+    per-sample einsums'. Formed with the samples last (each component a contiguous row over the samples:
+    numpy's fast loops) and returned as its transpose (Fortran order; :class:`.TaperedSums` sums a column
+    the same whatever the layout)."""
+    M, Q, f, w3, c, s = d["M"], d["Q"], d["f"], d["w3"], d["c"], d["s"]
+    n = len(f)
+    wT, aT, w3T, fT = (np.ascontiguousarray(x.T) for x in (d["w"], alpha, w3, f))
+    MT = np.ascontiguousarray(M.reshape(n, 9).T)
+    QT = np.ascontiguousarray(Q.reshape(n, 9).T).reshape(3, 3, n)
+    W = np.zeros((3, 3, n))  # [omega x]
+    W[0, 1], W[0, 2], W[1, 2] = -wT[2], wT[1], -wT[0]
+    W[1, 0], W[2, 0], W[2, 1] = wT[2], -wT[1], wT[0]
+    K = _matmul3(W, W)
+    K[0, 1] -= aT[2]
+    K[0, 2] += aT[1]
+    K[1, 2] -= aT[0]
+    K[1, 0] += aT[2]
+    K[2, 0] -= aT[1]
+    K[2, 1] += aT[0]
+    out = np.empty((_ROWS, n))
+    RtK = out[_RK].reshape(3, 3, n)  # Rz^T K: rows 0, 1 mix
+    RtK[0] = c * K[0] + s * K[1]
+    RtK[1] = -s * K[0] + c * K[1]
+    RtK[2] = K[2]
+    np.multiply(w3T[:, None, :], MT[None], out=out[_M].reshape(3, 9, n))
+    Mf = np.ascontiguousarray(np.einsum("kij,kj->ki", M, f).T)
+    np.multiply(w3T[:, None, :], Mf[None], out=out[_MF].reshape(3, 3, n))
+    out[_F] = fT
+    out[_FF] = np.einsum("ki,ki->k", f, f)
+    np.multiply(w3T[:, None, :], _matmul3(QT, K).reshape(1, 9, n), out=out[_QK].reshape(3, 9, n))
+    out[_KK] = _matmul3(K.transpose(1, 0, 2), K).reshape(9, n)
+    Rf0, Rf1 = c * fT[0] - s * fT[1], s * fT[0] + c * fT[1]  # Rz f
+    out[_KRF] = K[0] * Rf0 + K[1] * Rf1 + K[2] * fT[2] + 0.0  # sum_j K_ji (Rz f)_j, as the einsum
+    out[_ONE] = 1.0
+    rows: NDArray[np.float64] = out.T
+    return rows
 
 
 def base_model(fig: MotionFigures) -> str:

@@ -221,6 +221,45 @@ def test_taper_weights_and_tapered_sums():
     assert len(sw) == 4  # complete 10-s batches (the fifth is still open)
 
 
+def _tapered_by_rows(t: np.ndarray, rows: np.ndarray, g: np.ndarray, cols: list[int]
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """TaperedSums' sums as defined, in one pass: per group (reduceat), groups added one after the other;
+    per (group, batch) piece, pieces added in order per batch (reference for the bits)."""
+    w = taper_weight(t) * taper_weight(t[-1] - t)
+    starts = np.flatnonzero(np.concatenate([[True], g[1:] != g[:-1]]))
+    total = np.zeros(rows.shape[1])
+    for gs in np.add.reduceat(rows * w[:, None], starts, axis=0):
+        total += gs
+    b = np.floor(t / 10.0).astype(np.int64)
+    wb = np.sin(math.pi * (t / 10.0 - b)) ** 2
+    starts = np.flatnonzero(np.concatenate([[True], (b[1:] != b[:-1]) | (g[1:] != g[:-1])]))
+    pieces = np.add.reduceat(np.column_stack([rows[:, cols] * wb[:, None], wb, wb * wb]), starts, axis=0)
+    acc: dict[int, np.ndarray] = {}
+    for bi, p in zip(b[starts].tolist(), pieces):
+        acc[bi] = p.copy() if bi not in acc else acc[bi] + p
+    return total, np.array([acc[k] for k in sorted(acc)][:-1])
+
+
+def test_tapered_sums_are_the_same_bits_for_any_split_and_layout():
+    rng = np.random.default_rng(11)
+    n = 3000
+    t = np.cumsum(np.where(rng.uniform(size=n) < 0.01, 0.5, 0.01))
+    g = np.cumsum(rng.uniform(size=n) < 0.08)
+    g[1000:1400] = g[1000]  # a group over several blocks
+    g[1400:] += 1
+    rows = rng.normal(size=(n, 12))
+    cols = [0, 1, 2, 5, 9, 10]
+    total, batches = _tapered_by_rows(t, rows, g, cols)
+    for block, order in ((n, "C"), (700, "F"), (97, "C"), (1, "F")):
+        R = np.asarray(rows, order=order)
+        ts = TaperedSums(12, cols)
+        for k in range(0, n, block):
+            ts.add(t[k:k + block], R[k:k + block], g[k:k + block])
+        np.testing.assert_array_equal(ts.total().view(np.uint64), total.view(np.uint64))
+        B, sw, sw2 = ts.batches()
+        np.testing.assert_array_equal(np.column_stack([B, sw, sw2]), batches)
+
+
 def test_vibration_averages_out_in_the_tapered_mean_and_leaves_the_low_frequency_ratio_at_one():
     """A 10.3 Hz, 0.05 g acceleration over 200.07 s: the plain mean leaks (v(T) - v(0)) / T, the tapered
     one does not; its batch means are white noise's."""

@@ -63,6 +63,12 @@ class TaperedSums:
         self._open_raw = np.zeros((0, self.width))
         self._t_last = 0.0  # the latest sample's time (nothing is read before the first)
         self._cols = None if batch_cols is None else np.asarray(batch_cols, dtype=np.int64)
+        # the batch columns as runs of consecutive columns: (first, end, first column in the batch sums)
+        self._col_runs: list[tuple[int, int, int]] | None = None
+        if self._cols is not None:
+            cuts = np.flatnonzero(np.diff(self._cols) != 1) + 1
+            self._col_runs = [(int(r[0]), int(r[-1]) + 1, int(e)) for r, e in zip(
+                np.split(self._cols, cuts), np.concatenate([[0], cuts]))]
         # batch index -> Hann-weighted column sums, w, w^2
         self._batch_sums: dict[int, NDArray[np.float64]] = {}
         self._batch_open: int | None = None
@@ -74,9 +80,16 @@ class TaperedSums:
         raw = np.asarray(rows, dtype=float)
         g = np.asarray(groups)
         if self._open_g is not None and g[0] == self._open_g:  # the open group goes on
-            t = np.concatenate([self._open_t, t])
-            raw = np.concatenate([self._open_raw, raw])
-            g = np.concatenate([np.full(len(self._open_t), self._open_g), g])
+            k = int(np.searchsorted(g, g[0], side="right"))  # where it ends in this block
+            head_t = np.concatenate([self._open_t, t[:k]])
+            head_raw = np.concatenate([self._open_raw, raw[:k]])
+            if k == len(t):  # and on into the next block
+                self._open_t, self._open_raw = head_t, head_raw
+                self._t_last = float(t[-1])
+                self._commit()
+                return
+            self._close(head_t, head_raw, np.full(len(head_t), self._open_g))
+            t, raw, g = t[k:], raw[k:], g[k:]
         elif self._open_g is not None:
             self._close(self._open_t, self._open_raw, np.full(len(self._open_t), self._open_g))
         last = int(np.searchsorted(g, g[-1]))  # the last group may go on in the next block
@@ -89,14 +102,15 @@ class TaperedSums:
 
     def _close(self, t: NDArray[np.float64], raw: NDArray[np.float64], g: np.ndarray) -> None:
         """Complete groups (whole, in order): their start-tapered sums into the ring, their rows into the
-        batches."""
+        batches. (Closing them in several calls, split between groups, gives the same sums.)"""
         starts = np.flatnonzero(np.concatenate([[True], g[1:] != g[:-1]]))
-        rows = raw * taper_weight(t)[:, None]  # from the start
+        w = taper_weight(t)  # from the start
+        rows = raw if bool((w == 1.0).all()) else raw * w[:, None]  # all 1 past TAPER_S (x 1.0: exact)
         sums = np.add.reduceat(rows, starts, axis=0)
         ends = t[np.concatenate([starts[1:], [len(t)]]) - 1]
         self._ring.append((t, rows, starts, ends, sums))
         if self._cols is not None:
-            self._add_batches(t, raw[:, self._cols], g)
+            self._add_batches(t, raw, g)
 
     def _commit(self) -> None:
         """Fold the closed groups ending TAPER_S or more before the latest sample into the sums, one group
@@ -105,8 +119,9 @@ class TaperedSums:
         while self._ring:
             t, rows, starts, ends, sums = self._ring[0]
             k = int(np.searchsorted(ends, limit))  # groups ending before the limit
-            for j in range(k):
-                self._committed += sums[j]
+            if k:  # added one after the other (accumulate: sequential by definition)
+                self._committed = np.add.accumulate(np.concatenate([self._committed[None], sums[:k]]),
+                                                    axis=0)[-1].copy()
             if k < len(ends):
                 cut = int(starts[k])
                 self._ring[0] = (t[cut:], rows[cut:], starts[k:] - cut, ends[k:], sums[k:])
@@ -125,18 +140,28 @@ class TaperedSums:
         return out
 
     # ------------------------------------------------------------------ batches
-    def _add_batches(self, t: NDArray[np.float64], rows: NDArray[np.float64], g: np.ndarray) -> None:
-        """Complete groups' rows into their Hann-weighted batches: per (group, batch) piece, then the
-        pieces added in order."""
+    def _add_batches(self, t: NDArray[np.float64], raw: NDArray[np.float64], g: np.ndarray) -> None:
+        """Complete groups' rows (the batch columns of ``raw``) into their Hann-weighted batches: per
+        (group, batch) piece, then the pieces added in order."""
+        assert self._cols is not None and self._col_runs is not None
         b = np.floor(t / BATCH_S).astype(np.int64)
         w = np.sin(math.pi * (t / BATCH_S - b)) ** 2
         key = np.concatenate([[True], (b[1:] != b[:-1]) | (g[1:] != g[:-1])])
         starts = np.flatnonzero(key)
-        ext = np.column_stack([rows * w[:, None], w, w * w])
+        k = len(self._cols)
+        ext = np.empty((k + 2, len(t))).T  # columns: rows * w, w, w^2 (each contiguous)
+        for c0, c1, e0 in self._col_runs:
+            np.multiply(raw[:, c0:c1], w[:, None], out=ext[:, e0:e0 + c1 - c0])
+        ext[:, k] = w
+        ext[:, k + 1] = w * w
         sums = np.add.reduceat(ext, starts, axis=0)
-        for j, bi in enumerate(b[starts].tolist()):
+        bs = b[starts]
+        runs = np.flatnonzero(np.concatenate([[True], bs[1:] != bs[:-1]])).tolist() + [len(bs)]
+        for r0, r1 in zip(runs[:-1], runs[1:]):  # a batch's pieces, added in order to what it holds
+            bi = int(bs[r0])
             acc = self._batch_sums.get(bi)
-            self._batch_sums[bi] = sums[j].copy() if acc is None else acc + sums[j]
+            seq = sums[r0:r1] if acc is None else np.concatenate([acc[None], sums[r0:r1]])
+            self._batch_sums[bi] = np.add.accumulate(seq, axis=0)[-1].copy()
         self._batch_open = int(b[-1])
 
     def batches(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:

@@ -57,19 +57,28 @@ def chain_quaternions(q0: tuple[float, float, float, float], dq: np.ndarray) -> 
     depends on how the samples were grouped into blocks (node and replay agree to the last bit).
     """
     x0, y0, z0, w0 = q0
-    out = []
+    xs: list[float] = []
+    ys: list[float] = []
+    zs: list[float] = []
+    ws: list[float] = []
+    put_x, put_y, put_z, put_w = xs.append, ys.append, zs.append, ws.append
     sqrt = math.sqrt
-    for x1, y1, z1, w1 in dq.tolist():
-        x0, y0, z0, w0 = (
-            w0 * x1 + x0 * w1 + y0 * z1 - z0 * y1,
-            w0 * y1 - x0 * z1 + y0 * w1 + z0 * x1,
-            w0 * z1 + x0 * y1 - y0 * x1 + z0 * w1,
-            w0 * w1 - x0 * x1 - y0 * y1 - z0 * z1,
-        )
-        r = 1.0 / sqrt(x0 * x0 + y0 * y0 + z0 * z0 + w0 * w0)
-        x0, y0, z0, w0 = x0 * r, y0 * r, z0 * r, w0 * r
-        out.append((x0, y0, z0, w0))
-    return np.array(out).reshape(len(dq), 4)
+    for x1, y1, z1, w1 in zip(*np.asarray(dq, dtype=float).reshape(-1, 4).T.tolist()):
+        x = w0 * x1 + x0 * w1 + y0 * z1 - z0 * y1
+        y = w0 * y1 - x0 * z1 + y0 * w1 + z0 * x1
+        z = w0 * z1 + x0 * y1 - y0 * x1 + z0 * w1
+        w0 = w0 * w1 - x0 * x1 - y0 * y1 - z0 * z1
+        r = 1.0 / sqrt(x * x + y * y + z * z + w0 * w0)
+        x0 = x * r
+        y0 = y * r
+        z0 = z * r
+        w0 = w0 * r
+        put_x(x0)
+        put_y(y0)
+        put_z(z0)
+        put_w(w0)
+    out: NDArray[np.float64] = np.array([xs, ys, zs, ws], dtype=float).reshape(4, len(dq)).T
+    return out
 
 
 def quat_to_dcm_many(q: np.ndarray) -> NDArray[np.float64]:

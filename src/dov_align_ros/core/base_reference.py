@@ -532,12 +532,12 @@ def _tenth_sums(t: NDArray[np.float64], Q: NDArray[np.float64], d: NDArray[np.fl
         sel = np.flatnonzero(lens == L)
         idx = starts[sel][:, None] + np.arange(L)
         tm[sel] = t[idx].sum(axis=1) / L
-        Qg = Q9[idx]  # (g, L, 9)
-        Pg = d[idx][:, :, None] * Qg
-        s0, s1 = Qg[:, 0].copy(), Pg[:, 0].copy()
+        Qg = Q9[idx.T]  # (L, g, 9): the j-th sample of each group
+        Pg = d[idx.T][:, :, None] * Qg
+        s0, s1 = Qg[0].copy(), Pg[0].copy()
         for j in range(1, L):  # in sample order
-            s0 += Qg[:, j]
-            s1 += Pg[:, j]
+            s0 += Qg[j]
+            s1 += Pg[j]
         S[sel, 0], S[sel, 1] = s0, s1
     return tm.tolist(), lens.tolist(), list(S.reshape(n_g, 2, 3, 3))
 

@@ -94,6 +94,84 @@ def test_moving_lsq_does_not_depend_on_the_block_split():
     assert a.solve(w, 1e-3).f_bref.tolist() == b.solve(w, 1e-3).f_bref.tolist()
 
 
+def test_the_tenth_sums_are_each_tenths_own_sums_for_any_block_split():
+    """The 0.1-s means locating a bump's ramp: summed a block at a time (tenths of equal length at once),
+    bit for bit each tenth's samples summed alone, whatever the blocks (one spanning several blocks too)."""
+    from dov_align_ros.core.base_reference import BaseReference
+    rng = np.random.default_rng(3)
+    n = 2000
+    t = np.cumsum(np.where(rng.uniform(size=n) < 0.02, 0.03, 0.01)) - 0.01
+    t[500:700] = t[500] + np.arange(200) * 1e-4  # 200 samples in two tenths, spanning blocks
+    t[700:] += t[699] - t[700] + 0.01
+    Q = np.eye(3) + 1e-3 * rng.normal(size=(n, 3, 3))
+    w3 = np.column_stack([np.ones(n), rng.normal(size=n), rng.normal(size=n)])
+    td, th = rng.normal(size=n), rng.uniform(0.0, 6.0, n)
+    cs = np.column_stack([np.cos(th), np.sin(th)])
+    refs = []
+    for block in (n, 777, 37, 1):
+        br = BaseReference()
+        for k in range(0, n, block):
+            sl = slice(k, k + block)
+            br.add(t[sl], Q[sl], w3[sl], td[sl], cs[sl])
+        br.close()
+        refs.append(br)
+    ten = np.floor(t * 10.0).astype(np.int64)
+    starts = np.flatnonzero(np.concatenate([[True], ten[1:] != ten[:-1]]))
+    ends = np.append(starts[1:], n)
+    assert refs[0]._ten_nn == (ends - starts).tolist()
+    for i, (lo, hi) in enumerate(zip(starts, ends)):
+        own = np.stack([Q[lo:hi].sum(axis=0), np.einsum("k,kij->ij", td[lo:hi], Q[lo:hi])])
+        assert refs[0]._ten_t[i] == float(t[lo:hi].mean())
+        np.testing.assert_array_equal(refs[0]._ten_S[i], own)
+    for br in refs[1:]:
+        assert br._ten_t == refs[0]._ten_t and br._ten_nn == refs[0]._ten_nn
+        np.testing.assert_array_equal(np.array(br._ten_S), np.array(refs[0]._ten_S))
+        np.testing.assert_array_equal(np.array(br._sec), np.array(refs[0]._sec))
+
+
+def _rows_by_einsum(d: dict, alpha: np.ndarray) -> np.ndarray:
+    """The per-sample terms as first written (einsums over (N, 3, 3)): the reference for _rows' bits."""
+    M, Q, f, w3, c, s, w = d["M"], d["Q"], d["f"], d["w3"], d["c"], d["s"], d["w"]
+    n = len(f)
+    W = np.zeros((n, 3, 3))
+    W[:, 0, 1], W[:, 0, 2], W[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
+    W[:, 1, 0], W[:, 2, 0], W[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
+    K = np.einsum("kij,kjl->kil", W, W)
+    K[:, 0, 1] -= alpha[:, 2]
+    K[:, 0, 2] += alpha[:, 1]
+    K[:, 1, 2] -= alpha[:, 0]
+    K[:, 1, 0] += alpha[:, 2]
+    K[:, 2, 0] -= alpha[:, 1]
+    K[:, 2, 1] += alpha[:, 0]
+    RtK = K.copy()
+    RtK[:, 0, :] = c[:, None] * K[:, 0, :] + s[:, None] * K[:, 1, :]
+    RtK[:, 1, :] = -s[:, None] * K[:, 0, :] + c[:, None] * K[:, 1, :]
+    Rf = np.column_stack([c * f[:, 0] - s * f[:, 1], s * f[:, 0] + c * f[:, 1], f[:, 2]])
+    return np.column_stack([
+        (w3[:, :, None] * M.reshape(n, 1, 9)).reshape(n, 27),
+        (w3[:, :, None] * np.einsum("kij,kj->ki", M, f)[:, None, :]).reshape(n, 9),
+        f, np.einsum("ki,ki->k", f, f),
+        (w3[:, :, None] * np.einsum("kij,kjl->kil", Q, K).reshape(n, 1, 9)).reshape(n, 27),
+        RtK.reshape(n, 9), np.einsum("kji,kjl->kil", K, K).reshape(n, 9), np.einsum("kji,kj->ki", K, Rf),
+        np.ones(n)])
+
+
+def test_the_per_sample_terms_are_the_einsums_bit_for_bit():
+    from dov_align_ros.core.base_motion import _rows
+    rng = np.random.default_rng(7)
+    for n in (1, 2, 5, 1000):
+        th = rng.uniform(0.0, 6.0, n)
+        d = dict(M=rng.normal(size=(n, 3, 3)), Q=rng.normal(size=(n, 3, 3)), f=rng.normal(size=(n, 3)),
+                 w3=rng.normal(size=(n, 3)), c=np.cos(th), s=np.sin(th), w=rng.normal(size=(n, 3)) * 0.01)
+        alpha = rng.normal(size=(n, 3))
+        for arr in (d["w"], alpha, d["f"]):  # exact zeros of both signs: the sums' zero must match too
+            arr[rng.uniform(size=arr.shape) < 0.2] = 0.0
+            arr[rng.uniform(size=arr.shape) < 0.05] = -0.0
+        got, ref = _rows(d, alpha), _rows_by_einsum(d, alpha)
+        assert got.shape == ref.shape
+        np.testing.assert_array_equal(np.ascontiguousarray(got).view(np.uint64), ref.view(np.uint64))
+
+
 def test_a_missing_sample_under_large_sway_does_not_move_the_reference():
     """The mean is over time: a lost sample's neighbours stand in for it (over samples, 5 deg of sway and
     15,000 samples would move the mean by ~1")."""
@@ -141,6 +219,45 @@ def test_taper_weights_and_tapered_sums():
     np.testing.assert_allclose(ts.total(), w @ rows, rtol=1e-12)
     B, sw, sw2 = ts.batches()
     assert len(sw) == 4  # complete 10-s batches (the fifth is still open)
+
+
+def _tapered_by_rows(t: np.ndarray, rows: np.ndarray, g: np.ndarray, cols: list[int]
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """TaperedSums' sums as defined, in one pass: per group (reduceat), groups added one after the other;
+    per (group, batch) piece, pieces added in order per batch (reference for the bits)."""
+    w = taper_weight(t) * taper_weight(t[-1] - t)
+    starts = np.flatnonzero(np.concatenate([[True], g[1:] != g[:-1]]))
+    total = np.zeros(rows.shape[1])
+    for gs in np.add.reduceat(rows * w[:, None], starts, axis=0):
+        total += gs
+    b = np.floor(t / 10.0).astype(np.int64)
+    wb = np.sin(math.pi * (t / 10.0 - b)) ** 2
+    starts = np.flatnonzero(np.concatenate([[True], (b[1:] != b[:-1]) | (g[1:] != g[:-1])]))
+    pieces = np.add.reduceat(np.column_stack([rows[:, cols] * wb[:, None], wb, wb * wb]), starts, axis=0)
+    acc: dict[int, np.ndarray] = {}
+    for bi, p in zip(b[starts].tolist(), pieces):
+        acc[bi] = p.copy() if bi not in acc else acc[bi] + p
+    return total, np.array([acc[k] for k in sorted(acc)][:-1])
+
+
+def test_tapered_sums_are_the_same_bits_for_any_split_and_layout():
+    rng = np.random.default_rng(11)
+    n = 3000
+    t = np.cumsum(np.where(rng.uniform(size=n) < 0.01, 0.5, 0.01))
+    g = np.cumsum(rng.uniform(size=n) < 0.08)
+    g[1000:1400] = g[1000]  # a group over several blocks
+    g[1400:] += 1
+    rows = rng.normal(size=(n, 12))
+    cols = [0, 1, 2, 5, 9, 10]
+    total, batches = _tapered_by_rows(t, rows, g, cols)
+    for block, order in ((n, "C"), (700, "F"), (97, "C"), (1, "F")):
+        R = np.asarray(rows, order=order)
+        ts = TaperedSums(12, cols)
+        for k in range(0, n, block):
+            ts.add(t[k:k + block], R[k:k + block], g[k:k + block])
+        np.testing.assert_array_equal(ts.total().view(np.uint64), total.view(np.uint64))
+        B, sw, sw2 = ts.batches()
+        np.testing.assert_array_equal(np.column_stack([B, sw, sw2]), batches)
 
 
 def test_vibration_averages_out_in_the_tapered_mean_and_leaves_the_low_frequency_ratio_at_one():

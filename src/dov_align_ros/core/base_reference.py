@@ -203,6 +203,7 @@ class BaseReference:
         self._sec_t: list[float] = []  # mean time of each second's samples
         self._sec_cs: list[NDArray[np.float64]] = []  # mean [cos, sin] of the encoder angle per second
         self._cur_s: int | None = None
+        self._cur_ref: tuple[NDArray[np.float64], float] | None = None  # the open second's first Q and t
         self._cur_buf: list[tuple[NDArray[np.float64], ...]] = []  # the open second's rows
         self._t_before: float | None = None  # the last sample before the open second
         self._ten_t: list[float] = []  # per 0.1 s: mean time, sums [1, theta_dot] of Q, count
@@ -236,12 +237,21 @@ class BaseReference:
         ten = np.floor(t_s * 10.0).astype(np.int64)
         w6 = np.column_stack([w3, w3 * theta_dot[:, None]])
         self._add_tenths(t_s, Q, theta_dot, ten)
-        for lo, hi in _runs(sec):
+        runs = _runs(sec)
+        # each sample's second's first sample (the spread's reference, _spread_terms)
+        first = np.repeat(np.array([lo for lo, _ in runs]), [hi - lo for lo, hi in runs])
+        Q_r, t_r = Q[first], t_s[first]
+        if self._cur_ref is not None and int(sec[0]) == self._cur_s:  # the open second goes on
+            Q_r[:runs[0][1]], t_r[:runs[0][1]] = self._cur_ref
+        U, f = _spread_terms(t_s, Q, theta_dot, Q_r, t_r)
+        for lo, hi in runs:
             s = int(sec[lo])
             if self._cur_s is not None and s != self._cur_s:
                 self._close_second(float(t_s[lo]))
+            if s != self._cur_s:
+                self._cur_ref = (Q_r[lo].copy(), float(t_r[lo]))
             self._cur_s = s
-            self._cur_buf.append((t_s[lo:hi], Q[lo:hi], w6[lo:hi], cos_sin[lo:hi]))
+            self._cur_buf.append((t_s[lo:hi], Q[lo:hi], w6[lo:hi], cos_sin[lo:hi], U[lo:hi], f[lo:hi]))
 
     def _add_tenths(self, t: NDArray[np.float64], Q: NDArray[np.float64], d: NDArray[np.float64],
                     ten: NDArray[np.int64]) -> None:
@@ -303,12 +313,14 @@ class BaseReference:
         t, Q, w6, w = self._open_second(t_next)
         S, n = np.einsum("kw,kij->wij", w6 * w[:, None], Q), float(w.sum())
         self._t_before = float(t[-1])
-        cs = np.concatenate([r[3] for r in self._cur_buf]).mean(axis=0)
-        self._cur_buf = []
+        rows, self._cur_buf = self._cur_buf, []
+        cs = np.concatenate([r[3] for r in rows]).mean(axis=0)
         if not n:
             return
         self._sec.append(S)
-        self._sec_dev.append(_spread_sums(t, Q, w6[:, 3], w))
+        assert self._cur_ref is not None
+        U, f = (np.concatenate([r[k] for r in rows]) for k in (4, 5))
+        self._sec_dev.append(_spread_sums(U, f, w, self._cur_ref[0]))
         self._sec_n.append(n)
         self._sec_t.append(float(t.mean()))
         self._sec_cs.append(cs)
@@ -564,42 +576,53 @@ class BaseReference:
         return fig
 
 
-def _spread_sums(t: NDArray[np.float64], Q: NDArray[np.float64], theta_dot: NDArray[np.float64],
-                 w: NDArray[np.float64]) -> NDArray[np.float64]:
-    """One second's sums (9, 3, 3) for its spread about its mean, :func:`_spread`. Relative to its first
-    sample (``Q_r``, ``t_r``), with ``R_k = Q_k Q_r^T``, ``exp(-tau_k Omega) = I - a_k Omega + b_k Omega^2``
-    over ``tau_k = t_k - t_r`` and ``Z_r = Q_r [e_z x] Q_r^T``: ``sum w (R_k - I)``,
-    ``sum w [a_k, b_k] R_k``, then ``sum w theta_dot [1, a_k, b_k] R_k Z_r`` and
-    ``sum w theta_dot^2 [1, a_k, b_k] R_k Z_r^2 / 2``, the encoder offset's terms to second order
-    (``Q_k Rz(d theta_dot)^T = R_k (I - d theta_dot Z_r + (d theta_dot)^2 Z_r^2 / 2) Q_r``: an offset of
-    0.3 us on a turning table is a 6e-8 rad turn, whose square is a 0.04" vibration's size).
+def _spread_terms(t: NDArray[np.float64], Q: NDArray[np.float64], theta_dot: NDArray[np.float64],
+                  Q_r: NDArray[np.float64], t_r: NDArray[np.float64]
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Per sample, the terms (:func:`_spread_sums` sums them) of its second's spread about its mean,
+    relative to the second's first sample ``Q_r``, ``t_r`` (given per sample): ``U = [s, s s^T h, |s|^2 h]``
+    (13) with ``s`` the axial vector of ``R - I = (Q - Q_r) Q_r^T`` and ``h = 1 / (1 + cos)``, so that
+    ``R - I = [s x] + [s x]^2 h`` (Rodrigues, ``sin = |s|``, ``[s x]^2 = s s^T - |s|^2 I``), and the weights
+    ``f = theta_dot^[0, 1, 2] [1, a, b]`` (9) with ``exp(-tau Omega) = I - a Omega + b Omega^2`` over
+    ``tau = t - t_r`` (``b = 2 sin^2(w tau / 2) / w^2``).
 
     Every term is the small deviation itself, not a difference of numbers near 1, so the spread (1e-14
-    rad^2 for a still base, where sums of ``Q`` resolve 1e-16) keeps its digits: ``b`` as
-    ``2 sin^2(w tau / 2) / w^2``, and ``R_k - I`` as the rotation's with the axial vector ``s`` of
-    ``(Q_k - Q_r) Q_r^T``, ``[s x] + [s x]^2 / (1 + cos)`` (Rodrigues, ``sin = |s|``): the attitudes'
-    own round-off (orthonormal to 1e-16) would otherwise enter the spread through the trace, 0.2 % of a
+    rad^2 for a still base, where sums of ``Q`` resolve 1e-16) keeps its digits; and the attitudes' own
+    round-off (orthonormal to 1e-16) stays out of it, where through the trace it would be 0.2 % of a
     0.04" vibration."""
     n = len(t)
-    Qr = Q[0]
-    x = OMEGA_IE * (t - t[0])
+    x = OMEGA_IE * (t - t_r)
     a = np.sin(x) / OMEGA_IE
     b = 2.0 * np.sin(0.5 * x) ** 2 / OMEGA_IE**2
-    D = (Q - Qr).reshape(3 * n, 3).dot(Qr.T).reshape(n, 3, 3)
+    D = np.matmul(Q - Q_r, np.swapaxes(Q_r, 1, 2))
     sv = 0.5 * np.column_stack([D[:, 2, 1] - D[:, 1, 2], D[:, 0, 2] - D[:, 2, 0], D[:, 1, 0] - D[:, 0, 1]])
     s2 = np.einsum("ki,ki->k", sv, sv)
-    half = 1.0 / (1.0 + np.sqrt(np.maximum(0.0, 1.0 - s2)))  # [s x]^2 = s s^T - |s|^2 I
-    w1 = w * theta_dot
-    w2 = w1 * theta_dot
-    W = np.column_stack([w, w * a, w * b, w1, w1 * a, w1 * b, w2, w2 * a, w2 * b])  # (n, 9)
-    Wh = W * half[:, None]
-    # sum W (R_k - I) = sum W ([s x] + [s x]^2 half)
-    out: NDArray[np.float64] = Wh.T.dot((sv[:, :, None] * sv[:, None, :]).reshape(n, 9)).reshape(9, 3, 3)
-    # the diagonal: -|s|^2 half, and for all but the first the terms of R_k, not R_k - I
-    diag = -(Wh * s2[:, None]).sum(axis=0)
+    half = 1.0 / (1.0 + np.sqrt(np.maximum(0.0, 1.0 - s2)))
+    U = np.empty((n, 13))
+    U[:, :3] = sv
+    U[:, 3:12] = (sv[:, :, None] * sv[:, None, :]).reshape(n, 9) * half[:, None]
+    U[:, 12] = s2 * half
+    d2 = theta_dot * theta_dot
+    f = np.column_stack([np.ones(n), a, b, theta_dot, theta_dot * a, theta_dot * b, d2, d2 * a, d2 * b])
+    return U, f
+
+
+def _spread_sums(U: NDArray[np.float64], f: NDArray[np.float64], w: NDArray[np.float64],
+                 Q_r: NDArray[np.float64]) -> NDArray[np.float64]:
+    """One second's sums (9, 3, 3) for its spread (:func:`_spread`), from its samples' terms
+    (:func:`_spread_terms`) and the time each stands for (``w``): with ``R_k = Q_k Q_r^T`` and
+    ``Z_r = Q_r [e_z x] Q_r^T``, ``sum w (R_k - I)``, ``sum w [a_k, b_k] R_k``, then
+    ``sum w theta_dot [1, a_k, b_k] R_k Z_r`` and ``sum w theta_dot^2 [1, a_k, b_k] R_k Z_r^2 / 2``, the
+    encoder offset's terms to second order (``Q_k Rz(d theta_dot)^T = R_k (I - d theta_dot Z_r +
+    (d theta_dot)^2 Z_r^2 / 2) Q_r``: an offset of 0.3 us on a turning table is a 6e-8 rad turn, whose
+    square is a 0.04" vibration's size)."""
+    W = f * w[:, None]
+    M = W.T.dot(U)  # (9, 13)
+    out: NDArray[np.float64] = M[:, 3:12].reshape(9, 3, 3) + _skew_many(M[:, :3])
+    diag = -M[:, 12]  # -|s|^2 h, and for all but the first the terms of R_k, not R_k - I
     diag[1:] += W[:, 1:].sum(axis=0)
-    out += _skew_many(W.T.dot(sv)) + diag[:, None, None] * np.eye(3)
-    Zr = skew(Qr[:, 2])
+    out += diag[:, None, None] * np.eye(3)
+    Zr = skew(Q_r[:, 2])
     out[3:6] = out[3:6] @ Zr
     out[6:9] = out[6:9] @ (0.5 * Zr @ Zr)
     return out

@@ -489,3 +489,26 @@ def test_payload_travels_with_its_sample_through_a_loop(samples):
     assert [p[0] for p, _ in pairs] == [0] * n + [1] * n
     assert [r.restart for r in got if r.restart] == [EPOCH_RESTART] and ing.counts.epochs == 1
     assert TURNTABLE_STARTED not in [r.restart for r in got]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_turntable_unwrap_of_a_block_is_the_sample_by_sample_one(seed):
+    """_JointTrack.extend (arrays where np.unwrap agrees, the loop from where it does not) gives every
+    unwrapped angle of add() in turn, bit for bit: fast turns, wraps at +-pi, stamps repeated and going
+    back, gaps of more than half a turn."""
+    from dov_align_ros.core.ingest import _JointTrack
+
+    rng = np.random.default_rng(seed)
+    n = 3000
+    dt = rng.choice([10_000_000, 0, -5_000_000, 400_000_000], size=n, p=[0.94, 0.02, 0.02, 0.02])
+    t = 1_700_000_000_000_000_000 + np.cumsum(dt)
+    rate = rng.choice([0.2, -3.0, 12.0, 30.0])
+    true = rate * (t - t[0]) * 1e-9 + 1e-4 * rng.normal(size=n)
+    raw = np.angle(np.exp(1j * true))
+    one, many = _JointTrack(), _JointTrack()
+    for tk, rk in zip(t.tolist(), raw.tolist()):
+        one.add(tk, rk)
+    for lo in range(0, n, 700):
+        many.extend(t[lo:lo + 700].tolist(), raw[lo:lo + 700].tolist())
+    assert many.t == one.t
+    assert np.array_equal(np.array(many.theta), np.array(one.theta))

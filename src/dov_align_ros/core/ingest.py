@@ -328,6 +328,10 @@ class _JointTrack:
             k += 1
         if k >= len(ts):
             return
+        if len(ts) - k > 8:
+            k += self._extend_unwrapped(ts[k:], raws[k:])
+            if k >= len(ts):
+                return
         t1, t2 = tl[-2], tl[-1]
         th1, th2 = thl[-2], thl[-1]
         for t, raw in zip(ts[k:], raws[k:]):
@@ -339,6 +343,26 @@ class _JointTrack:
             tl.append(t)
             thl.append(raw)
             t1, t2, th1, th2 = t2, t, th2, raw
+
+    def _extend_unwrapped(self, ts: list[int], raws: list[float]) -> int:
+        """The samples that :meth:`add` would unwrap by the same turns as ``np.unwrap`` does, appended at
+        once (the same arithmetic over arrays: each angle's prediction from the two before it); returns
+        how many (the rest, from the first where the two differ, go through the loop)."""
+        t = np.array(self.t[-2:] + ts, dtype=np.int64)
+        raw = np.array(raws, dtype=np.float64)
+        two_pi = 2.0 * math.pi
+        guess = np.unwrap(np.concatenate([[self.theta[-1]], raw]))[1:]
+        u = np.concatenate([self.theta[-2:], raw + two_pi * np.round((guess - raw) / two_pi)])
+        dt_prev = t[1:-1] - t[:-2]  # (t2 - t1) of each sample's two predecessors
+        rate = (u[1:-1] - u[:-2]) / np.where(dt_prev > 0, dt_prev, 1)
+        predicted = u[1:-1] + np.where(dt_prev > 0, rate * (t[2:] - t[1:-1]), 0.0)
+        exact = raw + two_pi * np.round((predicted - raw) / two_pi)
+        same = exact == u[2:]
+        n = len(raw) if same.all() else int(np.argmin(same))
+        # only the samples whose predecessors were right are right
+        self.t.extend(ts[:n])
+        self.theta.extend(exact[:n].tolist())
+        return n
 
     def trim(self, before: int) -> None:
         """Forget samples no later release needs (keeps the bracket of ``before``)."""

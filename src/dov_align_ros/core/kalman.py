@@ -115,7 +115,7 @@ class FineAlignmentFilter:
         """``Phi = I + F T + (F T)^2 / 2`` with F of eq. 75 at the step's mean ``C_p^n`` (and
         ``psi' = phi``). (``[f^n x]`` is formed again only for another ``f_n`` array than the last.)"""
         F = self._F
-        F[PHI, EPS] = -C_p_n_mean
+        np.negative(C_p_n_mean, out=F[PHI, EPS])
         F[DV, NABLA] = C_p_n_mean
         if f_n is not self._f_n:
             F[DV, PHI] = skew(f_n)

@@ -299,7 +299,7 @@ class AlignmentPipeline:
                                     np.zeros(1, dtype=np.int64))
         st.coarse_chunks = [Chunk(0.0, 0.0, np.zeros(3), np.eye(3), np.eye(3), theta0, Q0[0],
                                   np.zeros((3, 3)), 1, np.zeros(3), 0.0, np.zeros((3, 3)), np.eye(3),
-                                  np.eye(3), rot_z(theta0).T)]
+                                  np.eye(3), rot_z(theta0).T, np.zeros((3, 8)))]
         st.last = LastSample(0.0, np.eye(3), np.asarray(f0, dtype=float).copy(), theta0)
         if st.comp is not None:
             st.comp.add_first(0.0, float(w0[2]), theta0)
@@ -361,9 +361,10 @@ class AlignmentPipeline:
         E_mid, C_n_in0_end, C_last_rz = frames
         C_mean = C_sum / counts[:, None, None]
         t_end, th_end, n, tau_l = t[ends].tolist(), th[ends].tolist(), counts.tolist(), tau.tolist()
+        in_ip0 = np.concatenate([S[:, :, None], lag[:, :, None], C_mean, lever_rate], axis=2)
         for j, k1 in enumerate(ends.tolist()):
             chunk = Chunk(prev, t_end[j], S[j], C_mean[j], C[k1], th_end[j], Q_sum[j], Qthd_sum[j], int(n[j]),
-                          lag[j], tau_l[j], lever_rate[j], E_mid[j], C_n_in0_end[j], C_last_rz[j])
+                          lag[j], tau_l[j], lever_rate[j], E_mid[j], C_n_in0_end[j], C_last_rz[j], in_ip0[j])
             prev = chunk.t_end
             st.last = LastSample(chunk.t_end, chunk.C_last, f_ip0[k1], chunk.theta_end)
             st.gyro_lsq.add_sums(gyro_sums[j])
@@ -469,15 +470,16 @@ class AlignmentPipeline:
         # integrates the gravity-model error (a gravity anomaly): it is held at zero so that it cannot
         # leak into the horizontal through Coriolis terms; with ~mm/s horizontal errors the Coriolis
         # terms are below 1e-7 m/s^2 and, as in eq. 71, left out.
-        v = st.v + C_ip0_n.dot(ch.S) - site.f_n_model * T
+        in_n = C_ip0_n.dot(ch.in_ip0)  # S, lag, C_mean and lever_rate in n, one product
+        v = st.v + in_n[:, 0] - site.f_n_model * T
         v[2] = 0.0
         # The frame this step's samples were computed in (before feedback), for the mean attitude.
         st.frames.add(E_mid, A, ch.n)
-        C_p_n_mean = C_ip0_n.dot(ch.C_mean)
+        C_p_n_mean = in_n[:, 2:5]
         kf.predict(C_p_n_mean, site.f_n_model, T)
         # The velocity averaged over the step (step_mean_zupt), less the IMU point's own velocity
         # omega x r on a turning base with a lever arm.
-        v_mean = v - C_ip0_n.dot(ch.lag + ch.lever_rate.dot(st.lever_m))
+        v_mean = v - (in_n[:, 1] + in_n[:, 5:].dot(st.lever_m))
         kf.update(v_mean[:2], H(ch.tau, C_p_n_mean))
         phi, dv = kf.take_feedback()
         C_n_in0 = ch.C_n_in0_end

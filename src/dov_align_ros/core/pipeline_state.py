@@ -66,6 +66,7 @@ class Chunk:
     E_mid: Vec  # C_{i_n0}^n at mid-step
     C_n_in0_end: Vec  # C_n^{i_n0} at its end
     C_last_rz: Vec  # C_last Rz(theta_end)^T: C_b^{i_p0} of its last sample
+    in_ip0: Vec  # [S | lag | C_mean | lever_rate] (3, 8), what the fine stage turns into n at once
 
 
 class StepFrames(NamedTuple):

@@ -27,6 +27,7 @@ The covariance update is the Joseph form, symmetrised, so P stays symmetric posi
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 
@@ -104,6 +105,8 @@ class FineAlignmentFilter:
             q[DG] = 2.0 * noise.dg0_mps2**2 / noise.dg_corr_time_s  # eq. 73: sqrt(2 zeta sigma^2) w
         self._q = q
         self._Qc = np.diag(q)
+        self._Qh = (math.nan, self._Qc)  # (T, Q_c T / 2) of the last step
+        self._r_arr = (self._r0, np.array(self._r0))  # (r_e, r_n) and as an array
 
     @property
     def dg_on(self) -> bool:
@@ -135,7 +138,9 @@ class FineAlignmentFilter:
         ``Phi (P + Q_c T / 2) Phi^T + Q_c T / 2`` (the same, in one product less)."""
         Phi = self.transition(C_p_n_mean, f_n, T)
         self.x = Phi.dot(self.x)
-        Qh = (0.5 * T) * self._Qc
+        if T != self._Qh[0]:
+            self._Qh = (T, (0.5 * T) * self._Qc)
+        Qh = self._Qh[1]
         self.P = Phi.dot(self.P + Qh).dot(Phi.T) + Qh
 
     def update(self, v_en: NDArray[np.float64], H: NDArray[np.float64] = H_ZUPT) -> None:
@@ -170,7 +175,9 @@ class FineAlignmentFilter:
             self._innov_sum = (self._innov_sum[0] - old[0], self._innov_sum[1] - old[1])
         self.x = self.x + K.dot(innovation)
         IKH = _I - K.dot(H)
-        P = IKH.dot(P).dot(IKH.T) + (K * (r_e, r_n)).dot(K.T)
+        if (r_e, r_n) != self._r_arr[0]:
+            self._r_arr = ((r_e, r_n), np.array((r_e, r_n)))
+        P = IKH.dot(P).dot(IKH.T) + (K * self._r_arr[1]).dot(K.T)
         self.P = 0.5 * (P + P.T)
 
     def _adapted_r(self) -> tuple[float, float]:

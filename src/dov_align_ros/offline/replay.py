@@ -184,7 +184,7 @@ def replay_bag(path: str | Path, opts: ReplayOptions | None = None,
         h = opts.height if opts.height is not None else cfg.height_m
         site, site_source = (cfg.latitude_deg, cfg.longitude_deg, float(h)), "parameters"
 
-    with BagReader(path) as bag:
+    with BagReader(path, qos=False) as bag:  # (no QoS needed: a sqlite3 folder is read without rosbags)
         for text in bag.warnings:
             _warn(text)
         topics = bag.topics()

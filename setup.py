@@ -52,9 +52,6 @@ setup(
         "scipy>=1.10,<2",
         "PyYAML>=6,<7",
         "rosbags>=0.11,<0.12",
-        # rosbags reads a bag's metadata.yaml (and its QoS strings) through ruamel.yaml; with its C
-        # loader that takes a third of the time (opening the Table 1 bag: 0.15 s instead of 0.24 s)
-        "ruamel.yaml.clib>=0.2.7,<0.3; platform_python_implementation == 'CPython'",
         "matplotlib>=3.7,<4",
         "tqdm>=4.60,<5",
     ],

@@ -26,6 +26,8 @@
   <exec_depend>python3-matplotlib</exec_depend> <!-- the figures of dov-align replay -->
   <exec_depend>python3-tqdm</exec_depend>       <!-- progress bars of dov-align -->
   <exec_depend>python3-rosbags-pip</exec_depend> <!-- bags (dov-align); rosdep installs it with pip -->
+  <!-- apsw (setup.py): the SQLite binding rosbags reads sqlite3 bags with, which the reader also uses
+       directly; it comes with python3-rosbags-pip (rosbags depends on it) -->
   <!-- optional, only for dov-align survey on a Dask cluster: dask[distributed] (setup.py extra "dask"),
        pip install -c constraints.txt 'dask[distributed]' -->
 

@@ -52,6 +52,7 @@ setup(
         "scipy>=1.10,<2",
         "PyYAML>=6,<7",
         "rosbags>=0.11,<0.12",
+        "apsw>=3.40",  # SQLite as rosbags reads it: the reader takes a sqlite3 bag's rows through it directly
         "matplotlib>=3.7,<4",
         "tqdm>=4.60,<5",
     ],

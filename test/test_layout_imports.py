@@ -337,7 +337,8 @@ def test_results_are_typed_end_to_end():
 # rosdep key of each Python distribution in setup.py's install_requires, as rosdistro's rosdep/python.yaml
 # has them (rosbags: a pip key, in rosdistro since June 2023; None would mean no key, see package.xml)
 ROSDEP_KEYS = {"numpy": "python3-numpy", "scipy": "python3-scipy", "PyYAML": "python3-yaml",
-               "matplotlib": "python3-matplotlib", "tqdm": "python3-tqdm", "rosbags": "python3-rosbags-pip"}
+               "matplotlib": "python3-matplotlib", "tqdm": "python3-tqdm", "rosbags": "python3-rosbags-pip",
+               "apsw": None}  # None: no key of its own, package.xml says where it comes from
 IMPORT_NAMES = {"PyYAML": "yaml", "dask": "distributed"}  # dask[distributed]: its client is `distributed`
 TOOL_EXTRAS = ("ros", "test")  # extras_require that install tools, not imports of src/
 

@@ -188,3 +188,30 @@ def test_rounds_of_pairing_do_not_change_the_result(bag, tmp_path, monkeypatch):
     docs.append(json.dumps(json_document(replay_bag(bag, ReplayOptions(**opts)), None)))
     assert docs[0] == docs[1] == docs[2]
     assert json.loads(docs[0])["samples"]["used"] == 3000
+
+
+def test_the_garbage_collector_is_paused_while_a_bag_is_read_and_restored_after(monkeypatch):
+    """replay pauses Python's cyclic collector (its passes cost a tenth of a replay), runs it by hand every
+    COLLECT_EVERY rounds, and leaves it as it found it, also when the replay fails."""
+    import gc
+
+    from dov_align_ros.offline import replay as rp
+
+    calls = []
+    monkeypatch.setattr(rp.gc, "collect", lambda *a: calls.append(a) or 0)
+    assert gc.isenabled()
+    with rp._collector_paused() as tick:
+        assert not gc.isenabled()
+        for _ in range(2 * rp.COLLECT_EVERY + 1):
+            tick()
+    assert gc.isenabled() and len(calls) == 2
+    with pytest.raises(RuntimeError), rp._collector_paused():
+        raise RuntimeError("a bag that breaks")
+    assert gc.isenabled()
+    gc.disable()
+    try:
+        with rp._collector_paused():
+            pass
+        assert not gc.isenabled()  # was off: stays off
+    finally:
+        gc.enable()

@@ -408,8 +408,8 @@ class _Query:
     topic_of: dict[int, TopicInfo]  # the topic of each topic id of the file
 
     def rows(self) -> Iterator[tuple[int, int, bytes]]:
-        """(topic id, timestamp, data) rows in the storage's order: the query runs at the first row."""
-        yield from self.dbconn.execute(self.sql, self.args)
+        """(topic id, timestamp, data) rows in the storage's order (the query runs now)."""
+        return iter(self.dbconn.execute(self.sql, self.args))
 
 
 def _sqlite3_sql(ids: tuple[int, ...]) -> str:

@@ -28,6 +28,8 @@ sensors), and the still-base figures stay as they were (Kalman RMSE 0.211"/0.403
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -79,13 +81,16 @@ class StepMeanObservation:
         self._H[0, DV.start] = self._H[1, DV.start + 1] = 1.0
         self._f_x = skew(f_n)[:2].copy()
         self._dg_on = dg_on
+        self._tau = math.nan
 
     def __call__(self, tau: float, C_p_n_mean: Rows) -> Rows:
         H = self._H
-        H[:, PHI] = -tau * self._f_x
-        H[:, NABLA] = -tau * C_p_n_mean[:2]
-        if self._dg_on:
-            H[0, DG.start] = H[1, DG.start + 1] = -tau
+        if tau != self._tau:  # the parts of tau alone (the same for every full step)
+            self._tau = tau
+            H[:, PHI] = -tau * self._f_x
+            if self._dg_on:
+                H[0, DG.start] = H[1, DG.start + 1] = -tau
+        np.multiply(C_p_n_mean[:2], -tau, out=H[:, NABLA])
         return H
 
 

@@ -430,3 +430,29 @@ def test_the_step_fits_are_the_least_squares_of_a_line_and_a_step(m):
         assert np.allclose(step[k], coef[2], rtol=0, atol=1e-15)
         assert np.allclose([c0[k], c1[k]], [coef[0], coef[1]], rtol=0, atol=1e-15)
         assert white[k] == pytest.approx(sigma * math.sqrt(float(np.linalg.inv(H.T @ H)[2, 2])), rel=1e-9)
+
+
+def test_the_seconds_sums_are_the_same_to_the_bit_for_any_block_split():
+    """A second closed alone (it spanned blocks) and seconds closed together (inside one block) are summed
+    the same way: the per-second sums, weights, times and spread sums do not depend on the split."""
+    t, Q, w_ip0, thd = _vibrating_base(12)
+    thd = thd + 0.01 * np.sin(t)
+    rng = np.random.default_rng(5)
+    keep = rng.random(len(t)) > 0.02  # lost samples, bridged by their neighbours' weights
+    t, Q, thd = t[keep], Q[keep], thd[keep]
+    wt = t * OMEGA_IE
+    w3 = np.column_stack([np.ones(len(t)), np.sin(wt) / OMEGA_IE, (1 - np.cos(wt)) / OMEGA_IE**2])
+    cs = np.column_stack([np.cos(t), np.sin(t)])
+    figures = []
+    for cuts in ([len(t)], [1, 2, 3, 57, 250, 251, 333, 900, len(t)], list(range(7, len(t), 7)) + [len(t)]):
+        ref = MovingBaseLsq().reference_sums
+        lo = 0
+        for hi in cuts:
+            ref.add(t[lo:hi], Q[lo:hi], w3[lo:hi], thd[lo:hi], cs[lo:hi])
+            lo = hi
+        ref.close()
+        figures.append((np.array(ref._sec), np.array(ref._sec_dev), ref._sec_n, ref._sec_t,
+                        np.array(ref._sec_cs)))
+    for other in figures[1:]:
+        for a, b in zip(figures[0], other):
+            assert np.array_equal(np.asarray(a), np.asarray(b))

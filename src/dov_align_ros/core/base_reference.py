@@ -244,14 +244,26 @@ class BaseReference:
         if self._cur_ref is not None and int(sec[0]) == self._cur_s:  # the open second goes on
             Q_r[:runs[0][1]], t_r[:runs[0][1]] = self._cur_ref
         U, f = _spread_terms(t_s, Q, theta_dot, Q_r, t_r)
-        for lo, hi in runs:
-            s = int(sec[lo])
-            if self._cur_s is not None and s != self._cur_s:
-                self._close_second(float(t_s[lo]))
-            if s != self._cur_s:
-                self._cur_ref = (Q_r[lo].copy(), float(t_r[lo]))
-            self._cur_s = s
-            self._cur_buf.append((t_s[lo:hi], Q[lo:hi], w6[lo:hi], cos_sin[lo:hi], U[lo:hi], f[lo:hi]))
+        rows = (t_s, Q, w6, cos_sin, U, f)
+        lo0, hi0 = runs[0]
+        if int(sec[0]) == self._cur_s:  # the open second goes on
+            self._cur_buf.append(tuple(a[lo0:hi0] for a in rows))
+            runs = runs[1:]
+            if not runs:
+                return
+        self._close_second(float(t_s[runs[0][0]]))
+        lo, hi = runs[0][0], runs[-1][0]  # the seconds complete within the block: [lo, hi)
+        if hi > lo:
+            t = t_s[lo:hi + 1]
+            before = self._t_before if self._t_before is not None else 2 * t[0] - t[1]
+            prev = np.concatenate([[before], t[:-2]])
+            w = 0.5 * (t[1:] - prev)  # _time_weights, each sample's neighbours within the block
+            starts = np.array([a for a, _ in runs[:-1]]) - lo
+            self._add_seconds(tuple(a[lo:hi] for a in rows), w, starts, Q_r[lo + starts])
+            self._t_before = float(t_s[hi - 1])
+        self._cur_s = int(sec[hi])
+        self._cur_ref = (Q_r[hi].copy(), float(t_r[hi]))
+        self._cur_buf = [tuple(a[hi:] for a in rows)]
 
     def _add_tenths(self, t: NDArray[np.float64], Q: NDArray[np.float64], d: NDArray[np.float64],
                     ten: NDArray[np.int64]) -> None:
@@ -310,20 +322,35 @@ class BaseReference:
     def _close_second(self, t_next: float | None = None) -> None:
         if not self._cur_buf:
             return
-        t, Q, w6, w = self._open_second(t_next)
-        S, n = np.einsum("kw,kij->wij", w6 * w[:, None], Q), float(w.sum())
-        self._t_before = float(t[-1])
         rows, self._cur_buf = self._cur_buf, []
-        cs = np.concatenate([r[3] for r in rows]).mean(axis=0)
-        if not n:
-            return
-        self._sec.append(S)
+        block = tuple(np.concatenate([r[k] for r in rows]) for k in range(6))
+        w = _time_weights(block[0], self._t_before, t_next)
+        self._t_before = float(block[0][-1])
         assert self._cur_ref is not None
-        U, f = (np.concatenate([r[k] for r in rows]) for k in (4, 5))
-        self._sec_dev.append(_spread_sums(U, f, w, self._cur_ref[0]))
-        self._sec_n.append(n)
-        self._sec_t.append(float(t.mean()))
-        self._sec_cs.append(cs)
+        self._add_seconds(block, w, np.zeros(1, dtype=np.intp), self._cur_ref[0][None])
+
+    def _add_seconds(self, rows: tuple[NDArray[np.float64], ...], w: NDArray[np.float64],
+                     starts: NDArray[np.intp], Q_r: NDArray[np.float64]) -> None:
+        """Seconds closed: their samples ``rows`` (t, Q, [1, a, b, theta_dot [1, a, b]], [cos, sin], and
+        the spread's terms U, f), the time each stands for ``w``, where each second starts and its first
+        attitude. Every sum runs over a second's samples in order (``np.add.reduceat``), the same whether
+        it closed alone or with others in a block, so the sums do not depend on the block split."""
+        t, Q, w6, cs, U, f = rows
+        count = np.diff(np.append(starts, len(t)))
+        n = np.add.reduceat(w, starts)
+        keep = n != 0.0  # (a second of no weight is left out, as it always was)
+        S = np.add.reduceat((w6 * w[:, None])[:, :, None, None] * Q[:, None], starts, axis=0)
+        W = f * w[:, None]
+        M = np.add.reduceat((W[:, :, None] * U[:, None, :]).reshape(len(t), -1), starts, axis=0)
+        dev = _spread_sums(M.reshape(-1, 9, 13), np.add.reduceat(W, starts, axis=0), Q_r)
+        t_mean = np.add.reduceat(t, starts) / count
+        cs_mean = np.add.reduceat(cs, starts, axis=0) / count[:, None]
+        for k in np.flatnonzero(keep).tolist():
+            self._sec.append(S[k])
+            self._sec_dev.append(dev[k])
+            self._sec_n.append(float(n[k]))
+            self._sec_t.append(float(t_mean[k]))
+            self._sec_cs.append(cs_mean[k])
 
     def close(self) -> None:
         """End of data: the last partial second and tenth count, and the bumps are looked for again
@@ -607,24 +634,25 @@ def _spread_terms(t: NDArray[np.float64], Q: NDArray[np.float64], theta_dot: NDA
     return U, f
 
 
-def _spread_sums(U: NDArray[np.float64], f: NDArray[np.float64], w: NDArray[np.float64],
-                 Q_r: NDArray[np.float64]) -> NDArray[np.float64]:
-    """One second's sums (9, 3, 3) for its spread (:func:`_spread`), from its samples' terms
-    (:func:`_spread_terms`) and the time each stands for (``w``): with ``R_k = Q_k Q_r^T`` and
-    ``Z_r = Q_r [e_z x] Q_r^T``, ``sum w (R_k - I)``, ``sum w [a_k, b_k] R_k``, then
+def _spread_sums(M: NDArray[np.float64], W_sum: NDArray[np.float64], Q_r: NDArray[np.float64]
+                 ) -> NDArray[np.float64]:
+    """Seconds' sums (m, 9, 3, 3) for their spread (:func:`_spread`), from the sums over each second's
+    samples of ``w f U^T`` (``M``, (m, 9, 13), :func:`_spread_terms`; ``w`` the time each sample stands
+    for) and of ``w f`` (``W_sum``, (m, 9)), and each second's first attitude ``Q_r``: with
+    ``R_k = Q_k Q_r^T`` and ``Z_r = Q_r [e_z x] Q_r^T``, ``sum w (R_k - I)``, ``sum w [a_k, b_k] R_k``, then
     ``sum w theta_dot [1, a_k, b_k] R_k Z_r`` and ``sum w theta_dot^2 [1, a_k, b_k] R_k Z_r^2 / 2``, the
     encoder offset's terms to second order (``Q_k Rz(d theta_dot)^T = R_k (I - d theta_dot Z_r +
     (d theta_dot)^2 Z_r^2 / 2) Q_r``: an offset of 0.3 us on a turning table is a 6e-8 rad turn, whose
     square is a 0.04" vibration's size)."""
-    W = f * w[:, None]
-    M = W.T.dot(U)  # (9, 13)
-    out: NDArray[np.float64] = M[:, 3:12].reshape(9, 3, 3) + _skew_many(M[:, :3])
-    diag = -M[:, 12]  # -|s|^2 h, and for all but the first the terms of R_k, not R_k - I
-    diag[1:] += W[:, 1:].sum(axis=0)
-    out += diag[:, None, None] * np.eye(3)
-    Zr = skew(Q_r[:, 2])
-    out[3:6] = out[3:6] @ Zr
-    out[6:9] = out[6:9] @ (0.5 * Zr @ Zr)
+    m = len(M)
+    lin = _skew_many(M[:, :, :3].reshape(-1, 3)).reshape(m, 9, 3, 3)
+    out: NDArray[np.float64] = M[:, :, 3:12].reshape(m, 9, 3, 3) + lin
+    diag = -M[:, :, 12]  # -|s|^2 h, and for all but the first the terms of R_k, not R_k - I
+    diag[:, 1:] += W_sum[:, 1:]
+    out += diag[:, :, None, None] * np.eye(3)
+    Zr = _skew_many(Q_r[:, :, 2])
+    out[:, 3:6] = out[:, 3:6] @ Zr[:, None]
+    out[:, 6:9] = out[:, 6:9] @ (0.5 * Zr @ Zr)[:, None]
     return out
 
 

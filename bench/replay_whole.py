@@ -5,7 +5,8 @@ side by side, and whether their results JSON are identical.
 Each tree is a checkout with its own venv (``scripts/env.sh``): its installed ``.venv/bin/dov-align`` is
 run from process start to the JSON written (exit status 0 or 3), ``--runs`` times, alternating the trees
 so that a change in the machine's load hits both. Prints each tree's median and the ratio
-(reference / candidate), and compares every JSON written (every number and count) between the trees.
+(reference / candidate), the median of the ratios of the pairs run back to back and that of the total
+times, and compares every JSON written (every number and count) between the trees.
 Run: ``python bench/replay_whole.py --ref /tmp/wt-ref --new . --bag /tmp/table1 [--runs 7]``.
 """
 
@@ -67,10 +68,18 @@ def main(argv: list[str] | None = None) -> int:
     for name in ("ref", "new"):
         print(f"{name:4} {trees[name]}: median {med[name]:.3f} s of {len(times[name])} "
               f"({', '.join(f'{t:.2f}' for t in times[name])})")
-    print(f"ratio ref/new {ratio:.2f}x on {args.bag[0]}")
+    # Each pair ran back to back, so its ratio shares the machine's speed of the moment (on a shared host
+    # that moves by up to 1.6x from run to run); the median over the pairs and the total time are the
+    # steadier figures.
+    pairs = [r / n for r, n in zip(times["ref"], times["new"])]
+    pair_ratio = statistics.median(pairs)
+    total_ratio = sum(times["ref"]) / sum(times["new"])
+    print(f"ratio ref/new {ratio:.2f}x on {args.bag[0]} (medians); per pair: median {pair_ratio:.2f}x, "
+          f"range {min(pairs):.2f}-{max(pairs):.2f}x; total time: {total_ratio:.2f}x")
     if args.json:
         Path(args.json).write_text(json.dumps({"times_s": times, "median_s": med, "ratio": ratio,
-                                               "identical": same}, indent=2))
+                                               "pair_ratios": pairs, "pair_ratio_median": pair_ratio,
+                                               "total_ratio": total_ratio, "identical": same}, indent=2))
     return 0 if all(same.values()) else 1
 
 

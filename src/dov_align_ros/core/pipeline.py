@@ -403,7 +403,7 @@ class AlignmentPipeline:
         st.A = st.coarse.solve()
         st.kf = FineAlignmentFilter(filter_noise(cfg), self._site_frame().omega_ie_n)
         st.observation = StepMeanObservation(self._site_frame().f_n_model, st.kf.dg_on)
-        st.v = np.zeros(3)
+        st.v = (0.0, 0.0, 0.0)
         st.phase = Phase.FINE
         t_end = st.coarse.duration
         replay = [c for c in st.reuse if c.t_prev >= t_end - cfg.reuse_s - 1e-9]
@@ -471,19 +471,22 @@ class AlignmentPipeline:
         # leak into the horizontal through Coriolis terms; with ~mm/s horizontal errors the Coriolis
         # terms are below 1e-7 m/s^2 and, as in eq. 71, left out.
         in_n = C_ip0_n.dot(ch.in_ip0)  # S, lag, C_mean and lever_rate in n, one product
-        v = st.v + in_n[:, 0] - site.f_n_model * T
-        v[2] = 0.0
+        (S_e, lag_e, *_), (S_n, lag_n, *_), _ = in_n.tolist()  # (the 3-vectors in floats from here)
+        fn_e, fn_n, _ = site.f_n_model.tolist()
+        v_e, v_n, _ = st.v
+        v_e, v_n = v_e + S_e - fn_e * T, v_n + S_n - fn_n * T  # (V_U held at zero)
         # The frame this step's samples were computed in (before feedback), for the mean attitude.
         st.frames.add(E_mid, A, ch.n)
         C_p_n_mean = in_n[:, 2:5]
         kf.predict(C_p_n_mean, site.f_n_model, T)
         # The velocity averaged over the step (step_mean_zupt), less the IMU point's own velocity
         # omega x r on a turning base with a lever arm.
-        v_mean = v - (in_n[:, 1] + in_n[:, 5:].dot(st.lever_m))
-        kf.update(v_mean[:2], H(ch.tau, C_p_n_mean))
+        r_e, r_n, _ = in_n[:, 5:].dot(st.lever_m).tolist()
+        kf.update(np.array((v_e - (lag_e + r_e), v_n - (lag_n + r_n))), H(ch.tau, C_p_n_mean))
         phi, dv = kf.take_feedback()
         C_n_in0 = ch.C_n_in0_end
-        st.v = v - dv
+        dv_e, dv_n, dv_u = dv.tolist()
+        st.v = (v_e - dv_e, v_n - dv_n, 0.0 - dv_u)
         # C <- (I + [phi x]) C in n at the step's end. (A carries every step's round-off on to the end: in
         # this form, as since the filter was written, so that its last bits are those of earlier figures;
         # ndarray.dot gives matmul's bits here)

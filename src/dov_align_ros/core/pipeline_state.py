@@ -154,7 +154,7 @@ class AlignmentState:
     A: Vec | None = None  # C_{i_p0}^{i_n0}, from the coarse alignment, corrected by every feedback
     kf: FineAlignmentFilter | None = None
     observation: StepMeanObservation | None = None  # the filter's H (step_mean_zupt)
-    v: Vec = field(default_factory=lambda: np.zeros(3))  # velocity error in n
+    v: tuple[float, float, float] = (0.0, 0.0, 0.0)  # velocity error in n
     last: LastSample | None = None
     fine_t0: float = 0.0
     fine_mark: tuple[float, float] | None = None  # (t, theta) where the fine window starts

@@ -136,3 +136,22 @@ def stream_result(sim: Simulator, cfg):
     """The final result of core.stream fed the simulator's samples one message at a time, joint k
     then IMU k, site and reference from the truth."""
     return replay_events(sample_events(sim.all_samples()), cfg, sim.truth, process_every=1000)
+
+
+def damage_storage(f: Path, damage: str) -> None:
+    """Damage a bag's storage file: ``truncate_half``, ``truncate_tail`` (the last 100 bytes cut),
+    ``empty``, or 256 bytes of 0xff written at the head (``garble_head``), the middle (``garble_middle``) or
+    a fraction of the size (``garble_0.3``), on a 4096-byte page boundary."""
+    size = f.stat().st_size
+    if damage == "truncate_half":
+        os.truncate(f, size // 2)
+    elif damage == "truncate_tail":
+        os.truncate(f, size - 100)
+    elif damage == "empty":
+        os.truncate(f, 0)
+    else:
+        where = damage.split("_")[1]
+        frac = 0.0 if where == "head" else 0.5 if where == "middle" else float(where)
+        with f.open("r+b") as fh:
+            fh.seek(int(size * frac) // 4096 * 4096)
+            fh.write(b"\xff" * 256)

@@ -9,7 +9,6 @@ about 1 s each for the interpreter and the imports), and in this process (``main
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import subprocess
 from pathlib import Path
@@ -18,7 +17,7 @@ import pytest
 
 from dov_align_ros.offline import messages as m
 from dov_align_ros.offline.writer import LATCHED, BagWriter, write_simulation
-from support import run_cli, run_cli_process, short_sim
+from support import damage_storage, run_cli, run_cli_process, short_sim
 
 _RUN = {"cli": run_cli_process}
 
@@ -105,19 +104,7 @@ def test_missing_storage_file(good, tmp_path):
                                     "empty"])
 def test_corrupt_and_truncated_storage(good, tmp_path, storage, damage):
     bag = _copy(good / storage, tmp_path / "bag")
-    f = _storage_file(bag)
-    size = f.stat().st_size
-    if damage == "truncate_half":
-        os.truncate(f, size // 2)
-    elif damage == "truncate_tail":
-        os.truncate(f, size - 100)
-    elif damage == "empty":
-        os.truncate(f, 0)
-    else:
-        at = 0 if damage == "garble_head" else (size // 2) // 4096 * 4096
-        with f.open("r+b") as fh:
-            fh.seek(at)
-            fh.write(b"\xff" * 256)
+    damage_storage(_storage_file(bag), damage)
     replay_fails(bag, tmp_path, needles=("bag",))
 
 

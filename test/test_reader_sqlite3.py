@@ -6,7 +6,6 @@ from one file's table), the same batches, and for a damaged database the same er
 
 from __future__ import annotations
 
-import os
 import shutil
 import sqlite3
 from pathlib import Path
@@ -19,6 +18,7 @@ from dov_align_ros.core.errors import BagError
 from dov_align_ros.offline import messages as m
 from dov_align_ros.offline.reader import BagReader, _connections
 from dov_align_ros.offline.writer import LATCHED, RELIABLE, BagWriter
+from support import damage_storage
 
 TOPICS = (("/imu/data_raw", m.IMU, RELIABLE), ("/turntable/joint_states", m.JOINT_STATE, RELIABLE),
           ("/fix", m.NAVSATFIX, LATCHED))
@@ -134,18 +134,7 @@ def test_the_order_has_ties_and_steps_back(bags):
 def test_damaged_database_same_error_after_the_same_rows(bags, tmp_path, damage, which):
     bag = shutil.copytree(bags["split"], tmp_path / "bag")
     f = sorted(bag.glob("*.db3"))[which]
-    size = f.stat().st_size
-    if damage == "truncate_half":
-        os.truncate(f, size // 2)
-    elif damage == "truncate_tail":
-        os.truncate(f, size - 100)
-    elif damage == "empty":
-        os.truncate(f, 0)
-    else:
-        at = 0 if damage == "garble_head" else int(size * float(damage.split("_")[1])) // 4096 * 4096
-        with f.open("r+b") as fh:
-            fh.seek(at)
-            fh.write(b"\xff" * 256)
+    damage_storage(f, damage)
     for size_ in (100, None):
         direct, plain = _read(bag, True, size_), _read(bag, False, size_)
         assert direct == plain

@@ -120,16 +120,9 @@ def _rosbags() -> SimpleNamespace:
         def _open(self) -> None:
             assert self.dbconn is not None
             cur = self.dbconn.cursor()
-            cur.execute('SELECT count(*) FROM sqlite_master WHERE type="table" '
-                        'AND name IN ("messages", "topics")')
-            if (x := cur.fetchone()) is None or x[0] != 2:
+            schema = _storage_schema(cur)
+            if schema is None:
                 raise ReaderError(f"Cannot open database {self.path} or database missing tables.")
-            if cur.execute("PRAGMA table_info(schema)").fetchall():
-                (schema,) = cur.execute("SELECT schema_version FROM schema").fetchone() or (-1,)
-            elif any(x[1] == "offered_qos_profiles" for x in cur.execute("PRAGMA table_info(topics)")):
-                schema = 2
-            else:
-                schema = 1
             msgtypes = [{"name": x[0], "encoding": x[1], "msgdef": x[2], "digest": x[3]} for x in cur.execute(
                 "SELECT topic_type, encoding, encoded_message_definition, type_description_hash "
                 "FROM message_definitions ORDER BY id")] if schema >= 4 else []
@@ -140,11 +133,8 @@ def _rosbags() -> SimpleNamespace:
                     return MessageDefinition(fmtmap[found["encoding"]], found["msgdef"])
                 return MessageDefinition(MessageDefinitionFormat.NONE, "")
 
-            cols = "id, name, type, serialization_format" \
-                + (", offered_qos_profiles" if schema >= 2 else "") \
-                + (", type_description_hash" if schema >= 4 else "")
             connections = []
-            for row in cur.execute(f"SELECT {cols} FROM topics ORDER BY id"):  # (the plain open's order)
+            for row in cur.execute(_topics_query(schema)):  # (the plain open's order)
                 cid, topic, msgtype, fmt = row[:4]
                 ext = ConnectionExtRosbag2(fmt, parse_qos(row[4]) if schema >= 2 else [])
                 digest = row[5] if schema >= 4 else ""
@@ -322,6 +312,27 @@ def _str(value: Any) -> str:
     return value
 
 
+def _storage_schema(cur: Any) -> Any:
+    """A sqlite3 storage file's schema version as rosbags' storage finds it (its ``schema`` table, else 2
+    or 1 by the ``topics`` table's columns), None without the ``messages`` and ``topics`` tables."""
+    cur.execute('SELECT count(*) FROM sqlite_master WHERE type="table" AND name IN ("messages", "topics")')
+    if (x := cur.fetchone()) is None or x[0] != 2:
+        return None
+    if cur.execute("PRAGMA table_info(schema)").fetchall():
+        (schema,) = cur.execute("SELECT schema_version FROM schema").fetchone() or (-1,)
+        return schema
+    if any(x[1] == "offered_qos_profiles" for x in cur.execute("PRAGMA table_info(topics)")):
+        return 2
+    return 1
+
+
+def _topics_query(schema: int) -> str:
+    """The query of a storage file's topics (rosbags' columns for the schema), in id order."""
+    cols = "id, name, type, serialization_format" + (", offered_qos_profiles" if schema >= 2 else "") \
+        + (", type_description_hash" if schema >= 4 else "")
+    return f"SELECT {cols} FROM topics ORDER BY id"
+
+
 def _open_storage(path: Path) -> tuple[apsw.Connection, list[_DbConn]]:
     """A storage file opened as rosbags' sqlite3 storage opens it (same URI and flags), and its
     connections as :class:`_FolderSqlite3` reads them. Raises on what rosbags would refuse or read
@@ -330,27 +341,18 @@ def _open_storage(path: Path) -> tuple[apsw.Connection, list[_DbConn]]:
                              flags=apsw.SQLITE_OPEN_READONLY | apsw.SQLITE_OPEN_URI)
     try:
         cur = dbconn.cursor()
-        cur.execute('SELECT count(*) FROM sqlite_master WHERE type="table" '
-                    'AND name IN ("messages", "topics")')
-        if (x := cur.fetchone()) is None or x[0] != 2:
+        found = _storage_schema(cur)
+        if found is None:
             raise ValueError(f"{path}: tables missing")
-        if cur.execute("PRAGMA table_info(schema)").fetchall():
-            (schema,) = cur.execute("SELECT schema_version FROM schema").fetchone() or (-1,)
-        elif any(x[1] == "offered_qos_profiles" for x in cur.execute("PRAGMA table_info(topics)")):
-            schema = 2
-        else:
-            schema = 1
-        schema = _int(schema)
+        schema = _int(found)
         encodings: dict[Any, Any] = {}
         if schema >= 4:
             for name, encoding, _, _ in cur.execute(  # rosbags' query (the same columns must be there)
                     "SELECT topic_type, encoding, encoded_message_definition, type_description_hash "
                     "FROM message_definitions ORDER BY id"):
                 encodings.setdefault(name, encoding)  # the first of a type, as rosbags takes it
-        cols = "id, name, type, serialization_format" + (", offered_qos_profiles" if schema >= 2 else "") \
-            + (", type_description_hash" if schema >= 4 else "")
         conns = []
-        for row in cur.execute(f"SELECT {cols} FROM topics ORDER BY id"):
+        for row in cur.execute(_topics_query(schema)):
             cid, topic, msgtype, fmt = row[:4]
             if msgtype in encodings and encodings[msgtype] not in ("ros2msg", "ros2idl"):
                 raise ValueError(f"message definition encoding {encodings[msgtype]!r}")

@@ -298,8 +298,8 @@ class AlignmentPipeline:
                                     np.asarray(f0, dtype=float)[None], np.array([theta0]), np.eye(3)[None],
                                     np.zeros(1, dtype=np.int64))
         st.coarse_chunks = [Chunk(0.0, 0.0, np.zeros(3), np.eye(3), np.eye(3), theta0, Q0[0],
-                                  np.zeros((3, 3)), 1, np.zeros(3), 0.0, np.zeros((3, 3)), np.eye(3),
-                                  np.eye(3), rot_z(theta0).T, np.zeros((3, 8)))]
+                                  np.zeros((3, 3)), 1, 0.0, np.eye(3), np.eye(3), rot_z(theta0).T,
+                                  np.zeros((3, 8)))]
         st.last = LastSample(0.0, np.eye(3), np.asarray(f0, dtype=float).copy(), theta0)
         if st.comp is not None:
             st.comp.add_first(0.0, float(w0[2]), theta0)
@@ -364,7 +364,7 @@ class AlignmentPipeline:
         in_ip0 = np.concatenate([S[:, :, None], lag[:, :, None], C_mean, lever_rate], axis=2)
         for j, k1 in enumerate(ends.tolist()):
             chunk = Chunk(prev, t_end[j], S[j], C_mean[j], C[k1], th_end[j], Q_sum[j], Qthd_sum[j], int(n[j]),
-                          lag[j], tau_l[j], lever_rate[j], E_mid[j], C_n_in0_end[j], C_last_rz[j], in_ip0[j])
+                          tau_l[j], E_mid[j], C_n_in0_end[j], C_last_rz[j], in_ip0[j])
             prev = chunk.t_end
             st.last = LastSample(chunk.t_end, chunk.C_last, f_ip0[k1], chunk.theta_end)
             st.gyro_lsq.add_sums(gyro_sums[j])

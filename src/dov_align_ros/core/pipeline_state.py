@@ -47,8 +47,8 @@ class Chunk:
 
     Times are seconds since the coarse start; ``S = int C_p^{i_p0} f^p dt`` over ``[t_prev, t_end]``
     (trapezoid, the interval from the previous step's last sample included), ``C_mean`` the mean
-    ``C_p^{i_p0}`` of its samples, ``C_last`` that of its last sample; ``lag``, ``tau`` and ``lever_rate``
-    the means of :mod:`.step_mean_zupt`.
+    ``C_p^{i_p0}`` of its samples, ``C_last`` that of its last sample; ``tau`` and the ``lag`` and
+    ``lever_rate`` in ``in_ip0`` the means of :mod:`.step_mean_zupt`.
     """
 
     t_prev: float
@@ -60,13 +60,13 @@ class Chunk:
     Q_sum: Vec  # sum of the base attitudes C_b^{i_p0} of its samples
     Qthd_sum: Vec  # the same weighted by the encoder rate (encoder-offset compensation)
     n: int  # its samples
-    lag: Vec  # S minus the mean over its samples of the integral up to each (step-mean velocity)
     tau: float  # mean time from its samples to its end, s
-    lever_rate: Vec  # mean C_b^{i_p0} [omega_b x] of its samples (lever-arm velocity, .step_mean_zupt)
     E_mid: Vec  # C_{i_n0}^n at mid-step
     C_n_in0_end: Vec  # C_n^{i_n0} at its end
     C_last_rz: Vec  # C_last Rz(theta_end)^T: C_b^{i_p0} of its last sample
-    in_ip0: Vec  # [S | lag | C_mean | lever_rate] (3, 8), what the fine stage turns into n at once
+    in_ip0: Vec  # [S | lag | C_mean | lever_rate] (3, 8), what the fine stage turns into n at once: lag
+    # is S minus the mean over its samples of the integral up to each (step-mean velocity), lever_rate the
+    # mean C_b^{i_p0} [omega_b x] of its samples (lever-arm velocity), both of .step_mean_zupt
 
 
 class StepFrames(NamedTuple):

@@ -241,23 +241,21 @@ class BaseReference:
         # each sample's second's first sample (the spread's reference, _spread_terms)
         first = np.repeat(np.array([lo for lo, _ in runs]), [hi - lo for lo, hi in runs])
         Q_r, t_r = Q[first], t_s[first]
-        if self._cur_ref is not None and int(sec[0]) == self._cur_s:  # the open second goes on
-            Q_r[:runs[0][1]], t_r[:runs[0][1]] = self._cur_ref
+        ref = self._cur_ref
+        goes_on = ref is not None and int(sec[0]) == self._cur_s  # the open second goes on
+        if ref is not None and goes_on:
+            Q_r[:runs[0][1]], t_r[:runs[0][1]] = ref
         U, f = _spread_terms(t_s, Q, theta_dot, Q_r, t_r)
         rows = (t_s, Q, w6, cos_sin, U, f)
-        lo0, hi0 = runs[0]
-        if int(sec[0]) == self._cur_s:  # the open second goes on
-            self._cur_buf.append(tuple(a[lo0:hi0] for a in rows))
+        if goes_on:
+            self._cur_buf.append(tuple(a[:runs[0][1]] for a in rows))
             runs = runs[1:]
             if not runs:
                 return
         self._close_second(float(t_s[runs[0][0]]))
         lo, hi = runs[0][0], runs[-1][0]  # the seconds complete within the block: [lo, hi)
         if hi > lo:
-            t = t_s[lo:hi + 1]
-            before = self._t_before if self._t_before is not None else 2 * t[0] - t[1]
-            prev = np.concatenate([[before], t[:-2]])
-            w = 0.5 * (t[1:] - prev)  # _time_weights, each sample's neighbours within the block
+            w = _time_weights(t_s[lo:hi], self._t_before, float(t_s[hi]))
             starts = np.array([a for a, _ in runs[:-1]]) - lo
             self._add_seconds(tuple(a[lo:hi] for a in rows), w, starts, Q_r[lo + starts])
             self._t_before = float(t_s[hi - 1])

@@ -1,5 +1,6 @@
 """A sqlite3 bag folder opened with ``BagReader(path, qos=False)`` (the replay's read) is read without
-rosbags: the replay imports neither rosbags nor ruamel.yaml, and gives the document it gives through
+rosbags: the replay imports neither rosbags nor ruamel.yaml (nor numpy.ma, which np.unique and np.median
+pull in on their first call: 25 ms of a start), and gives the document it gives through
 rosbags; the reader shows the same version, storage, warnings, topics, counts, time range, messages,
 batches and errors as through rosbags (``qos=True``), for several storage files, renumbered or missing
 topics, QoS that differ between metadata and database, damaged databases and metadata; what it does not
@@ -29,7 +30,7 @@ from support import ROOT
 from test_reader_sqlite3 import _split, _write
 
 SHORT = {"coarse_s": 20.0, "fine_s": 20.0, "reuse_s": 10.0}
-HEAVY = ("rosbags", "ruamel", "lz4", "zstandard", "backports.zstd", "compression.zstd")
+HEAVY = ("rosbags", "ruamel", "lz4", "zstandard", "backports.zstd", "compression.zstd", "numpy.ma")
 
 CHILD = """
 import json, sys

@@ -42,6 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .earth import OMEGA_IE
+from .median import median
 from .rotations import (
     dcm_to_rotvec,
     dcm_to_rotvec_many,
@@ -415,11 +416,11 @@ class BaseReference:
         steps, white, t_mean, c0, c1 = self._fits(rv)
         size = np.linalg.norm(steps, axis=1)
         scored = size[GAP_S + 1:m - GAP_S]
-        robust = float(np.median(scored)) if len(scored) else 0.0
+        robust = median(scored) if len(scored) else 0.0
         limit = np.maximum(max(BUMP_MIN_RAD, BUMP_SIGMAS * robust), BUMP_SIGMAS * white)
         judged = limit[GAP_S + 1:m - GAP_S]
         judged = judged[np.isfinite(judged)]
-        self._bump_limit = float(np.median(judged)) if len(judged) else math.nan
+        self._bump_limit = median(judged) if len(judged) else math.nan
         out: list[Bump] = []
         last = -10**9
         for c in range(GAP_S + 1, m - GAP_S):
@@ -582,7 +583,7 @@ class BaseReference:
         fig.vibration_rms_rad = math.sqrt(float(np.average(sp, weights=w)))
         resid = np.zeros_like(rv)
         tt = np.array(self._sec_t[:len(rv)])
-        for j in np.unique(seg):
+        for j in sorted(set(seg.tolist())):
             sel = seg == j
             if sel.sum() >= 3:
                 H = np.column_stack([np.ones(sel.sum()), tt[sel] - tt[sel].mean()])
@@ -709,7 +710,7 @@ def _tenth_sums(t: NDArray[np.float64], Q: NDArray[np.float64], d: NDArray[np.fl
     tm = np.empty(n_g)
     S = np.empty((n_g, 2, 9))
     Q9 = Q.reshape(len(t), 9)
-    for L in np.unique(lens).tolist():
+    for L in sorted(set(lens.tolist())):  # (not np.unique: it imports numpy.ma, 25 ms)
         sel = np.flatnonzero(lens == L)
         idx = starts[sel][:, None] + np.arange(L)
         tm[sel] = t[idx].sum(axis=1) / L

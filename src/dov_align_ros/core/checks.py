@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .earth import OMEGA_IE
+from .median import median
 
 __all__ = [
     "GyroEncoderCheck", "GyroEncoderSummary", "LATENCY_TOL_S", "ROTATING_RPS", "SCALE_TOL", "SPAN_WINDOWS",
@@ -161,8 +162,8 @@ class GyroEncoderCheck:
         t_end, resid, tol, _, turning = w
         r = np.asarray(span, dtype=float)
         values = r.tolist()
-        m = _median(values)
-        spread = MAD_TO_SIGMA * _median([abs(v - m) for v in values])
+        m = median(values)
+        spread = MAD_TO_SIGMA * median([abs(v - m) for v in values])
         s.windows += 1
         s.last_end_s = max(s.last_end_s, t_end)
         if abs(resid - m) > tol + SWAY_SIGMAS * spread or abs(float(r.mean())) > tol + SWAY_MEAN * spread:
@@ -170,18 +171,6 @@ class GyroEncoderCheck:
             s.bad_turning += int(turning)
             s.worst_residual_rps = max(s.worst_residual_rps, abs(resid))
             s.last_bad_s = t_end if s.last_bad_s is None else max(s.last_bad_s, t_end)
-
-
-def _median(values: list[float]) -> float:
-    """``np.median`` of a few numbers (the same value: the middle one, or the mean of the two middle ones),
-    without its array machinery; NaN as it gives it."""
-    if any(v != v for v in values):
-        return math.nan
-    s = sorted(values)
-    n = len(s)
-    if n % 2:
-        return s[n // 2]
-    return (s[n // 2 - 1] + s[n // 2]) / 2.0
 
 
 def _span(resid: NDArray[np.float64], k: int) -> NDArray[np.float64]:

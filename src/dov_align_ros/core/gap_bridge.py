@@ -54,6 +54,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from .median import median
 from .units import G_STANDARD
 
 __all__ = ["BridgeSummary", "GapBridgeCheck", "context_s", "half_box", "noise_floor", "window_figures"]
@@ -112,7 +113,7 @@ def window_figures(t: NDArray[np.float64], w: NDArray[np.float64], f: NDArray[np
     m = len(t)
     if n < 1 or m < n + 1:
         return np.zeros(0), np.zeros(0), np.zeros(0)
-    h = half_box(float(np.median(np.diff(t)))) if box is None else box
+    h = half_box(median(np.diff(t))) if box is None else box
     S = np.concatenate([np.zeros((1, 2)), np.cumsum(f[:, :2], axis=0)])
     kk = np.arange(m)
     lo, hi = np.maximum(kk - h, 0), np.minimum(kk + h + 1, m)

@@ -53,6 +53,7 @@ import numpy as np
 
 from . import cdr
 from .enums import StampAction
+from .median import median
 
 __all__ = [
     "BACKJUMP_S", "CONFIRM_SAMPLES", "COUNT_LABELS", "EPOCH_RESTART", "LOST_FACTOR", "NOMINAL_FROM_INTERVALS",
@@ -193,7 +194,7 @@ class StampPeriod:
         if self.ns is None:
             self._steps.append(step)
             if len(self._steps) >= NOMINAL_FROM_INTERVALS:
-                self.ns = int(np.median(self._steps))
+                self.ns = int(median(self._steps))
 
 
 class StampSequence:

@@ -27,6 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from .median import median
+
 __all__ = ["MAX_PERIOD_S", "MIN_PERIOD_S", "PEAK_RATIO", "SwayStep", "find_sway_steps", "sway_frequencies"]
 
 MIN_PERIOD_S = 2.5
@@ -132,7 +134,7 @@ def _background(power: NDArray[np.float64], k: int, cell: int) -> float:
     background; a sinusoid stands above it."""
     lo, hi = max(1, k // 2), min(len(power), 2 * k + 1)
     near = np.r_[lo:max(lo, k - 3 * cell), min(hi, k + 3 * cell + 1):hi]
-    return float(np.median(power[near])) if len(near) >= 4 else float(np.median(power[1:]))
+    return median(power[near]) if len(near) >= 4 else median(power[1:])
 
 
 def _rss(t: NDArray[np.float64], y: NDArray[np.float64], freqs: NDArray[np.float64]) -> float:

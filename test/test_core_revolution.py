@@ -91,3 +91,25 @@ def test_static_table_never_averages():
         avg.add(0.0, wobbled(0.0))
     latest = wobbled(0.0)
     assert avg.mean(latest) is latest
+
+
+def test_factors_given_instead_of_their_product_give_the_same_bits():
+    """The pipeline hands over the matrices whose product the attitude is; the mean, the transform and
+    what follows are those of the product formed at once (left to right)."""
+    rng = np.random.default_rng(3)
+    by_product, by_factors = RevolutionAverage(), RevolutionAverage()
+    step = 1.2 * DEG
+    for k in range(420):
+        th = k * step
+        F = [rotvec_to_dcm(rng.standard_normal(3) * 1e-3) for _ in range(3)]
+        by_product.add(th, F[0].T.dot(F[1]).dot(F[2]))
+        by_factors.add(th, F[0].T, F[1], F[2])
+        if k in (100, 350):
+            assert np.array_equal(by_factors.mean(F[2]), by_product.mean(F[2]))
+    R = rotvec_to_dcm(np.array([1e-5, -2e-5, 3e-5]))
+    for avg in (by_product, by_factors):
+        avg.transform(lambda th, dth, C: R @ C)
+        avg.add(420 * step, F[0], F[1])
+        avg.add(421 * step, F[0].dot(F[1]))
+    assert np.array_equal(by_factors.mean(F[2]), by_product.mean(F[2]))
+    assert not np.array_equal(by_factors.mean(F[2]), F[2])

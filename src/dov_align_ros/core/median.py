@@ -12,6 +12,8 @@ from collections.abc import Iterable
 import numpy as np
 from numpy.typing import NDArray
 
+__all__ = ["median"]
+
 
 def median(values: Iterable[float] | NDArray[np.float64]) -> float:
     """The middle value, or the mean of the two middle ones (as ``np.median``: ``(a + b) / 2``); NaN if

@@ -491,7 +491,7 @@ class AlignmentPipeline:
         # this form, as since the filter was written, so that its last bits are those of earlier figures;
         # ndarray.dot gives matmul's bits here)
         A = st.A = C_n_in0.dot(rotvec_to_dcm(phi)).dot(C_n_in0.T).dot(A)
-        st.revolution.add(ch.theta_end, C_n_in0.T.dot(A).dot(ch.C_last_rz))
+        st.revolution.add(ch.theta_end, C_n_in0.T, A, ch.C_last_rz)  # (their product formed when needed)
         if ch.t_end >= self._fine_end_s() - 1e-9:
             self._freeze()
 

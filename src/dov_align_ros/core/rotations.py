@@ -37,7 +37,7 @@ _EYE3.setflags(write=False)  # added to, never changed
 def skew(v: np.ndarray) -> NDArray[np.float64]:
     """``[v x]``: the matrix with ``skew(v) @ u == cross(v, u)``."""
     x, y, z = v.tolist() if isinstance(v, np.ndarray) else v
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return np.array((0.0, -z, y, z, 0.0, -x, -y, x, 0.0)).reshape(3, 3)
 
 
 def rot_x(a: float) -> NDArray[np.float64]:
@@ -115,9 +115,12 @@ def rotvec_to_dcm(phi: np.ndarray) -> NDArray[np.float64]:
     v = np.asarray(phi, dtype=float).ravel(order="K")
     a = math.sqrt(float(v.dot(v)))  # np.linalg.norm(phi), as it computes it
     K = skew(v)
-    if a < 1e-8:
-        return _EYE3 + K + 0.5 * K @ K
-    return _EYE3 + math.sin(a) / a * K + (1.0 - math.cos(a)) / (a * a) * K @ K
+    R: NDArray[np.float64]
+    if a < 1e-8:  # (ndarray.dot: matmul's bits, a call less)
+        R = _EYE3 + K + (0.5 * K).dot(K)
+    else:
+        R = _EYE3 + math.sin(a) / a * K + ((1.0 - math.cos(a)) / (a * a) * K).dot(K)
+    return R
 
 
 def orthonormalize(C: np.ndarray) -> NDArray[np.float64]:

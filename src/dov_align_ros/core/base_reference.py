@@ -316,7 +316,8 @@ class BaseReference:
         if not self._cur_buf:
             return np.zeros((6, 3, 3)), 0.0, 0.0
         t, Q, w6, w = self._open_second(t_next)
-        return np.einsum("kw,kij->wij", w6 * w[:, None], Q), float(w.sum()), float(t.mean())
+        S = _group_outer_sums(w6 * w[:, None], Q.reshape(len(t), 9), np.zeros(1, dtype=np.intp))
+        return S.reshape(6, 3, 3), float(w.sum()), float(t.mean())
 
     def _close_second(self, t_next: float | None = None) -> None:
         if not self._cur_buf:
@@ -332,16 +333,16 @@ class BaseReference:
                      starts: NDArray[np.intp], Q_r: NDArray[np.float64]) -> None:
         """Seconds closed: their samples ``rows`` (t, Q, [1, a, b, theta_dot [1, a, b]], [cos, sin], and
         the spread's terms U, f), the time each stands for ``w``, where each second starts and its first
-        attitude. Every sum runs over a second's samples in order (``np.add.reduceat``), the same whether
-        it closed alone or with others in a block, so the sums do not depend on the block split."""
+        attitude. Every sum runs over a second's samples alone (``np.add.reduceat``,
+        :func:`_group_outer_sums`), the same whether it closed alone or with others in a block, so the
+        sums do not depend on the block split."""
         t, Q, w6, cs, U, f = rows
         count = np.diff(np.append(starts, len(t)))
         n = np.add.reduceat(w, starts)
         keep = n != 0.0  # (a second of no weight is left out, as it always was)
-        S = np.add.reduceat((w6 * w[:, None])[:, :, None, None] * Q[:, None], starts, axis=0)
+        S = _group_outer_sums(w6 * w[:, None], Q.reshape(len(t), 9), starts).reshape(-1, 6, 3, 3)
         W = f * w[:, None]
-        M = np.add.reduceat((W[:, :, None] * U[:, None, :]).reshape(len(t), -1), starts, axis=0)
-        dev = _spread_sums(M.reshape(-1, 9, 13), np.add.reduceat(W, starts, axis=0), Q_r)
+        dev = _spread_sums(_group_outer_sums(W, U, starts), np.add.reduceat(W, starts, axis=0), Q_r)
         t_mean = np.add.reduceat(t, starts) / count
         cs_mean = np.add.reduceat(cs, starts, axis=0) / count[:, None]
         for k in np.flatnonzero(keep).tolist():
@@ -722,6 +723,22 @@ def _tenth_sums(t: NDArray[np.float64], Q: NDArray[np.float64], d: NDArray[np.fl
             s1 += Pg[j]
         S[sel, 0], S[sel, 1] = s0, s1
     return tm.tolist(), lens.tolist(), list(S.reshape(n_g, 2, 3, 3))
+
+
+def _group_outer_sums(X: NDArray[np.float64], Y: NDArray[np.float64], starts: NDArray[np.intp]
+                      ) -> NDArray[np.float64]:
+    """Per group of consecutive rows (from ``starts`` on), ``sum_k X_k^T Y_k`` (m, a, b) of rows ``X``
+    (n, a) and ``Y`` (n, b): one matrix product per group, groups of equal length in one call. A group's
+    sums are those of its rows alone, whatever other groups share the call (BLAS multiplies each matrix
+    of the stack by itself), so they do not depend on how samples were split into blocks; a quarter of
+    the time of forming every ``X_k Y_k^T`` and summing them in order."""
+    lens = np.diff(np.append(starts, len(X)))
+    out = np.empty((len(starts), X.shape[1], Y.shape[1]))
+    for L in sorted(set(lens.tolist())):
+        sel = np.flatnonzero(lens == L)
+        idx = starts[sel][:, None] + np.arange(L)
+        out[sel] = np.matmul(np.swapaxes(X[idx], 1, 2), Y[idx])
+    return out
 
 
 def _runs(idx: NDArray[np.int64]) -> list[tuple[int, int]]:

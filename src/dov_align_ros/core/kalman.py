@@ -22,7 +22,8 @@ vibrating base does not alias into it (:mod:`.step_mean_zupt`, its ``H`` one row
 Feedback: after each update the attitude and velocity corrections are handed back to the strapdown
 (``C <- (I + [phi x]) C``, ``V <- V - dV``) and those states reset to zero; the sensor errors stay in
 the state (open loop), so the strapdown never applies a bias estimate twice.
-The covariance update is the Joseph form, symmetrised, so P stays symmetric positive-definite.
+The covariance update is the Joseph form (multiplied out: rank-2 products), symmetrised, so P stays
+symmetric positive-definite.
 """
 
 from __future__ import annotations
@@ -97,6 +98,7 @@ class FineAlignmentFilter:
         if self._dg_on:
             self._F[DV, DG] = np.eye(3)
             self._F[DG, DG] = -np.eye(3) / noise.dg_corr_time_s
+        self._F_phi_eps, self._F_dv_nabla = self._F[PHI, EPS], self._F[DV, NABLA]  # (views, set per step)
         self._f_n: NDArray[np.float64] | None = None  # the f^n array whose [f x] is in F
         q = np.zeros(N_STATES)
         q[PHI] = noise.arw_rad_rts**2
@@ -106,7 +108,6 @@ class FineAlignmentFilter:
         self._q = q
         self._Qc = np.diag(q)
         self._Qh = (math.nan, self._Qc)  # (T, Q_c T / 2) of the last step
-        self._r_arr = (self._r0, np.array(self._r0))  # (r_e, r_n) and as an array
 
     @property
     def dg_on(self) -> bool:
@@ -118,8 +119,8 @@ class FineAlignmentFilter:
         """``Phi = I + F T + (F T)^2 / 2`` with F of eq. 75 at the step's mean ``C_p^n`` (and
         ``psi' = phi``). (``[f^n x]`` is formed again only for another ``f_n`` array than the last.)"""
         F = self._F
-        np.negative(C_p_n_mean, out=F[PHI, EPS])
-        F[DV, NABLA] = C_p_n_mean
+        np.negative(C_p_n_mean, out=self._F_phi_eps)
+        self._F_dv_nabla[...] = C_p_n_mean
         if f_n is not self._f_n:
             F[DV, PHI] = skew(f_n)
             self._f_n = f_n
@@ -154,15 +155,15 @@ class FineAlignmentFilter:
         consistent and its 1-sigma honest instead of the estimate being thrown away. On a still base
         the innovations stay far below ``R`` and nothing changes."""
         P = self.P
-        PHt = P.dot(H.T)
+        HP = H.dot(P)
+        PHt = HP.T  # (P is symmetric)
         innovation = v_en - H.dot(self.x)
         r_e, r_n = self._adapted_r()
-        HPHt = H.dot(PHt)
         # S^-1 in closed form (2 x 2, symmetric positive-definite)
-        h_ee, h_en, _, h_nn = HPHt.ravel().tolist()
+        (h_ee, h_en), (_, h_nn) = HP.dot(H.T).tolist()
         s_ee, s_nn = h_ee + r_e, h_nn + r_n
         det = s_ee * s_nn - h_en * h_en
-        K = PHt.dot(np.array([[s_nn / det, -h_en / det], [-h_en / det, s_ee / det]]))
+        K = PHt.dot(np.array(((s_nn / det, -h_en / det), (-h_en / det, s_ee / det))))
         # Normalised innovation squared (2 degrees of freedom): the filter's consistency check.
         i_e, i_n = innovation.tolist()
         self.nis_sum += (s_nn * i_e * i_e - 2.0 * h_en * i_e * i_n + s_ee * i_n * i_n) / det
@@ -174,10 +175,11 @@ class FineAlignmentFilter:
             old = self._innov.popleft()
             self._innov_sum = (self._innov_sum[0] - old[0], self._innov_sum[1] - old[1])
         self.x = self.x + K.dot(innovation)
-        IKH = _I - K.dot(H)
-        if (r_e, r_n) != self._r_arr[0]:
-            self._r_arr = ((r_e, r_n), np.array((r_e, r_n)))
-        P = IKH.dot(P).dot(IKH.T) + (K * self._r_arr[1]).dot(K.T)
+        # Joseph form (I - KH) P (I - KH)^T + K R K^T, multiplied out: P - KHP - (KHP)^T + K S K^T (the
+        # same for any K, so first-order gain errors still leave P alone; rank-2 products only)
+        KHP = K.dot(HP)
+        KS = K.dot(np.array(((s_ee, h_en), (h_en, s_nn))))
+        P = P - KHP - KHP.T + KS.dot(K.T)
         self.P = 0.5 * (P + P.T)
 
     def _adapted_r(self) -> tuple[float, float]:

@@ -174,6 +174,7 @@ def test_joint_choice(tmp_path):
     assert one.result.dov == good.result.dov and "lsq" in good.result.dov
 
 
+@pytest.mark.slow
 def test_rounds_of_pairing_do_not_change_the_result(bag, tmp_path, monkeypatch):
     """Without ``history`` the replay pairs in rounds of ``RELEASE_EVERY_PLAIN`` messages, with it of
     ``RELEASE_EVERY``: the JSON document is the same, byte for byte, and so with rounds of 37 messages."""

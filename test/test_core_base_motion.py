@@ -297,6 +297,7 @@ def pipeline_result(sim: Simulator, **cfg_changes):
     return p.finish()
 
 
+@pytest.mark.slow
 def test_both_estimators_on_a_swaying_base_report_the_mean_attitude():
     """Table 1 timeline, PSINS-demo sway with a 1 m lever arm: both DOVs within 3 of their 1-sigmas of the
     truth, the Kalman filter's mean attitude (psi) within its heading 1-sigma; a still base on the same
@@ -322,6 +323,7 @@ def test_kalman_mean_attitude_is_exact_without_noise():
     assert abs(e.eta_rad - tr.eta_rad) / ARCSEC < 0.05 and abs(e.xi_rad - tr.xi_rad) / ARCSEC < 0.05
 
 
+@pytest.mark.slow
 def test_the_base_motion_reaches_the_status_report():
     """/diagnostics (core.status, the same for the node and --out-bag) tells a bumped base from a still one:
     the model, the motion figures and the bump found, where and how large."""

@@ -184,6 +184,7 @@ def test_block_split_and_summary_change_nothing():
     assert a.motion_rad > 10 * a.noise_rad  # the sway is seen
 
 
+@pytest.mark.slow
 def test_the_figures_do_not_depend_on_how_the_samples_came_in():
     """Gaps before the alignment's end, one whose context reaches past it and one after it, on a swaying
     base: the stream fed message by message and in large blocks gives the same checks (the node and
@@ -204,6 +205,7 @@ def test_the_figures_do_not_depend_on_how_the_samples_came_in():
     assert [r.estimator_reasons for r in results[1:]] == [results[0].estimator_reasons] * 2
 
 
+@pytest.mark.slow
 def test_a_gap_judged_the_same_whatever_the_processing_cadence():
     """The node-parity scenario with 100 zero-stamped IMU messages (a 1-s gap at 20 s), its bytes given
     to the stream with process() after every message or every 400: the same bridging figures (the
@@ -238,6 +240,7 @@ def _with_gap(motion, t0: float, T: float):
     return replay_events(ev, alignment_config_for(sim), sim.truth, process_every=1000), sim.truth
 
 
+@pytest.mark.slow
 def test_a_gap_during_sway_spoils_the_kalman_dov_and_a_gap_on_a_still_base_does_not():
     """0.5 s lost at 80 s in the PSINS demo's sway: the Kalman DOV (2.6" off with a 1-sigma of 0.16"
     before this check) is spoiled with the gap named; whatever stays valid is within 3 sigma. 1 s lost
@@ -255,6 +258,7 @@ def test_a_gap_during_sway_spoils_the_kalman_dov_and_a_gap_on_a_still_base_does_
     assert still.checks["gaps_bridged"] == 1 and still.checks["bridging_error_arcsec"] < 1.0
 
 
+@pytest.mark.slow
 def test_a_gap_in_linear_vibration_widens_the_lsq_sigma_and_spoils_the_kalman_dov():
     """1 s lost at 150 s under 0.05 g at 10-45 Hz: the lsq DOV (0.5" off, 3.4 sigma, before this
     check) stays within 3 of its widened sigma; the Kalman DOV (31" off) is spoiled."""

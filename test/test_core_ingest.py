@@ -117,7 +117,9 @@ def test_clean_run_is_valid_and_right(clean, sim):
     assert set(clean.estimator_reasons) <= {"kalman"}
 
 
-@pytest.mark.parametrize("seed, lag", [(1, 150), (2, 150), (3, 150), (4, 150), (5, 1100)])
+@pytest.mark.parametrize("seed, lag", [
+    pytest.param(1, 150, marks=pytest.mark.slow), pytest.param(2, 150, marks=pytest.mark.slow),
+    (3, 150), (4, 150), (5, 1100)])
 def test_any_interleaving_and_lag_gives_bit_identical_numbers(clean, sim, samples, seed, lag):
     # lags up to 1100 messages (11 s of data, below the 12 s turntable timeout), random process() calls
     res = feed(sim, samples, interleave(len(samples), seed, lag),
@@ -178,6 +180,7 @@ def test_one_back_jumped_imu_stamp_is_rejected_and_harmless(clean, sim, samples)
     assert right_or_invalid(res, sim) and res.valid
 
 
+@pytest.mark.slow
 def test_one_accelerometer_spike_is_rejected_and_harmless(clean, sim, samples):
     def spike(k, t, w, f):
         if k == 3000:
@@ -229,6 +232,7 @@ def test_turning_table_without_joint_topic_is_invalid(sim, samples):
     assert status_level(res)[0] == ERROR
 
 
+@pytest.mark.slow
 def test_joint_stream_that_stops_leaves_the_rest_without_angle(sim, samples):
     # the samples after the last turntable sample have no angle: not used (never a held angle), counted up
     # to the end of data (the alignment never got them); here most of the run: invalid by coverage
@@ -271,6 +275,7 @@ def test_all_identical_stamps_are_invalid_not_nan(sim, samples):
     assert not res.valid and "no attitude yet" in res.invalid_reasons
 
 
+@pytest.mark.slow
 def test_a_bag_loop_restarts_and_pairs_the_right_loop(clean, sim, samples):
     n = len(samples)
     order = interleave(n, None, 0)
@@ -302,6 +307,7 @@ def _t(samples, s: float) -> int:
     return int(samples.stamp_ns[0]) + int(round(s * 1e9))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("late_s", [2.3, 10.0])
 def test_turntable_starting_late_drops_only_its_first_seconds(clean, sim, samples, late_s):
     """Two drivers started apart: the IMU samples before the first turntable sample have no angle (not
@@ -316,6 +322,7 @@ def test_turntable_starting_late_drops_only_its_first_seconds(clean, sim, sample
     assert imu_late.dov == res.dov and imu_late.stats.used == res.stats.used
 
 
+@pytest.mark.slow
 def test_turntable_starting_later_than_the_timeout_restarts_after_the_static_part(sim, samples):
     t1 = _t(samples, 15.0)  # beyond turntable_timeout_s (12 s): the first samples were taken as static
     res = feed(sim, samples, joint=lambda k, t, th: (t, th) if t >= t1 else None)
@@ -360,6 +367,7 @@ def test_imu_pause_is_counted_and_right(clean, sim, samples, pause_s):
     assert right_or_invalid(res, sim) and res.valid
 
 
+@pytest.mark.slow
 def test_stall_losses_in_both_streams_keep_them_paired(clean, sim, samples):
     """A stalled node loses a different span of each stream (histories overflow differently): no epoch,
     no held angle, the same result for any interleaving (before: the IMU stream got a second epoch and
@@ -396,6 +404,7 @@ def test_a_stream_without_stamps_takes_the_receive_time(clean, sim, samples):
     assert res.stats.zero_stamps == 2 * len(samples) and res.dov == clean.dov
 
 
+@pytest.mark.slow
 def test_nonfinite_and_saturated_samples_are_rejected_and_counted(clean, sim, samples):
     bad = {500: "w_nan", 700: "f_inf", 900: "w_sat", 1100: "f_sat", 1300: "w_nan"}
 

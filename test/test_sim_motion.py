@@ -323,6 +323,7 @@ def test_block_size_independence_with_motion_and_sensor_errors():
         np.testing.assert_array_equal(joined, getattr(whole, field))
 
 
+@pytest.mark.slow
 def test_random_sway_is_seeded_on_its_own_stream_and_has_the_configured_rms():
     rs = {"sigma_deg": [1.0, 0.5, 0.2], "period_band_s": [6.0, 10.0], "components": 64}
     imu = {"noise": True, "gyro_arw_dpsh": [0.001] * 3, "accel_vrw_ug_rthz": [10.0] * 3}

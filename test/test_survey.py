@@ -68,7 +68,7 @@ def test_stations_by_distance():
 
 
 # ------------------------------------------------------------------------------------------------
-# the campaign
+# the campaign (about 20 s to make: every test on it is marked slow)
 @pytest.fixture(scope="module")
 def campaign(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("survey")
@@ -91,6 +91,7 @@ def _rows(path: Path) -> list[dict]:
         return list(csv.DictReader(fh))
 
 
+@pytest.mark.slow
 def test_campaign_table_flags_the_corrupted_repeats(campaign):
     proc, runs = campaign["proc"], campaign["runs"]
     assert len(runs) >= 50
@@ -118,6 +119,7 @@ def test_campaign_table_flags_the_corrupted_repeats(campaign):
     assert all(s["p"] == "" or float(s["p"]) >= 0.01 for s in stations)  # what is combined is consistent
 
 
+@pytest.mark.slow
 def test_recovered_dovs_within_their_sigmas(campaign):
     rows = {Path(r["source"]).name: r for r in _rows(campaign["out"] / "survey.csv")}
     z_run, z_station = [], []
@@ -139,6 +141,7 @@ def test_recovered_dovs_within_their_sigmas(campaign):
     assert 0.5 < np.mean(np.abs(z_run) < 1.0) < 0.85  # about 68 % within 1 sigma
 
 
+@pytest.mark.slow
 def test_geojson_and_map_show_every_run_and_station(campaign):
     out = campaign["out"]
     doc = json.loads((out / "survey.geojson").read_text())
@@ -168,6 +171,7 @@ def test_geojson_and_map_show_every_run_and_station(campaign):
     assert 0.3 < drawn.km_per_arcsec * biggest < 1.5
 
 
+@pytest.mark.slow
 def test_second_survey_replays_only_the_failed_bag(campaign):
     out = campaign["out"]
     before = {p.name: p.stat().st_mtime_ns for p in (out / "runs").glob("*.json")}
@@ -181,6 +185,7 @@ def test_second_survey_replays_only_the_failed_bag(campaign):
     assert len(changed) == 1 and (out / "survey.csv").read_bytes() == table
 
 
+@pytest.mark.slow
 def test_dask_cluster_gives_the_identical_table(campaign, tmp_path, monkeypatch):
     distributed = pytest.importorskip("distributed")
     monkeypatch.setenv("PYTHONPATH", cli_env()["PYTHONPATH"])  # the workers import this source tree
@@ -196,6 +201,7 @@ def test_dask_cluster_gives_the_identical_table(campaign, tmp_path, monkeypatch)
         assert (out / name).read_bytes() == (campaign["out"] / name).read_bytes(), name
 
 
+@pytest.mark.slow
 def test_interrupted_survey_resumes_without_redoing(campaign, tmp_path):
     bags = [str(r.bag) for r in campaign["runs"][:8]]
     out = tmp_path / "resume"

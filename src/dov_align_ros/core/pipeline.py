@@ -481,7 +481,9 @@ class AlignmentPipeline:
         kf.predict(C_p_n_mean, site.f_n_model, T)
         # The velocity averaged over the step (step_mean_zupt), less the IMU point's own velocity
         # omega x r on a turning base with a lever arm.
-        r_e, r_n, _ = in_n[:, 5:].dot(st.lever_m).tolist()
+        r_e, r_n = 0.0, 0.0
+        if st.lever_m is not None:
+            r_e, r_n, _ = in_n[:, 5:].dot(st.lever_m).tolist()
         kf.update(np.array((v_e - (lag_e + r_e), v_n - (lag_n + r_n))), H(ch.tau, C_p_n_mean))
         phi, dv = kf.take_feedback()
         C_n_in0 = ch.C_n_in0_end

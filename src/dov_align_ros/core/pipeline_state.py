@@ -150,7 +150,7 @@ class AlignmentState:
     coarse: CoarseAligner | None = None
     coarse_chunks: list[Chunk] = field(default_factory=list)  # for the mean attitude before the filter
     reuse: deque[Chunk] = field(default_factory=deque)  # the coarse data replayed into the filter
-    lever_m: Vec = field(default_factory=lambda: np.zeros(3))  # lever arm the zero-velocity update takes out
+    lever_m: Vec | None = None  # lever arm the zero-velocity update takes out (None: none found)
     A: Vec | None = None  # C_{i_p0}^{i_n0}, from the coarse alignment, corrected by every feedback
     kf: FineAlignmentFilter | None = None
     observation: StepMeanObservation | None = None  # the filter's H (step_mean_zupt)

@@ -112,7 +112,8 @@ def dcm_to_quat(C: np.ndarray) -> NDArray[np.float64]:
 
 def rotvec_to_dcm(phi: np.ndarray) -> NDArray[np.float64]:
     """Rodrigues: ``exp([phi x])``."""
-    v = np.asarray(phi, dtype=float).ravel(order="K")
+    v = phi if type(phi) is np.ndarray and phi.ndim == 1 and phi.dtype == np.float64 else (
+        np.asarray(phi, dtype=float).ravel(order="K"))
     a = math.sqrt(float(v.dot(v)))  # np.linalg.norm(phi), as it computes it
     K = skew(v)
     R: NDArray[np.float64]

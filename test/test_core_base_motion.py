@@ -94,6 +94,26 @@ def test_moving_lsq_does_not_depend_on_the_block_split():
     assert a.solve(w, 1e-3).f_bref.tolist() == b.solve(w, 1e-3).f_bref.tolist()
 
 
+def test_terms_formed_late_or_block_by_block_give_the_same_bits(monkeypatch):
+    """The least-squares terms wait until asked for (a still base never needs them): formed after every
+    block, or once at the end, or when too many wait, the sums and the solution are the same to the bit,
+    and nothing waits once they are read."""
+    import dov_align_ros.core.base_motion as bm
+    sim = sim_of({"sway": SWAY})
+    lazy, w = moving_lsq(sim, block=777)
+    assert lazy._deferred_n > 0
+    monkeypatch.setattr(bm, "DEFER_SAMPLES", 0)  # formed as each block comes
+    eager, _ = moving_lsq(sim, block=777)
+    assert eager._deferred_n == 0
+    monkeypatch.setattr(bm, "DEFER_SAMPLES", 5000)
+    capped, _ = moving_lsq(sim, block=777)
+    assert 0 < capped._deferred_n <= 5000 + 777
+    for lsq in (lazy, capped):
+        np.testing.assert_array_equal(lsq.sums.total(), eager.sums.total())
+        assert lsq._deferred_n == 0
+        assert lsq.solve(w, 1e-3).f_bref.tolist() == eager.solve(w, 1e-3).f_bref.tolist()
+
+
 def test_the_tenth_sums_are_each_tenths_own_sums_for_any_block_split():
     """The 0.1-s means locating a bump's ramp: summed a block at a time (tenths of equal length at once),
     bit for bit each tenth's samples summed alone, whatever the blocks (one spanning several blocks too)."""

@@ -63,6 +63,10 @@ in it (below 0.01" at 60")."""
 STILL_VIBRATION_RMS_RAD = math.radians(2.0 / 3600.0)
 """Angular motion within each second above this (vibration) makes the base moving: the x/y-gyro heading
 of a still base averages the gyro rates, whose vibration leaves its net angle over the run in them."""
+DEFER_SAMPLES = 50_000
+"""Samples whose least-squares terms may wait (about 12 MB): a still base never needs them (its estimates
+come from the encoder least squares), so they are formed only when :meth:`MovingBaseLsq.solve` is first
+asked for, or once this many wait."""
 
 
 def earth_terms(t_s: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -111,11 +115,14 @@ class MovingBaseLsq:
     Feed consecutive samples with :meth:`add` (any block split gives the same sums up to rounding);
     :meth:`solve` with the Earth axis in ``i_p0``. The angular acceleration of a sample is the central
     difference of its neighbours' rates, so each sample's terms wait for the next one (the last sample,
-    whose end weight is zero anyway, never enters).
+    whose end weight is zero anyway, never enters). The terms are formed lazily, block by block as the
+    samples came (:data:`DEFER_SAMPLES`): the same sums, to the bit, whenever that happens.
     """
 
     def __init__(self) -> None:
-        self.sums = TaperedSums(_ROWS, _BATCH_COLS)
+        self._sums = TaperedSums(_ROWS, _BATCH_COLS)
+        self._deferred: list[_Block] = []  # blocks whose terms are not formed yet, in order
+        self._deferred_n = 0
         self.reference_sums = BaseReference()
         self._prev: tuple[float, float] | None = None  # t, theta of the last sample (encoder rate)
         self._hold: _Block | None = None  # the last sample, its terms waiting for the next one's rate
@@ -145,8 +152,23 @@ class MovingBaseLsq:
         a, b = earth_terms(t_s)
         w3 = np.column_stack([np.ones(n), a, b])
         self.reference_sums.add(t_s, Q, w3, theta_dot, np.column_stack([c, s]))
-        self._add_terms(dict(t=t_s, f=f_p, c=c, s=s, M=M, Q=Q, w=omega_b, w3=w3, g=np.asarray(groups)))
+        self._deferred.append(dict(t=t_s, f=np.array(f_p, dtype=float), c=c, s=s, M=M, Q=Q, w=omega_b, w3=w3,
+                                   g=np.array(groups)))  # (the caller's arrays copied: they may be reused)
+        self._deferred_n += n
+        if self._deferred_n > DEFER_SAMPLES:
+            self._form_terms()
         return Q, omega_b, theta_dot
+
+    @property
+    def sums(self) -> TaperedSums:
+        """The normal equations' tapered sums of every sample so far but the last."""
+        self._form_terms()
+        return self._sums
+
+    def _form_terms(self) -> None:
+        blocks, self._deferred, self._deferred_n = self._deferred, [], 0
+        for blk in blocks:
+            self._add_terms(blk)
 
     def _add_terms(self, new: _Block) -> None:
         """Terms of the held sample and of all new ones but the last (held in turn)."""
@@ -162,7 +184,7 @@ class MovingBaseLsq:
         self._hold = {key: v[k:] for key, v in blk.items()}
         self._w_before = (float(t[k - 1]), w[k - 1].copy()) if k >= 1 else self._w_before
         if k:
-            self.sums.add(t[:k], _rows({key: v[:k] for key, v in blk.items()}, alpha[:k]), blk["g"][:k])
+            self._sums.add(t[:k], _rows({key: v[:k] for key, v in blk.items()}, alpha[:k]), blk["g"][:k])
 
     def _expand(self, S: NDArray[np.float64], Om: NDArray[np.float64]) -> NDArray[np.float64]:
         """``sum exp(t Omega)^T X`` from the [1, a, b] sums (3, ...): ``S0 - Om S1 + Om^2 S2``."""

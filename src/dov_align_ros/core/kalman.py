@@ -22,8 +22,8 @@ vibrating base does not alias into it (:mod:`.step_mean_zupt`, its ``H`` one row
 Feedback: after each update the attitude and velocity corrections are handed back to the strapdown
 (``C <- (I + [phi x]) C``, ``V <- V - dV``) and those states reset to zero; the sensor errors stay in
 the state (open loop), so the strapdown never applies a bias estimate twice.
-The covariance update is the Joseph form (multiplied out: rank-2 products), symmetrised, so P stays
-symmetric positive-definite.
+The covariance update is the Joseph form, multiplied out into rank-2 products (the same expression for
+any gain, so a gain's round-off leaves P alone to first order), and symmetrised.
 """
 
 from __future__ import annotations

@@ -35,7 +35,7 @@ them all: ``P = polar(sum_j Lambda_j^T sum_{k in segment j} G_k)``, ``R = A P``.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -711,9 +711,8 @@ def _tenth_sums(t: NDArray[np.float64], Q: NDArray[np.float64], d: NDArray[np.fl
     tm = np.empty(n_g)
     S = np.empty((n_g, 2, 9))
     Q9 = Q.reshape(len(t), 9)
-    for L in sorted(set(lens.tolist())):  # (not np.unique: it imports numpy.ma, 25 ms)
-        sel = np.flatnonzero(lens == L)
-        idx = starts[sel][:, None] + np.arange(L)
+    for sel, idx in _by_length(starts, len(t)):
+        L = idx.shape[1]
         tm[sel] = t[idx].sum(axis=1) / L
         Qg = Q9[idx.T]  # (L, g, 9): the j-th sample of each group
         Pg = d[idx.T][:, :, None] * Qg
@@ -732,13 +731,20 @@ def _group_outer_sums(X: NDArray[np.float64], Y: NDArray[np.float64], starts: ND
     sums are those of its rows alone, whatever other groups share the call (BLAS multiplies each matrix
     of the stack by itself), so they do not depend on how samples were split into blocks; a quarter of
     the time of forming every ``X_k Y_k^T`` and summing them in order."""
-    lens = np.diff(np.append(starts, len(X)))
     out = np.empty((len(starts), X.shape[1], Y.shape[1]))
-    for L in sorted(set(lens.tolist())):
-        sel = np.flatnonzero(lens == L)
-        idx = starts[sel][:, None] + np.arange(L)
+    for sel, idx in _by_length(starts, len(X)):
         out[sel] = np.matmul(np.swapaxes(X[idx], 1, 2), Y[idx])
     return out
+
+
+def _by_length(starts: NDArray[np.intp], n: int) -> Iterator[tuple[NDArray[np.intp], NDArray[np.intp]]]:
+    """The groups of consecutive rows (of ``n``, from ``starts`` on) by length: for each length, which
+    groups have it and their rows' indexes (groups, length). (Lengths sorted by ``set``: ``np.unique``
+    imports numpy.ma, 25 ms of a start.)"""
+    lens = np.diff(np.append(starts, n))
+    for L in sorted(set(lens.tolist())):
+        sel = np.flatnonzero(lens == L)
+        yield sel, starts[sel][:, None] + np.arange(L)
 
 
 def _runs(idx: NDArray[np.int64]) -> list[tuple[int, int]]:

@@ -16,7 +16,7 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, W
 
 from dov_align_ros.core.errors import BagError
 from dov_align_ros.offline import messages as m
-from dov_align_ros.offline.reader import BagReader, _connections
+from dov_align_ros.offline.reader import BagReader, _connections, _same_rows_sql
 from dov_align_ros.offline.writer import LATCHED, RELIABLE, BagWriter
 from support import damage_storage
 
@@ -84,7 +84,11 @@ def bags(tmp_path_factory):
     drop = _split(one, tmp / "drop", (0.5,))  # a topic missing from a file's table: its rows are not read
     with sqlite3.connect(sorted(drop.glob("*.db3"))[1]) as con:
         con.execute("DELETE FROM topics WHERE id = 2")
-    return {"one": one, "file": next(one.glob("*.db3")), "split": split, "renum": renum, "drop": drop}
+    noindex = shutil.copytree(one, tmp / "noindex")  # no timestamp index: SQLite sorts (rosbags' statement)
+    with sqlite3.connect(next(noindex.glob("*.db3"))) as con:
+        con.execute("DROP INDEX timestamp_idx")
+    return {"one": one, "file": next(one.glob("*.db3")), "split": split, "renum": renum, "drop": drop,
+            "noindex": noindex}
 
 
 def _read(path: Path, direct: bool, size: int | None, names: tuple[str, ...] | None = None):
@@ -108,7 +112,7 @@ def _read(path: Path, direct: bool, size: int | None, names: tuple[str, ...] | N
     return got, None
 
 
-@pytest.mark.parametrize("bag", ["one", "file", "split", "renum", "drop"])
+@pytest.mark.parametrize("bag", ["one", "file", "split", "renum", "drop", "noindex"])
 @pytest.mark.parametrize("names", [None, ("/imu/data_raw",), ("/turntable/joint_states", "/fix")])
 def test_rows_are_rosbags_rows(bags, bag, names):
     for size in (1, 7, 500, 10**6, None):
@@ -120,6 +124,19 @@ def test_rows_are_rosbags_rows(bags, bag, names):
         assert direct[1] is None
         assert sum(len(x[1]) for x in _read(bags[bag], True, 500, names)[0]) == \
             sum(1 for r in _rows() if names is None or r[0] in names)
+
+
+@pytest.mark.parametrize("bag", ["one", "split", "noindex"])
+def test_the_join_is_left_out_only_where_the_index_gives_the_order(bags, bag):
+    with BagReader(bags[bag]) as reader:
+        by_key, conns = _connections(reader.topics())
+        queries = reader._sqlite3_queries(conns, by_key)
+        assert queries
+        for query in queries:
+            used = _same_rows_sql(query.dbconn, query.sql, query.args)
+            assert ("JOIN" in used) == (bag == "noindex"), used
+            assert used == query.sql or list(query.dbconn.execute(used, query.args)) == \
+                list(query.dbconn.execute(query.sql, query.args))
 
 
 def test_the_order_has_ties_and_steps_back(bags):

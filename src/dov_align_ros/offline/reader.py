@@ -410,8 +410,9 @@ class _Query:
     topic_of: dict[int, TopicInfo]  # the topic of each topic id of the file
 
     def rows(self) -> Iterator[tuple[int, int, bytes]]:
-        """(topic id, timestamp, data) rows in the storage's order (the query runs now)."""
-        return iter(self.dbconn.execute(self.sql, self.args))
+        """(topic id, timestamp, data) rows in the storage's order (the query runs now): rosbags' statement,
+        or its rows without the join where SQLite walks them in the same order (:func:`_same_rows_sql`)."""
+        return iter(self.dbconn.execute(_same_rows_sql(self.dbconn, self.sql, self.args), self.args))
 
 
 def _sqlite3_sql(ids: tuple[int, ...]) -> str:
@@ -424,6 +425,28 @@ def _sqlite3_sql(ids: tuple[int, ...]) -> str:
         f'WHERE topics.id IN ({",".join("?" for _ in ids)})',
         "ORDER BY timestamp",
     ])
+
+
+_INDEX_SCAN = "SCAN messages USING INDEX timestamp_idx"
+
+
+def _same_rows_sql(dbconn: apsw.Connection, sql: str, args: tuple[int, ...]) -> str:
+    """``sql`` (:func:`_sqlite3_sql`) or the same selection without its join on ``topics``, when both plans
+    walk the ``timestamp_idx`` index in order (its entries sorted by timestamp, then row id, so ties come in
+    the same order) and the join only looks each row's topic up by primary key: its ``topics.id IN`` ids are
+    ids of that table, so the join keeps every row the plain ``topic_id IN`` does and adds none. The join's
+    per-row lookup is about a third of the statement's time; any other plan keeps rosbags' statement."""
+    def plan(statement: str) -> list[str]:
+        return [str(row[3]) for row in dbconn.execute("EXPLAIN QUERY PLAN " + statement, args)]
+
+    marks = ",".join("?" for _ in args)
+    plain = f"SELECT topic_id,timestamp,data FROM messages WHERE topic_id IN ({marks}) ORDER BY timestamp"
+    joined = plan(sql)
+    if (joined[:1] == [_INDEX_SCAN] and len(joined) == 2
+            and joined[1].startswith("SEARCH topics USING INTEGER PRIMARY KEY (rowid=?)")
+            and plan(plain) == [_INDEX_SCAN]):
+        return plain
+    return sql
 
 
 def _load_yaml(text: str) -> Any:

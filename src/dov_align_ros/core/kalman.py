@@ -99,6 +99,7 @@ class FineAlignmentFilter:
             self._F[DV, DG] = np.eye(3)
             self._F[DG, DG] = -np.eye(3) / noise.dg_corr_time_s
         self._F_phi_eps, self._F_dv_nabla = self._F[PHI, EPS], self._F[DV, NABLA]  # (views, set per step)
+        self._FT, self._FT_half = np.empty_like(self._F), np.empty_like(self._F)  # (per-step scratch)
         self._f_n: NDArray[np.float64] | None = None  # the f^n array whose [f x] is in F
         q = np.zeros(N_STATES)
         q[PHI] = noise.arw_rad_rts**2
@@ -124,8 +125,9 @@ class FineAlignmentFilter:
         if f_n is not self._f_n:
             F[DV, PHI] = skew(f_n)
             self._f_n = f_n
-        FT = F * T
-        Phi: NDArray[np.float64] = _I + FT + (0.5 * FT).dot(FT)
+        FT = np.multiply(F, T, out=self._FT)
+        Phi: NDArray[np.float64] = np.add(_I, FT)  # (I + F T) + (F T / 2) F T, summed in that order
+        Phi += np.multiply(FT, 0.5, out=self._FT_half).dot(FT)
         return Phi
 
     def process_noise(self, Phi: NDArray[np.float64], T: float) -> NDArray[np.float64]:
@@ -142,7 +144,9 @@ class FineAlignmentFilter:
         if T != self._Qh[0]:
             self._Qh = (T, (0.5 * T) * self._Qc)
         Qh = self._Qh[1]
-        self.P = Phi.dot(self.P + Qh).dot(Phi.T) + Qh
+        P = Phi.dot(self.P + Qh).dot(Phi.T)
+        P += Qh
+        self.P = P
 
     def update(self, v_en: NDArray[np.float64], H: NDArray[np.float64] = H_ZUPT) -> None:
         """Zero-velocity update with the computed horizontal velocity ``Z = [V_E, V_N]``: at the step's
@@ -179,8 +183,12 @@ class FineAlignmentFilter:
         # same for any K, so first-order gain errors still leave P alone; rank-2 products only)
         KHP = K.dot(HP)
         KS = K.dot(np.array(((s_ee, h_en), (h_en, s_nn))))
-        P = P - KHP - KHP.T + KS.dot(K.T)
-        self.P = 0.5 * (P + P.T)
+        P = np.subtract(P, KHP)  # ((P - KHP) - KHP^T) + K S K^T, in place from here
+        P -= KHP.T
+        P += KS.dot(K.T)
+        P_sym = np.add(P, P.T)
+        P_sym *= 0.5
+        self.P = P_sym
 
     def _adapted_r(self) -> tuple[float, float]:
         """The observation noise variances (E, N) now."""

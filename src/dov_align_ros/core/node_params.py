@@ -8,7 +8,6 @@ checks values from this table.
 
 from __future__ import annotations
 
-import difflib
 from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
@@ -65,6 +64,8 @@ ROS_PARAM_NAMES = frozenset({"use_sim_time", "start_type_description_service"})
 def unknown_parameters_text(unknown: Iterable[str], known: Iterable[str], where: str) -> str:
     """One line refusing parameters nothing declares, each with the nearest known name: a misspelt key
     (``coarse_sec``) must not pass silently, in the node (start-up) as in ``dov-align replay``."""
+    import difflib  # (only to word a refusal: not imported by every start)
+
     known = sorted(set(known))
     parts = []
     for name in sorted(set(unknown)):

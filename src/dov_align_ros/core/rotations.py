@@ -117,10 +117,13 @@ def rotvec_to_dcm(phi: np.ndarray) -> NDArray[np.float64]:
     a = math.sqrt(float(v.dot(v)))  # np.linalg.norm(phi), as it computes it
     K = skew(v)
     R: NDArray[np.float64]
-    if a < 1e-8:  # (ndarray.dot: matmul's bits, a call less)
-        R = _EYE3 + K + (0.5 * K).dot(K)
+    if a < 1e-8:  # (ndarray.dot: matmul's bits, a call less; I + s K summed in place as s K + I)
+        R = K + _EYE3
+        R += (0.5 * K).dot(K)
     else:
-        R = _EYE3 + math.sin(a) / a * K + ((1.0 - math.cos(a)) / (a * a) * K).dot(K)
+        R = math.sin(a) / a * K
+        R += _EYE3
+        R += ((1.0 - math.cos(a)) / (a * a) * K).dot(K)
     return R
 
 

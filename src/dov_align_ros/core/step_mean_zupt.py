@@ -80,7 +80,7 @@ class StepMeanObservation:
         self._H = np.zeros((2, N_STATES))
         self._H[0, DV.start] = self._H[1, DV.start + 1] = 1.0
         self._f_x = skew(f_n)[:2].copy()
-        self._H_nabla = self._H[:, NABLA]  # (a view: set per step)
+        self._H_phi, self._H_nabla = self._H[:, PHI], self._H[:, NABLA]  # (views: set per step)
         self._dg_on = dg_on
         self._tau = math.nan
 
@@ -88,7 +88,7 @@ class StepMeanObservation:
         H = self._H
         if tau != self._tau:  # the parts of tau alone (the same for every full step)
             self._tau = tau
-            H[:, PHI] = -tau * self._f_x
+            np.multiply(self._f_x, -tau, out=self._H_phi)
             if self._dg_on:
                 H[0, DG.start] = H[1, DG.start + 1] = -tau
         np.multiply(C_p_n_mean[:2], -tau, out=self._H_nabla)

@@ -76,6 +76,35 @@ def test_replay_of_a_sqlite3_folder_imports_no_rosbags(sim_bag, monkeypatch):
     assert child["doc"]["samples"]["used"] > 0
 
 
+BLAS_CHILD = """
+import json, os, sys
+from dov_align_ros.offline.cli import main
+status = main(["replay", sys.argv[1], "--json", sys.argv[2], "--quiet"])
+print(json.dumps({"status": status, "var": os.environ.get("OPENBLAS_NUM_THREADS"),
+                  "threads": len(os.listdir("/proc/self/task"))}))
+"""
+
+
+@pytest.mark.parametrize("preset", [None, "2"])
+def test_replay_runs_one_blas_thread_unless_told(sim_bag, tmp_path, preset):
+    """``dov-align replay`` starts numpy with one OpenBLAS thread (no worker threads spinning beside it),
+    unless the caller's environment says otherwise."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT / "src"), os.environ.get("PYTHONPATH", "")]))
+    env.pop("OPENBLAS_NUM_THREADS", None)
+    if preset is not None:
+        env["OPENBLAS_NUM_THREADS"] = preset
+    proc = subprocess.run([sys.executable, "-c", BLAS_CHILD, str(sim_bag), str(tmp_path / "r.json")],
+                          capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    child = json.loads(proc.stdout)
+    assert child["status"] in (0, 3) and (tmp_path / "r.json").exists()
+    assert child["var"] == (preset or "1")
+    if preset is None:
+        assert child["threads"] == 1
+    elif (os.cpu_count() or 1) >= 2:
+        assert child["threads"] == 2  # (the variable is what decides)
+
+
 # ------------------------------------------------------------------------------------------------
 def _view(path: Path, qos: bool, size: int | None) -> tuple[object, ...]:
     """Everything the reader shows of the bag, and the BagError's message (or None) where it stopped."""

@@ -187,7 +187,16 @@ def _check_output_file(path: str, what: str) -> None:
         raise CliError(f"folder of {what} {p} is not writable")
 
 
+def _one_blas_thread() -> None:
+    """One OpenBLAS thread unless the caller's environment sets ``OPENBLAS_NUM_THREADS``: the replay's
+    matrices are 18 x 18 at most, below the size where OpenBLAS splits a product over threads, so a thread
+    pool only costs: its worker threads (one per further core) spin while numpy is imported, about 0.14 s
+    of a second core per run (docs/results.md). Read when numpy is first imported: call before that."""
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+
 def _run_replay(args: argparse.Namespace) -> int:
+    _one_blas_thread()
     from .replay import ReplayOptions, replay_bag
     from .report import json_document, resolve_truth, summary_text
 

@@ -30,6 +30,8 @@ import sys
 from collections.abc import Iterator
 from pathlib import Path
 
+import pytest
+
 SRC = Path(__file__).resolve().parents[1] / "src"
 OWN = ("dov_align_ros", "imu_sim_ros")
 ROS = {"rclpy", "rcl_interfaces", "rosidl_runtime_py", "builtin_interfaces", "std_msgs", "std_srvs",
@@ -249,6 +251,22 @@ def test_source_tree_finds_its_config(monkeypatch):
 
     assert config_path("sim_table1.yaml") == config
     assert Path(default_config_file()) == config
+
+
+def test_installed_config_is_found_without_the_ament_index(monkeypatch, tmp_path):
+    """Installed by pip into a prefix and run without ``AMENT_PREFIX_PATH`` (a venv nobody sourced), the
+    experiments find the config files under the interpreter's ``share/dov_align_ros/config``."""
+    shipped = tmp_path / "share" / "dov_align_ros" / "config" / "only_installed.yaml"
+    shipped.parent.mkdir(parents=True)
+    shipped.write_text("{}\n")
+    monkeypatch.delenv("AMENT_PREFIX_PATH", raising=False)
+    monkeypatch.setitem(sys.modules, "ament_index_python.packages", None)  # importing it fails
+    monkeypatch.setattr(sys, "prefix", str(tmp_path))
+    from dov_align_ros.offline.experiments.runner import config_path
+
+    assert config_path("only_installed.yaml") == shipped
+    with pytest.raises(FileNotFoundError, match="share"):
+        config_path("shipped_nowhere.yaml")
 
 
 def test_simulator_loads_no_ros_and_nothing_of_the_alignment():

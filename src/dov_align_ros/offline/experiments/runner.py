@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -37,15 +38,21 @@ def config_path(name: str) -> Path:
         p = base / name
         if p.is_file():
             return p
-    raise FileNotFoundError(f"config file {name} not found (looked in the source tree and the ament share)")
+    raise FileNotFoundError(f"config file {name} not found (looked in the source tree, the ament share and "
+                            f"{Path(sys.prefix) / 'share'})")
 
 
 def _share_dirs() -> list[Path]:
+    """The installed ``share/dov_align_ros/config``: through the ament index (a ROS 2 prefix, or a venv
+    with ``AMENT_PREFIX_PATH`` set), then under the interpreter's own prefix, where ``pip install`` puts
+    the data files (a venv used without sourcing anything)."""
+    dirs = []
     try:
         from ament_index_python.packages import get_package_share_directory
-        return [Path(get_package_share_directory("dov_align_ros")) / "config"]
-    except Exception:  # not an ament prefix: only the source tree
-        return []
+        dirs.append(Path(get_package_share_directory("dov_align_ros")) / "config")
+    except Exception:  # not an ament prefix (or not indexed there)
+        pass
+    return dirs + [Path(sys.prefix) / "share" / "dov_align_ros" / "config"]
 
 
 def load_scenario(name: str, overrides: dict[str, Any] | None = None) -> SimConfig:

@@ -189,9 +189,10 @@ def _check_output_file(path: str, what: str) -> None:
 
 def _one_blas_thread() -> None:
     """One OpenBLAS thread unless the caller's environment sets ``OPENBLAS_NUM_THREADS``: the replay's
-    matrices are 18 x 18 at most, below the size where OpenBLAS splits a product over threads, so a thread
-    pool only costs: its worker threads (one per further core) spin while numpy is imported, about 0.14 s
-    of a second core per run (docs/results.md). Read when numpy is first imported: call before that."""
+    matrix products are small (the filter's 18 x 18, stacks of 3 x 3, a second's sums), below the size
+    where OpenBLAS splits a product over threads, so a thread pool only costs: its worker threads (one per
+    further core) spin while numpy is imported, about 0.14 s of a second core per run (docs/results.md).
+    Read when numpy is first imported: call before that."""
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
